@@ -1,0 +1,61 @@
+// Shared prelude, prepended to every kernel by src/kernels/mod.rs.
+
+// Padding modes (mirrors `PadMode` in src/kernels/mod.rs).
+const PAD_ZERO: u32 = 0u;
+const PAD_CIRCULAR: u32 = 1u;
+const PAD_REFLECT: u32 = 2u;
+
+// Maps coordinate `i` of an axis of length `n` into the axis, or returns -1 where
+// zero padding applies. Reflect follows PyTorch: -1 reads 1 (needs pad < n).
+fn pad_index(i: i32, n: i32, mode: u32) -> i32 {
+    if (i >= 0 && i < n) {
+        return i;
+    }
+    if (mode == PAD_CIRCULAR) {
+        return ((i % n) + n) % n;
+    }
+    if (mode == PAD_REFLECT) {
+        var j = abs(i);
+        if (j >= n) {
+            j = 2 * (n - 1) - j;
+        }
+        return j;
+    }
+    return -1;
+}
+
+// Activations (mirrors `Activation` in src/kernels/mod.rs).
+const ACT_IDENTITY: u32 = 0u;
+const ACT_RELU: u32 = 1u;
+const ACT_PRELU: u32 = 2u;
+const ACT_ELU: u32 = 3u;
+const ACT_SIGMOID: u32 = 4u;
+const ACT_TANH: u32 = 5u;
+
+// exp(-|x|) never overflows, so both forms stay finite for any x.
+fn stable_sigmoid(x: f32) -> f32 {
+    let e = exp(-abs(x));
+    return select(e / (1.0 + e), 1.0 / (1.0 + e), x >= 0.0);
+}
+
+fn stable_tanh(x: f32) -> f32 {
+    let e = exp(-2.0 * abs(x));
+    return sign(x) * (1.0 - e) / (1.0 + e);
+}
+
+// `alpha` is the PReLU slope of the channel or the ELU alpha.
+fn activate(x: f32, act: u32, alpha: f32) -> f32 {
+    switch act {
+        case 1u: { return max(x, 0.0); }
+        case 2u: { return max(x, 0.0) + alpha * min(x, 0.0); }
+        case 3u: { return select(alpha * (exp(x) - 1.0), x, x > 0.0); }
+        case 4u: { return stable_sigmoid(x); }
+        case 5u: { return stable_tanh(x); }
+        default: { return x; }
+    }
+}
+
+// Workgroups are spread over x and y when one dimension's 65535 is not enough.
+fn flat_workgroup(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return wg.x + wg.y * nwg.x;
+}

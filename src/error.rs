@@ -1,0 +1,39 @@
+//! The library's error type. Every failure a user can cause (bad sizes, a device that
+//! is too small, a missing tap) is one of these, never a panic.
+
+/// Everything pano-gpu can fail with.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("no GPU adapter found{0}")]
+    NoAdapter(String),
+    #[error("the device cannot run pano-gpu: {0}")]
+    DeviceTooLimited(String),
+    #[error("requesting the device failed: {0}")]
+    RequestDevice(#[from] wgpu::RequestDeviceError),
+    #[error("{node}: {message}")]
+    Shape { node: String, message: String },
+    #[error("{tensor}: {bytes} bytes exceed what this adapter can hold ({limit} bytes): {why}")]
+    TooLarge {
+        tensor: String,
+        bytes: u64,
+        limit: u64,
+        why: &'static str,
+    },
+    #[error("input {name}: {message}")]
+    Input { name: String, message: String },
+    #[error("no tensor named {0} in this graph")]
+    UnknownTensor(String),
+    #[error("GPU error: {0}")]
+    Gpu(String),
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    pub(crate) fn shape(node: &str, message: impl Into<String>) -> Self {
+        Error::Shape {
+            node: node.to_string(),
+            message: message.into(),
+        }
+    }
+}

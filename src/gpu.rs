@@ -1,0 +1,219 @@
+//! The GPU context: a headless device chosen from the environment, or a host
+//! application's own device, checked up front against what the kernels need.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+use crate::kernels::Kernel;
+
+/// What every kernel needs from a device. Checked for host devices too.
+fn required_limits() -> wgpu::Limits {
+    wgpu::Limits {
+        max_storage_buffers_per_shader_stage: 5,
+        max_compute_workgroup_size_x: 64,
+        max_compute_invocations_per_workgroup: 64,
+        max_compute_workgroups_per_dimension: 65535,
+        max_storage_buffer_binding_size: 16 << 20,
+        ..wgpu::Limits::downlevel_defaults()
+    }
+}
+
+/// A device, its queue and the compiled kernels, shared by every model built on it.
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    pipelines: Mutex<HashMap<Kernel, Arc<wgpu::ComputePipeline>>>,
+}
+
+impl Gpu {
+    /// A headless device. `WGPU_BACKEND` (e.g. `vulkan`) restricts the backends,
+    /// `WGPU_ADAPTER_NAME` picks the first adapter whose name contains it
+    /// (case-insensitive, e.g. `llvmpipe`); otherwise the default adapter, CPU
+    /// adapters included. The device gets the adapter's real limits.
+    pub fn from_env() -> Result<Self> {
+        pollster::block_on(Self::from_env_async())
+    }
+
+    async fn from_env_async() -> Result<Self> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+        let names: Vec<String> = adapters
+            .iter()
+            .map(|a| format!("{} ({:?})", a.get_info().name, a.get_info().backend))
+            .collect();
+        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+            Ok(wanted) => {
+                let wanted_lc = wanted.to_lowercase();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&wanted_lc))
+                    .ok_or_else(|| {
+                        Error::NoAdapter(format!(
+                            " whose name contains WGPU_ADAPTER_NAME={wanted:?}; adapters: [{}]",
+                            names.join(", ")
+                        ))
+                    })?
+            }
+            Err(_) => instance
+                .request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::from_env()
+                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
+                    force_fallback_adapter: false,
+                    compatible_surface: None,
+                    // The real limits, not WebGPU's fingerprinting buckets.
+                    apply_limit_buckets: false,
+                })
+                .await
+                .map_err(|e| {
+                    Error::NoAdapter(format!(
+                        " ({e}); install a Vulkan driver, e.g. Mesa lavapipe \
+                         (apt-get install mesa-vulkan-drivers libvulkan1)"
+                    ))
+                })?,
+        };
+        let limits = adapter.limits();
+        check_limits(&limits)?;
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("pano-gpu"),
+                required_features: features,
+                required_limits: limits,
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await?;
+        Ok(Self::new(device, queue, adapter.get_info()))
+    }
+
+    /// Builds on a host application's device and queue. Its limits are checked now, so
+    /// a device that is too small fails here with the limit named, not mid-run.
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: wgpu::AdapterInfo,
+    ) -> Result<Self> {
+        check_limits(&device.limits())?;
+        Ok(Self::new(device, queue, info))
+    }
+
+    fn new(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+        Self {
+            device,
+            queue,
+            info,
+            pipelines: Mutex::new(HashMap::new()),
+        }
+    }
+
+    pub fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    pub fn info(&self) -> &wgpu::AdapterInfo {
+        &self.info
+    }
+
+    pub fn limits(&self) -> wgpu::Limits {
+        self.device.limits()
+    }
+
+    /// Whether per-node GPU times can be measured.
+    pub fn has_timestamps(&self) -> bool {
+        self.device
+            .features()
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Largest byte range one storage binding may cover on this device.
+    pub(crate) fn max_binding(&self) -> u64 {
+        u64::from(self.device.limits().max_storage_buffer_binding_size)
+    }
+
+    pub(crate) fn binding_alignment(&self) -> u64 {
+        u64::from(self.device.limits().min_storage_buffer_offset_alignment)
+    }
+
+    /// The compiled pipeline of a kernel, built on first use.
+    pub(crate) fn pipeline(&self, kernel: Kernel) -> Arc<wgpu::ComputePipeline> {
+        let mut cache = self.pipelines.lock().unwrap_or_else(|e| e.into_inner());
+        cache
+            .entry(kernel)
+            .or_insert_with(|| Arc::new(kernel.create_pipeline(&self.device)))
+            .clone()
+    }
+
+    /// A human-readable description of the adapter and the limits that matter here.
+    pub fn describe(&self) -> String {
+        let l = self.limits();
+        let i = &self.info;
+        format!(
+            "adapter: {} ({:?}, {:?})\ndriver: {} {}\n\
+             max_buffer_size: {} MiB\nmax_storage_buffer_binding_size: {} MiB\n\
+             min_storage_buffer_offset_alignment: {} B\nmax_storage_buffers_per_shader_stage: {}\n\
+             max_compute_workgroups_per_dimension: {}\nmax_compute_invocations_per_workgroup: {}\n\
+             max_compute_workgroup_storage_size: {} KiB\ntimestamp queries: {}",
+            i.name,
+            i.backend,
+            i.device_type,
+            i.driver,
+            i.driver_info,
+            l.max_buffer_size >> 20,
+            l.max_storage_buffer_binding_size >> 20,
+            l.min_storage_buffer_offset_alignment,
+            l.max_storage_buffers_per_shader_stage,
+            l.max_compute_workgroups_per_dimension,
+            l.max_compute_invocations_per_workgroup,
+            l.max_compute_workgroup_storage_size >> 10,
+            if self.has_timestamps() { "yes" } else { "no" },
+        )
+    }
+}
+
+/// Names the first limit below what the kernels need.
+fn check_limits(have: &wgpu::Limits) -> Result<()> {
+    let need = required_limits();
+    let checks: [(&str, u64, u64); 5] = [
+        (
+            "max_storage_buffers_per_shader_stage",
+            have.max_storage_buffers_per_shader_stage.into(),
+            need.max_storage_buffers_per_shader_stage.into(),
+        ),
+        (
+            "max_compute_workgroup_size_x",
+            have.max_compute_workgroup_size_x.into(),
+            need.max_compute_workgroup_size_x.into(),
+        ),
+        (
+            "max_compute_invocations_per_workgroup",
+            have.max_compute_invocations_per_workgroup.into(),
+            need.max_compute_invocations_per_workgroup.into(),
+        ),
+        (
+            "max_compute_workgroups_per_dimension",
+            have.max_compute_workgroups_per_dimension.into(),
+            need.max_compute_workgroups_per_dimension.into(),
+        ),
+        (
+            "max_storage_buffer_binding_size",
+            have.max_storage_buffer_binding_size.into(),
+            need.max_storage_buffer_binding_size.into(),
+        ),
+    ];
+    for (name, have, need) in checks {
+        if have < need {
+            return Err(Error::DeviceTooLimited(format!(
+                "{name} is {have}, pano-gpu needs at least {need}"
+            )));
+        }
+    }
+    Ok(())
+}

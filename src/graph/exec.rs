@@ -1,0 +1,677 @@
+//! Compiling a [`Graph`] for a device and running it: the memory plan (tensors share
+//! buffers when their lifetimes do not overlap), the bind groups made once, and runs
+//! that record every dispatch into one command buffer and one submission.
+
+use std::collections::HashMap;
+use std::num::NonZeroU64;
+use std::sync::{Arc, mpsc};
+
+use wgpu::util::DeviceExt;
+
+use super::{Graph, Op, TensorId};
+use crate::error::{Error, Result};
+use crate::gpu::Gpu;
+use crate::kernels::{self, Binding, Buf, Limits, Pass};
+use crate::tensor::HostTensor;
+
+/// What the memory plan decided.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MemoryReport {
+    /// Bytes of the shared activation buffers: the peak the plan needs.
+    pub activation_bytes: u64,
+    /// Bytes every activation would take without sharing.
+    pub unshared_bytes: u64,
+    /// Bytes of weights and other constants.
+    pub weight_bytes: u64,
+    /// Number of shared activation buffers.
+    pub buffers: usize,
+}
+
+/// GPU time of one node, from timestamp queries.
+#[derive(Clone, Debug)]
+pub struct NodeTime {
+    pub label: String,
+    pub seconds: f64,
+    pub flops: u64,
+}
+
+/// What a run reads back besides the outputs.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions<'a> {
+    /// Tensors (node labels or input names) to read back after they are computed.
+    pub taps: &'a [&'a str],
+    /// Measure per-node GPU time (where the adapter has timestamp queries).
+    pub profile: bool,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct RunOutput {
+    pub outputs: HashMap<String, HostTensor>,
+    pub taps: HashMap<String, HostTensor>,
+    /// Empty unless profiling was asked and the adapter supports it.
+    pub node_times: Vec<NodeTime>,
+}
+
+enum Recorded {
+    Dispatch {
+        pipeline: Arc<wgpu::ComputePipeline>,
+        bind_group: wgpu::BindGroup,
+        workgroups: [u32; 3],
+    },
+    Copy {
+        src: wgpu::Buffer,
+        src_offset: u64,
+        dst: wgpu::Buffer,
+        dst_offset: u64,
+        size: u64,
+    },
+}
+
+/// A graph compiled for one device: buffers allocated, weights uploaded, ready to run.
+pub struct Executable {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    graph: Graph,
+    /// The buffer holding each tensor (reshapes share their source's).
+    buffer_of: Vec<Option<wgpu::Buffer>>,
+    nodes: Vec<Vec<Recorded>>,
+    query_sets: Vec<wgpu::QuerySet>,
+    timestamp_period: f32,
+    memory: MemoryReport,
+}
+
+/// Most queries in one query set (wgpu's limit).
+const QUERIES_PER_SET: usize = 4096;
+
+impl Executable {
+    /// Plans memory, uploads the weights and records the bind groups of every pass.
+    pub fn new(gpu: &Gpu, mut graph: Graph) -> Result<Self> {
+        let device = gpu.device();
+        let limits = Limits {
+            max_binding: gpu.max_binding(),
+            alignment: gpu.binding_alignment().max(16),
+        };
+        let scope = ErrorScope::push(device);
+        let (slot_of, slot_sizes) = plan_memory(&graph);
+        let max_buffer = gpu.limits().max_buffer_size;
+        for (t, info) in graph.tensors.iter().enumerate() {
+            let bytes = info.len() as u64 * 4;
+            if bytes > max_buffer {
+                return Err(Error::TooLarge {
+                    tensor: graph.tensors[t].name.clone(),
+                    bytes,
+                    limit: max_buffer,
+                    why: "no buffer of the adapter can hold it",
+                });
+            }
+        }
+        let slots: Vec<wgpu::Buffer> = slot_sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &size)| {
+                device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("activations {i}")),
+                    size,
+                    usage: wgpu::BufferUsages::STORAGE
+                        | wgpu::BufferUsages::COPY_SRC
+                        | wgpu::BufferUsages::COPY_DST,
+                    mapped_at_creation: false,
+                })
+            })
+            .collect();
+        let constants: Vec<wgpu::Buffer> = graph
+            .constants
+            .iter()
+            .map(|values| {
+                let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
+                bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
+                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                    label: Some("weights"),
+                    contents: &bytes,
+                    usage: wgpu::BufferUsages::STORAGE,
+                })
+            })
+            .collect();
+        let weight_bytes = constants.iter().map(wgpu::Buffer::size).sum();
+        // The host copies of the weights are not needed once uploaded.
+        graph.constants = Vec::new();
+        let dummy = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("unused binding"),
+            size: 16,
+            usage: wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        });
+        let buffer_of: Vec<Option<wgpu::Buffer>> = slot_of
+            .iter()
+            .map(|s| s.map(|s| slots[s].clone()))
+            .collect();
+        let resolve = |buf: Buf| -> wgpu::Buffer {
+            match buf {
+                Buf::Tensor(t) => buffer_of[t].clone().expect("every tensor has a buffer"),
+                Buf::Const(c) => constants[c].clone(),
+                Buf::Dummy => dummy.clone(),
+            }
+        };
+
+        let planned: Vec<Vec<Pass>> = graph
+            .nodes
+            .iter()
+            .map(|node| {
+                let out_len = graph.tensors[node.output.0].len();
+                plan_node(
+                    &limits,
+                    &node.label,
+                    &node.op,
+                    node.inputs[0],
+                    node.output,
+                    out_len,
+                )
+            })
+            .collect::<Result<_>>()?;
+
+        // All parameter blocks live in one uniform buffer.
+        let align = u64::from(gpu.limits().min_uniform_buffer_offset_alignment);
+        let mut params_bytes = Vec::new();
+        let mut params_at = Vec::new();
+        for pass in planned.iter().flatten() {
+            if let Pass::Dispatch { params, .. } = pass {
+                params_bytes.resize(
+                    (params_bytes.len() as u64).next_multiple_of(align) as usize,
+                    0,
+                );
+                params_at.push((params_bytes.len() as u64, params.len() as u64));
+                params_bytes.extend_from_slice(params);
+            }
+        }
+        params_bytes.resize(params_bytes.len().max(16).next_multiple_of(16), 0);
+        let params_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("kernel params"),
+            contents: &params_bytes,
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+
+        let mut params_iter = params_at.into_iter();
+        let nodes =
+            planned
+                .into_iter()
+                .map(|passes| {
+                    passes
+                        .into_iter()
+                        .map(|pass| match pass {
+                            Pass::Dispatch {
+                                kernel,
+                                bindings,
+                                workgroups,
+                                ..
+                            } => {
+                                let (offset, size) =
+                                    params_iter.next().expect("one params block per dispatch");
+                                let pipeline = gpu.pipeline(kernel);
+                                let buffers: Vec<wgpu::Buffer> =
+                                    bindings.iter().map(|b| resolve(b.buf)).collect();
+                                let mut entries = vec![wgpu::BindGroupEntry {
+                                    binding: 0,
+                                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                        buffer: &params_buffer,
+                                        offset,
+                                        size: NonZeroU64::new(size),
+                                    }),
+                                }];
+                                entries.extend(bindings.iter().zip(&buffers).enumerate().map(
+                                    |(i, (b, buffer))| storage_entry(i as u32 + 1, b, buffer),
+                                ));
+                                let bind_group =
+                                    device.create_bind_group(&wgpu::BindGroupDescriptor {
+                                        label: Some(kernel.name()),
+                                        layout: &pipeline.get_bind_group_layout(0),
+                                        entries: &entries,
+                                    });
+                                Recorded::Dispatch {
+                                    pipeline,
+                                    bind_group,
+                                    workgroups,
+                                }
+                            }
+                            Pass::Copy {
+                                src,
+                                src_offset,
+                                dst,
+                                dst_offset,
+                                size,
+                            } => Recorded::Copy {
+                                src: resolve(src),
+                                src_offset,
+                                dst: resolve(dst),
+                                dst_offset,
+                                size,
+                            },
+                        })
+                        .collect()
+                })
+                .collect();
+
+        let query_sets = if gpu.has_timestamps() {
+            (0..(2 * graph.nodes.len()).div_ceil(QUERIES_PER_SET))
+                .map(|i| {
+                    let count = (2 * graph.nodes.len() - i * QUERIES_PER_SET).min(QUERIES_PER_SET);
+                    device.create_query_set(&wgpu::QuerySetDescriptor {
+                        label: Some("node times"),
+                        ty: wgpu::QueryType::Timestamp,
+                        count: count as u32,
+                    })
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let unshared_bytes = graph
+            .tensors
+            .iter()
+            .filter(|t| t.alias_of.is_none())
+            .map(|t| t.len() as u64 * 4)
+            .sum();
+        let memory = MemoryReport {
+            activation_bytes: slot_sizes.iter().sum(),
+            unshared_bytes,
+            weight_bytes,
+            buffers: slot_sizes.len(),
+        };
+        scope.pop()?;
+        Ok(Self {
+            device: device.clone(),
+            queue: gpu.queue().clone(),
+            graph,
+            buffer_of,
+            nodes,
+            query_sets,
+            timestamp_period: gpu.queue().get_timestamp_period(),
+            memory,
+        })
+    }
+
+    pub fn memory(&self) -> MemoryReport {
+        self.memory
+    }
+
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    /// The GPU buffer holding a tensor, for use on the same device without a read-back.
+    /// Outputs keep their values until the next run; other tensors share buffers.
+    pub fn buffer(&self, name: &str) -> Option<&wgpu::Buffer> {
+        self.graph
+            .tensor(name)
+            .and_then(|t| self.buffer_of[t.0].as_ref())
+    }
+
+    /// Uploads the inputs, runs every node in one submission and reads back the
+    /// outputs and the requested taps.
+    pub fn run(&self, inputs: &[(&str, &HostTensor)], options: &RunOptions) -> Result<RunOutput> {
+        let scope = ErrorScope::push(&self.device);
+        for &(name, data) in inputs {
+            let id = self
+                .graph
+                .tensor(name)
+                .filter(|id| self.graph.inputs.contains(id))
+                .ok_or_else(|| Error::UnknownTensor(format!("{name} (not an input)")))?;
+            self.graph.check_input(id, data)?;
+        }
+        for &id in &self.graph.inputs {
+            let name = &self.graph.tensors[id.0].name;
+            let Some(&(_, data)) = inputs.iter().find(|(n, _)| n == name) else {
+                return Err(Error::Input {
+                    name: name.clone(),
+                    message: "not given".into(),
+                });
+            };
+            let buffer = self.buffer_of[id.0].as_ref().expect("inputs have buffers");
+            self.queue
+                .write_buffer(buffer, 0, bytemuck::cast_slice(&data.data));
+        }
+        let mut tap_ids: Vec<TensorId> = Vec::new();
+        for &name in options.taps {
+            let id = self
+                .graph
+                .tensor(name)
+                .ok_or_else(|| Error::UnknownTensor(name.to_string()))?;
+            tap_ids.push(id);
+        }
+        let profile = options.profile && !self.query_sets.is_empty();
+
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        let mut readbacks: Vec<(String, TensorId, wgpu::Buffer, bool)> = Vec::new();
+        let mut read_back = |encoder: &mut wgpu::CommandEncoder, id: TensorId, is_tap: bool| {
+            let info = &self.graph.tensors[id.0];
+            let size = info.len() as u64 * 4;
+            let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&info.name),
+                size,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            });
+            let src = self.buffer_of[id.0]
+                .as_ref()
+                .expect("every tensor has a buffer");
+            encoder.copy_buffer_to_buffer(src, 0, &staging, 0, size);
+            readbacks.push((info.name.clone(), id, staging, is_tap));
+        };
+        for &id in &tap_ids {
+            if self.graph.inputs.contains(&id) {
+                read_back(&mut encoder, id, true);
+            }
+        }
+        for (i, (node, recorded)) in self.graph.nodes.iter().zip(&self.nodes).enumerate() {
+            let timestamp_writes = profile.then(|| wgpu::ComputePassTimestampWrites {
+                query_set: &self.query_sets[2 * i / QUERIES_PER_SET],
+                beginning_of_pass_write_index: Some((2 * i % QUERIES_PER_SET) as u32),
+                end_of_pass_write_index: Some((2 * i % QUERIES_PER_SET) as u32 + 1),
+            });
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some(&node.label),
+                    timestamp_writes,
+                });
+                for r in recorded {
+                    if let Recorded::Dispatch {
+                        pipeline,
+                        bind_group,
+                        workgroups: [x, y, z],
+                    } = r
+                    {
+                        pass.set_pipeline(pipeline);
+                        pass.set_bind_group(0, bind_group, &[]);
+                        pass.dispatch_workgroups(*x, *y, *z);
+                    }
+                }
+            }
+            for r in recorded {
+                if let Recorded::Copy {
+                    src,
+                    src_offset,
+                    dst,
+                    dst_offset,
+                    size,
+                } = r
+                {
+                    encoder.copy_buffer_to_buffer(src, *src_offset, dst, *dst_offset, *size);
+                }
+            }
+            // A tapped tensor is copied out now, before a later node reuses its buffer.
+            let tapped: Vec<TensorId> = tap_ids
+                .iter()
+                .copied()
+                .filter(|&t| self.root(t) == node.output)
+                .collect();
+            for t in tapped {
+                read_back(&mut encoder, t, true);
+            }
+        }
+        for &id in &self.graph.outputs {
+            read_back(&mut encoder, id, false);
+        }
+        let timestamps = profile.then(|| {
+            let n = 2 * self.graph.nodes.len();
+            let size = (n * 8) as u64;
+            let resolve = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps"),
+                size,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            for (s, set) in self.query_sets.iter().enumerate() {
+                let count = (n - s * QUERIES_PER_SET).min(QUERIES_PER_SET) as u32;
+                encoder.resolve_query_set(
+                    set,
+                    0..count,
+                    &resolve,
+                    (s * QUERIES_PER_SET * 8) as u64,
+                );
+            }
+            let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps read-back"),
+                size,
+                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                mapped_at_creation: false,
+            });
+            encoder.copy_buffer_to_buffer(&resolve, 0, &staging, 0, size);
+            staging
+        });
+        self.queue.submit([encoder.finish()]);
+
+        let mut out = RunOutput::default();
+        let mut pending = Vec::new();
+        for (name, id, staging, is_tap) in readbacks {
+            pending.push((map_read(&staging), name, id, staging, is_tap));
+        }
+        let ts_pending = timestamps.map(|b| (map_read(&b), b));
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(format!("waiting for the run: {e}")))?;
+        scope.pop()?;
+        for (rx, name, id, staging, is_tap) in pending {
+            let data = read_mapped(rx, &staging)?;
+            let tensor = HostTensor::new(
+                &self.graph.tensors[id.0].shape,
+                bytemuck::cast_slice(&data).to_vec(),
+            );
+            if is_tap {
+                out.taps.insert(name, tensor);
+            } else {
+                out.outputs.insert(name, tensor);
+            }
+        }
+        if let Some((rx, staging)) = ts_pending {
+            let raw = read_mapped(rx, &staging)?;
+            let ticks: &[u64] = bytemuck::cast_slice(&raw);
+            let ns = f64::from(self.timestamp_period);
+            out.node_times = self
+                .graph
+                .nodes
+                .iter()
+                .enumerate()
+                .map(|(i, node)| NodeTime {
+                    label: node.label.clone(),
+                    seconds: ticks[2 * i + 1].saturating_sub(ticks[2 * i]) as f64 * ns * 1e-9,
+                    flops: node.flops,
+                })
+                .collect();
+        }
+        Ok(out)
+    }
+
+    fn root(&self, t: TensorId) -> TensorId {
+        self.graph.tensors[t.0].alias_of.unwrap_or(t)
+    }
+}
+
+fn storage_entry<'a>(
+    binding: u32,
+    b: &Binding,
+    buffer: &'a wgpu::Buffer,
+) -> wgpu::BindGroupEntry<'a> {
+    // Windows are rounded up to 16 bytes; never past the buffer's end.
+    let size = b.size.min(buffer.size() - b.offset);
+    wgpu::BindGroupEntry {
+        binding,
+        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+            buffer,
+            offset: b.offset,
+            size: NonZeroU64::new(size),
+        }),
+    }
+}
+
+type MapResult = mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>;
+
+fn map_read(buffer: &wgpu::Buffer) -> MapResult {
+    let (tx, rx) = mpsc::channel();
+    buffer.slice(..).map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    rx
+}
+
+fn read_mapped(rx: MapResult, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
+    rx.recv()
+        .map_err(|_| Error::Gpu("read-back was dropped".into()))?
+        .map_err(|e| Error::Gpu(format!("read-back failed: {e}")))?;
+    let data = buffer
+        .slice(..)
+        .get_mapped_range()
+        .map_err(|e| Error::Gpu(format!("read-back mapping: {e}")))?
+        .to_vec();
+    buffer.unmap();
+    Ok(data)
+}
+
+/// Validation and out-of-memory errors of a block of wgpu calls, as a `Result`.
+struct ErrorScope {
+    out_of_memory: wgpu::ErrorScopeGuard,
+    validation: wgpu::ErrorScopeGuard,
+}
+
+impl ErrorScope {
+    fn push(device: &wgpu::Device) -> Self {
+        let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        Self {
+            out_of_memory,
+            validation,
+        }
+    }
+
+    fn pop(self) -> Result<()> {
+        let validation = pollster::block_on(self.validation.pop());
+        let oom = pollster::block_on(self.out_of_memory.pop());
+        match validation.or(oom) {
+            Some(e) => Err(Error::Gpu(e.to_string())),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Assigns every tensor that needs storage to a shared buffer. Walks the nodes in
+/// order; a buffer is free again after the last node that reads any tensor in it.
+/// Returns the buffer index of each tensor and the size of each buffer.
+fn plan_memory(graph: &Graph) -> (Vec<Option<usize>>, Vec<u64>) {
+    let n_tensors = graph.tensors.len();
+    let root = |t: TensorId| graph.tensors[t.0].alias_of.unwrap_or(t).0;
+    let mut last_use = vec![None::<usize>; n_tensors];
+    for (i, node) in graph.nodes.iter().enumerate() {
+        for &t in &node.inputs {
+            last_use[root(t)] = Some(i);
+        }
+    }
+    for &t in &graph.outputs {
+        last_use[root(t)] = Some(usize::MAX);
+    }
+    let mut slot_of = vec![None; n_tensors];
+    let mut sizes: Vec<u64> = Vec::new();
+    let mut free: Vec<usize> = Vec::new();
+    let allocate = |t: usize, sizes: &mut Vec<u64>, free: &mut Vec<usize>| {
+        let need = (graph.tensors[t].len() as u64 * 4).next_multiple_of(16);
+        let best_fit = free
+            .iter()
+            .enumerate()
+            .filter(|&(_, &s)| sizes[s] >= need)
+            .min_by_key(|&(_, &s)| sizes[s])
+            .or_else(|| free.iter().enumerate().max_by_key(|&(_, &s)| sizes[s]))
+            .map(|(i, _)| i);
+        let slot = match best_fit {
+            Some(i) => free.swap_remove(i),
+            None => {
+                sizes.push(0);
+                sizes.len() - 1
+            }
+        };
+        sizes[slot] = sizes[slot].max(need);
+        slot
+    };
+    let release = |t: usize, slot_of: &[Option<usize>], free: &mut Vec<usize>| {
+        if let Some(s) = slot_of[t] {
+            free.push(s);
+        }
+    };
+    for &t in &graph.inputs {
+        slot_of[t.0] = Some(allocate(t.0, &mut sizes, &mut free));
+    }
+    for &t in &graph.inputs {
+        if last_use[t.0].is_none() {
+            release(t.0, &slot_of, &mut free);
+        }
+    }
+    for (i, node) in graph.nodes.iter().enumerate() {
+        let out = node.output.0;
+        slot_of[out] = Some(allocate(out, &mut sizes, &mut free));
+        let mut done: Vec<usize> = node
+            .inputs
+            .iter()
+            .map(|&t| root(t))
+            .filter(|&t| last_use[t] == Some(i))
+            .collect();
+        if last_use[out].is_none() {
+            done.push(out);
+        }
+        done.sort_unstable();
+        done.dedup();
+        for t in done {
+            release(t, &slot_of, &mut free);
+        }
+    }
+    for t in 0..n_tensors {
+        if let Some(r) = graph.tensors[t].alias_of {
+            slot_of[t] = slot_of[r.0];
+        }
+    }
+    (slot_of, sizes)
+}
+
+/// The passes of one node for this device's binding limits.
+fn plan_node(
+    limits: &Limits,
+    label: &str,
+    op: &Op,
+    input: TensorId,
+    output: TensorId,
+    out_len: usize,
+) -> Result<Vec<Pass>> {
+    let (x, y) = (Buf::Tensor(input.0), Buf::Tensor(output.0));
+    match op {
+        Op::Conv {
+            geometry,
+            layout,
+            weights,
+            channel,
+            activation,
+            residual,
+        } => {
+            let bufs = kernels::conv2d::ConvBuffers {
+                input: x,
+                weights: *weights,
+                channel: *channel,
+                residual: *residual,
+                output: y,
+            };
+            if geometry.is_depthwise() {
+                kernels::conv2d::plan_depthwise(limits, label, geometry, &bufs, activation)
+            } else {
+                kernels::conv2d::plan(limits, label, geometry, *layout, &bufs, activation)
+            }
+        }
+        Op::MaxPool(g) => kernels::pool::plan(limits, label, g, x, y),
+        Op::Resize(g) => kernels::resize::plan(limits, label, g, x, y),
+        Op::Elementwise(e) => kernels::elementwise::plan(limits, label, e, x, y, out_len),
+        Op::Rows { op, rows, len } => {
+            kernels::reduce_rows::plan(limits, label, *op, x, y, *rows, *len)
+        }
+        Op::Matmul { geometry, b } => kernels::matmul::plan(limits, label, geometry, x, *b, y),
+        Op::Copies(copies) => {
+            let mut passes = Vec::new();
+            for (shape, src, dst) in copies {
+                passes.extend(kernels::copy::plan(limits, label, *shape, *src, *dst)?);
+            }
+            Ok(passes)
+        }
+    }
+}

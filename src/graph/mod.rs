@@ -1,0 +1,859 @@
+//! Static graphs for one input size. Shapes are inferred while the graph is built, so
+//! a size the graph cannot take fails there with the node named; [`Executable`] then
+//! plans memory and records every dispatch of a run into one submission.
+//!
+//! A node's label is its PyTorch module path: the same string names its output tensor,
+//! its tap and its key in a reference dump.
+
+mod exec;
+
+pub use exec::{Executable, MemoryReport, NodeTime, RunOptions, RunOutput};
+
+use std::collections::HashMap;
+
+use crate::error::{Error, Result};
+use crate::kernels::conv2d::{self, ConvGeometry, Layout};
+use crate::kernels::copy::{Strided, contiguous_strides};
+use crate::kernels::elementwise::ElementwiseOp;
+use crate::kernels::matmul::MatmulGeometry;
+use crate::kernels::pool::PoolGeometry;
+use crate::kernels::reduce_rows::RowOp;
+use crate::kernels::resize::ResizeGeometry;
+use crate::kernels::{Activation, Buf, PadMode};
+use crate::tensor::HostTensor;
+
+pub use crate::kernels::resize::ResizeMode;
+
+/// A tensor of a [`Graph`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct TensorId(pub(crate) usize);
+
+#[derive(Clone, Debug)]
+pub(crate) struct TensorInfo {
+    pub name: String,
+    pub shape: Vec<usize>,
+    /// A reshape shares the storage of the tensor it was made from.
+    pub alias_of: Option<TensorId>,
+}
+
+impl TensorInfo {
+    pub fn len(&self) -> usize {
+        self.shape.iter().product()
+    }
+}
+
+#[derive(Clone, Debug)]
+pub(crate) enum Op {
+    Conv {
+        geometry: ConvGeometry,
+        layout: Layout,
+        weights: Buf,
+        channel: Buf,
+        activation: Activation,
+        residual: Option<Buf>,
+    },
+    MaxPool(PoolGeometry),
+    Resize(ResizeGeometry),
+    Elementwise(ElementwiseOp),
+    Rows {
+        op: RowOp,
+        rows: usize,
+        len: usize,
+    },
+    Matmul {
+        geometry: MatmulGeometry,
+        b: Buf,
+    },
+    /// Strided copies of the node's inputs into its output (permute, concat, slice).
+    Copies(Vec<([usize; 4], Strided, Strided)>),
+}
+
+#[derive(Clone, Debug)]
+pub(crate) struct Node {
+    pub label: String,
+    pub op: Op,
+    /// Every tensor the node reads (for lifetimes); the first is its main input.
+    pub inputs: Vec<TensorId>,
+    pub output: TensorId,
+    pub flops: u64,
+}
+
+/// Batch norm in eval mode, folded into the preceding convolution when it is built.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchNorm<'a> {
+    pub weight: &'a [f32],
+    pub bias: &'a [f32],
+    pub running_mean: &'a [f32],
+    pub running_var: &'a [f32],
+    pub eps: f32,
+}
+
+/// A 2-D convolution as PyTorch defines it, with its fused epilogue.
+#[derive(Clone, Debug, Default)]
+pub struct Conv2d<'a> {
+    /// `(Cout, Cin/groups, kH, kW)`, row-major.
+    pub weight: &'a [f32],
+    pub weight_shape: [usize; 4],
+    pub bias: Option<&'a [f32]>,
+    pub batch_norm: Option<BatchNorm<'a>>,
+    pub stride: [usize; 2],
+    /// Per-axis padding (H, W), applied on both sides.
+    pub padding: [usize; 2],
+    pub pad_mode: [PadMode; 2],
+    pub groups: usize,
+    pub activation: Activation,
+    /// Added after bias and batch norm, before the activation (ResNet's identity).
+    pub residual: Option<TensorId>,
+}
+
+/// A static computation graph; see the module docs.
+#[derive(Default)]
+pub struct Graph {
+    pub(crate) tensors: Vec<TensorInfo>,
+    pub(crate) nodes: Vec<Node>,
+    pub(crate) constants: Vec<Vec<f32>>,
+    pub(crate) inputs: Vec<TensorId>,
+    pub(crate) outputs: Vec<TensorId>,
+    names: HashMap<String, TensorId>,
+}
+
+/// Output length of a padded, strided window along one axis (None if it is empty).
+fn window_out(size: usize, kernel: usize, stride: usize, pad: usize) -> Option<usize> {
+    (size + 2 * pad)
+        .checked_sub(kernel)
+        .map(|span| span / stride + 1)
+}
+
+fn check_padding(
+    label: &str,
+    sizes: [usize; 2],
+    pad: [usize; 2],
+    modes: [PadMode; 2],
+) -> Result<()> {
+    for axis in 0..2 {
+        let (n, p) = (sizes[axis], pad[axis]);
+        let ok = match modes[axis] {
+            PadMode::Zeros => true,
+            PadMode::Circular => p <= n,
+            PadMode::Reflect => p < n,
+        };
+        if !ok {
+            return Err(Error::shape(
+                label,
+                format!(
+                    "{:?} padding of {p} needs a larger {} than {n}",
+                    modes[axis],
+                    ["height", "width"][axis]
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+impl Graph {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Shape of a tensor.
+    pub fn shape(&self, t: TensorId) -> &[usize] {
+        &self.tensors[t.0].shape
+    }
+
+    /// Total floating-point operations of one run (multiply-adds count two).
+    pub fn flops(&self) -> u64 {
+        self.nodes.iter().map(|n| n.flops).sum()
+    }
+
+    fn add_tensor(
+        &mut self,
+        name: &str,
+        shape: Vec<usize>,
+        alias_of: Option<TensorId>,
+    ) -> Result<TensorId> {
+        if self.names.contains_key(name) {
+            return Err(Error::shape(name, "a tensor of this name already exists"));
+        }
+        if shape.contains(&0) {
+            return Err(Error::shape(name, format!("empty shape {shape:?}")));
+        }
+        let id = TensorId(self.tensors.len());
+        self.tensors.push(TensorInfo {
+            name: name.to_string(),
+            shape,
+            alias_of,
+        });
+        self.names.insert(name.to_string(), id);
+        Ok(id)
+    }
+
+    fn add_const(&mut self, values: Vec<f32>) -> Buf {
+        self.constants.push(values);
+        Buf::Const(self.constants.len() - 1)
+    }
+
+    fn add_node(
+        &mut self,
+        label: &str,
+        op: Op,
+        inputs: Vec<TensorId>,
+        shape: Vec<usize>,
+        flops: u64,
+    ) -> Result<TensorId> {
+        let output = self.add_tensor(label, shape, None)?;
+        self.nodes.push(Node {
+            label: label.to_string(),
+            op,
+            inputs,
+            output,
+            flops,
+        });
+        Ok(output)
+    }
+
+    fn nchw(&self, label: &str, x: TensorId) -> Result<[usize; 4]> {
+        match *self.shape(x) {
+            [n, c, h, w] => Ok([n, c, h, w]),
+            ref s => Err(Error::shape(
+                label,
+                format!("expects an NCHW tensor, got shape {s:?}"),
+            )),
+        }
+    }
+
+    /// A named input, filled at each run.
+    pub fn input(&mut self, name: &str, shape: &[usize]) -> Result<TensorId> {
+        let id = self.add_tensor(name, shape.to_vec(), None)?;
+        self.inputs.push(id);
+        Ok(id)
+    }
+
+    /// Marks a tensor as an output of every run.
+    pub fn output(&mut self, t: TensorId) {
+        if !self.outputs.contains(&t) {
+            self.outputs.push(t);
+        }
+    }
+
+    /// Looks a tensor up by name (its node's label, or the input's name).
+    pub fn tensor(&self, name: &str) -> Option<TensorId> {
+        self.names.get(name).copied()
+    }
+
+    /// `nn.Conv2d` (+ folded `BatchNorm2d`) + activation, padding per axis and mode.
+    pub fn conv2d(&mut self, label: &str, x: TensorId, conv: &Conv2d) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        let [cout, cin_g, kh, kw] = conv.weight_shape;
+        let groups = conv.groups.max(1);
+        if c % groups != 0 || cout % groups != 0 || cin_g * groups != c {
+            return Err(Error::shape(
+                label,
+                format!(
+                    "weight {:?} with groups={groups} does not fit {c} input channels",
+                    conv.weight_shape
+                ),
+            ));
+        }
+        if conv.weight.len() != cout * cin_g * kh * kw {
+            return Err(Error::shape(
+                label,
+                format!(
+                    "weight has {} values, shape {:?} needs {}",
+                    conv.weight.len(),
+                    conv.weight_shape,
+                    cout * cin_g * kh * kw
+                ),
+            ));
+        }
+        let stride = conv.stride.map(|s| s.max(1));
+        check_padding(label, [h, w], conv.padding, conv.pad_mode)?;
+        let (Some(out_h), Some(out_w)) = (
+            window_out(h, kh, stride[0], conv.padding[0]),
+            window_out(w, kw, stride[1], conv.padding[1]),
+        ) else {
+            return Err(Error::shape(
+                label,
+                format!("input {h}x{w} is smaller than the {kh}x{kw} kernel"),
+            ));
+        };
+        let geometry = ConvGeometry {
+            batch: n,
+            cin: c,
+            h,
+            w,
+            cout,
+            groups,
+            kernel: [kh, kw],
+            stride,
+            pad: conv.padding,
+            mode: conv.pad_mode,
+            out_h,
+            out_w,
+        };
+        let out_shape = vec![n, cout, out_h, out_w];
+        if let Some(r) = conv.residual
+            && self.shape(r) != out_shape.as_slice()
+        {
+            return Err(Error::shape(
+                label,
+                format!(
+                    "residual {:?} does not match the output {out_shape:?}",
+                    self.shape(r)
+                ),
+            ));
+        }
+        let (weight, bias) = fold_batch_norm(
+            label,
+            conv.weight,
+            conv.bias,
+            conv.batch_norm.as_ref(),
+            cout,
+        )?;
+        let slopes = conv.activation.slopes(cout, label)?;
+        let channel = self.add_const(conv2d::channel_values(bias.as_deref(), cout, &slopes));
+        let weights = if geometry.is_depthwise() {
+            self.add_const(weight)
+        } else {
+            self.add_const(conv2d::block_weights(&weight, cout, cin_g, kh * kw, groups))
+        };
+        let mut inputs = vec![x];
+        inputs.extend(conv.residual);
+        let op = Op::Conv {
+            geometry,
+            layout: Layout::Planar,
+            weights,
+            channel,
+            activation: conv.activation.clone(),
+            residual: conv.residual.map(|r| Buf::Tensor(r.0)),
+        };
+        self.add_node(label, op, inputs, out_shape, geometry.flops())
+    }
+
+    /// `nn.Linear` over the last axis (`y = x W^T + b`), weight `(out, in)`.
+    pub fn linear(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        weight: &[f32],
+        bias: Option<&[f32]>,
+        activation: Activation,
+    ) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let k = *shape.last().unwrap_or(&0);
+        if k == 0 || weight.len() % k != 0 {
+            return Err(Error::shape(
+                label,
+                format!(
+                    "weight of {} values does not fit input features {k}",
+                    weight.len()
+                ),
+            ));
+        }
+        let out = weight.len() / k;
+        if bias.is_some_and(|b| b.len() != out) {
+            return Err(Error::shape(
+                label,
+                format!("bias length differs from {out} outputs"),
+            ));
+        }
+        let rows = shape.iter().rev().skip(1).product::<usize>();
+        let geometry = ConvGeometry {
+            batch: 1,
+            cin: k,
+            h: 1,
+            w: rows,
+            cout: out,
+            groups: 1,
+            kernel: [1, 1],
+            stride: [1, 1],
+            pad: [0, 0],
+            mode: [PadMode::Zeros; 2],
+            out_h: 1,
+            out_w: rows,
+        };
+        let slopes = activation.slopes(out, label)?;
+        let channel = self.add_const(conv2d::channel_values(bias, out, &slopes));
+        let weights = self.add_const(conv2d::block_weights(weight, out, k, 1, 1));
+        let mut out_shape = shape;
+        *out_shape.last_mut().expect("non-empty") = out;
+        let op = Op::Conv {
+            geometry,
+            layout: Layout::Rows,
+            weights,
+            channel,
+            activation,
+            residual: None,
+        };
+        self.add_node(label, op, vec![x], out_shape, geometry.flops())
+    }
+
+    /// `nn.MaxPool2d` with per-axis padding mode (zeros = PyTorch's -inf padding).
+    pub fn max_pool2d(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        pad_mode: [PadMode; 2],
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        check_padding(label, [h, w], padding, pad_mode)?;
+        if padding[0] * 2 > kernel[0] || padding[1] * 2 > kernel[1] {
+            return Err(Error::shape(
+                label,
+                "max-pool padding must be at most half the kernel",
+            ));
+        }
+        let stride = stride.map(|s| s.max(1));
+        let (Some(out_h), Some(out_w)) = (
+            window_out(h, kernel[0], stride[0], padding[0]),
+            window_out(w, kernel[1], stride[1], padding[1]),
+        ) else {
+            return Err(Error::shape(
+                label,
+                format!("input {h}x{w} is smaller than the pooling window"),
+            ));
+        };
+        let g = PoolGeometry {
+            batch: n,
+            channels: c,
+            h,
+            w,
+            kernel,
+            stride,
+            pad: padding,
+            mode: pad_mode,
+            out_h,
+            out_w,
+        };
+        self.add_node(label, Op::MaxPool(g), vec![x], vec![n, c, out_h, out_w], 0)
+    }
+
+    /// `F.interpolate(x, size=(out_h, out_w))` or, with `scale_factor`, the size
+    /// PyTorch derives from it (`floor(in * factor)`), using the factor for coordinates.
+    pub fn resize(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        size: [usize; 2],
+        scale_factor: Option<[f64; 2]>,
+        mode: ResizeMode,
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        let [out_h, out_w] = match scale_factor {
+            Some([fh, fw]) => [
+                (h as f64 * fh).floor() as usize,
+                (w as f64 * fw).floor() as usize,
+            ],
+            None => size,
+        };
+        if out_h == 0 || out_w == 0 {
+            return Err(Error::shape(
+                label,
+                format!("resize of {h}x{w} to {out_h}x{out_w}"),
+            ));
+        }
+        let g = ResizeGeometry {
+            batch: n,
+            channels: c,
+            h,
+            w,
+            out_h,
+            out_w,
+            mode,
+            scale_factor,
+        };
+        self.add_node(label, Op::Resize(g), vec![x], vec![n, c, out_h, out_w], 0)
+    }
+
+    fn same_shape(&self, label: &str, a: TensorId, b: TensorId) -> Result<()> {
+        if self.shape(a) != self.shape(b) {
+            return Err(Error::shape(
+                label,
+                format!("shapes {:?} and {:?} differ", self.shape(a), self.shape(b)),
+            ));
+        }
+        Ok(())
+    }
+
+    fn elementwise(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        op: ElementwiseOp,
+        extra: Option<TensorId>,
+    ) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let mut inputs = vec![x];
+        inputs.extend(extra);
+        self.add_node(label, Op::Elementwise(op), inputs, shape, 0)
+    }
+
+    pub fn add(&mut self, label: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
+        self.same_shape(label, a, b)?;
+        self.elementwise(label, a, ElementwiseOp::Add(Buf::Tensor(b.0)), Some(b))
+    }
+
+    pub fn mul(&mut self, label: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
+        self.same_shape(label, a, b)?;
+        self.elementwise(label, a, ElementwiseOp::Mul(Buf::Tensor(b.0)), Some(b))
+    }
+
+    /// A standalone activation (per-channel PReLU is fused into convolutions instead).
+    pub fn activation(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        activation: Activation,
+    ) -> Result<TensorId> {
+        if let Activation::Prelu(a) = &activation
+            && a.len() != 1
+        {
+            return Err(Error::shape(
+                label,
+                "a standalone PReLU takes one shared slope",
+            ));
+        }
+        self.elementwise(label, x, ElementwiseOp::Activation(activation), None)
+    }
+
+    /// `x * scale[c] + shift[c]` over NCHW channels (e.g. ImageNet normalisation).
+    pub fn channel_affine(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        scale: &[f32],
+        shift: &[f32],
+    ) -> Result<TensorId> {
+        let [_, c, h, w] = self.nchw(label, x)?;
+        if scale.len() != c || shift.len() != c {
+            return Err(Error::shape(label, format!("needs {c} scales and shifts")));
+        }
+        let values = self.add_const([scale, shift].concat());
+        let op = ElementwiseOp::ChannelAffine {
+            values,
+            channels: c,
+            plane: h * w,
+        };
+        self.elementwise(label, x, op, None)
+    }
+
+    /// `nn.LayerNorm` over the last axis (weight and bias, or neither).
+    pub fn layer_norm(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        affine: Option<(&[f32], &[f32])>,
+        eps: f32,
+    ) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let len = *shape.last().expect("non-empty");
+        let affine = match affine {
+            Some((w, b)) if w.len() == len && b.len() == len => {
+                Some(self.add_const([w, b].concat()))
+            }
+            Some(_) => {
+                return Err(Error::shape(
+                    label,
+                    format!("weight and bias must have {len} values"),
+                ));
+            }
+            None => None,
+        };
+        let rows = shape.iter().product::<usize>() / len;
+        let op = Op::Rows {
+            op: RowOp::LayerNorm { affine, eps },
+            rows,
+            len,
+        };
+        self.add_node(label, op, vec![x], shape, 0)
+    }
+
+    /// Softmax over the last axis.
+    pub fn softmax(&mut self, label: &str, x: TensorId) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let len = *shape.last().expect("non-empty");
+        let rows = shape.iter().product::<usize>() / len;
+        let op = Op::Rows {
+            op: RowOp::Softmax,
+            rows,
+            len,
+        };
+        self.add_node(label, op, vec![x], shape, 0)
+    }
+
+    /// `alpha * a @ b` over a leading batch axis: a `[B, M, K]`, b `[B, K, N]`, or
+    /// `[B, N, K]` with `transpose_b`. 2-D operands are a batch of one.
+    pub fn matmul(
+        &mut self,
+        label: &str,
+        a: TensorId,
+        b: TensorId,
+        transpose_b: bool,
+        alpha: f32,
+    ) -> Result<TensorId> {
+        let as3 = |s: &[usize]| match *s {
+            [m, k] => Some([1, m, k]),
+            [bt, m, k] => Some([bt, m, k]),
+            _ => None,
+        };
+        let (Some([ba, m, k]), Some([bb, r, c])) = (as3(self.shape(a)), as3(self.shape(b))) else {
+            return Err(Error::shape(label, "matmul takes 2-D or 3-D operands"));
+        };
+        let (kb, n) = if transpose_b { (c, r) } else { (r, c) };
+        if ba != bb || k != kb {
+            return Err(Error::shape(
+                label,
+                format!(
+                    "cannot multiply {:?} by {:?}{}",
+                    self.shape(a),
+                    self.shape(b),
+                    if transpose_b { "^T" } else { "" }
+                ),
+            ));
+        }
+        let geometry = MatmulGeometry {
+            batch: ba,
+            m,
+            n,
+            k,
+            transpose_b,
+            alpha,
+        };
+        let shape = if self.shape(a).len() == 2 {
+            vec![m, n]
+        } else {
+            vec![ba, m, n]
+        };
+        let flops = 2 * (ba * m * n * k) as u64;
+        self.add_node(
+            label,
+            Op::Matmul {
+                geometry,
+                b: Buf::Tensor(b.0),
+            },
+            vec![a, b],
+            shape,
+            flops,
+        )
+    }
+
+    /// A view with another shape of the same elements (no copy).
+    pub fn reshape(&mut self, label: &str, x: TensorId, shape: &[usize]) -> Result<TensorId> {
+        let n: usize = shape.iter().product();
+        if n != self.tensors[x.0].len() {
+            return Err(Error::shape(
+                label,
+                format!("cannot view {:?} as {shape:?}", self.shape(x)),
+            ));
+        }
+        let root = self.tensors[x.0].alias_of.unwrap_or(x);
+        self.add_tensor(label, shape.to_vec(), Some(root))
+    }
+
+    /// `x.permute(perm)` made contiguous (up to 4 axes).
+    pub fn permute(&mut self, label: &str, x: TensorId, perm: &[usize]) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let rank = shape.len();
+        let mut seen = vec![false; rank];
+        if rank > 4
+            || perm.len() != rank
+            || perm
+                .iter()
+                .any(|&p| p >= rank || std::mem::replace(&mut seen[p], true))
+        {
+            return Err(Error::shape(
+                label,
+                format!("{perm:?} is not a permutation of {rank} axes"),
+            ));
+        }
+        let out_shape: Vec<usize> = perm.iter().map(|&p| shape[p]).collect();
+        let src_strides = contiguous_strides(pad4(&shape));
+        let off = 4 - rank;
+        // Output axis i reads input axis perm[i].
+        let mut stride = [0u64; 4];
+        for (i, &p) in perm.iter().enumerate() {
+            stride[off + i] = src_strides[off + p];
+        }
+        let len = shape.iter().product::<usize>() as u64;
+        let copy_shape = pad4(&out_shape);
+        let src = Strided {
+            buf: Buf::Tensor(x.0),
+            offset: 0,
+            stride,
+            len,
+        };
+        let out = TensorId(self.tensors.len());
+        let dst = Strided {
+            buf: Buf::Tensor(out.0),
+            offset: 0,
+            stride: contiguous_strides(copy_shape),
+            len,
+        };
+        self.add_node(
+            label,
+            Op::Copies(vec![(copy_shape, src, dst)]),
+            vec![x],
+            out_shape,
+            0,
+        )
+    }
+
+    /// `torch.cat(xs, axis)`.
+    pub fn concat(&mut self, label: &str, xs: &[TensorId], axis: usize) -> Result<TensorId> {
+        let Some(&first) = xs.first() else {
+            return Err(Error::shape(label, "concat of nothing"));
+        };
+        let base = self.shape(first).to_vec();
+        let rank = base.len();
+        if axis >= rank || rank > 4 {
+            return Err(Error::shape(
+                label,
+                format!("axis {axis} of a rank-{rank} tensor"),
+            ));
+        }
+        let mut out_shape = base.clone();
+        out_shape[axis] = 0;
+        for &x in xs {
+            let s = self.shape(x);
+            if s.len() != rank || (0..rank).any(|k| k != axis && s[k] != base[k]) {
+                return Err(Error::shape(
+                    label,
+                    format!("cannot concatenate {:?} with {base:?} along {axis}", s),
+                ));
+            }
+            out_shape[axis] += s[axis];
+        }
+        let out = TensorId(self.tensors.len());
+        let out_len = out_shape.iter().product::<usize>() as u64;
+        let dst_strides = contiguous_strides(pad4(&out_shape));
+        let ax = 4 - rank + axis;
+        let mut copies = Vec::new();
+        let mut at = 0u64;
+        for &x in xs {
+            let s = pad4(self.shape(x));
+            let src = Strided {
+                buf: Buf::Tensor(x.0),
+                offset: 0,
+                stride: contiguous_strides(s),
+                len: self.tensors[x.0].len() as u64,
+            };
+            let dst = Strided {
+                buf: Buf::Tensor(out.0),
+                offset: at * dst_strides[ax],
+                stride: dst_strides,
+                len: out_len,
+            };
+            copies.push((s, src, dst));
+            at += s[ax] as u64;
+        }
+        self.add_node(label, Op::Copies(copies), xs.to_vec(), out_shape, 0)
+    }
+
+    /// `x.narrow(axis, start, len)` made contiguous.
+    pub fn slice(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        axis: usize,
+        start: usize,
+        len: usize,
+    ) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let rank = shape.len();
+        if axis >= rank || rank > 4 || len == 0 || start + len > shape[axis] {
+            return Err(Error::shape(
+                label,
+                format!("slice {start}..{} of axis {axis} of {shape:?}", start + len),
+            ));
+        }
+        let mut out_shape = shape.clone();
+        out_shape[axis] = len;
+        let src_strides = contiguous_strides(pad4(&shape));
+        let ax = 4 - rank + axis;
+        let copy_shape = pad4(&out_shape);
+        let src = Strided {
+            buf: Buf::Tensor(x.0),
+            offset: start as u64 * src_strides[ax],
+            stride: src_strides,
+            len: self.tensors[x.0].len() as u64,
+        };
+        let out = TensorId(self.tensors.len());
+        let dst = Strided {
+            buf: Buf::Tensor(out.0),
+            offset: 0,
+            stride: contiguous_strides(copy_shape),
+            len: out_shape.iter().product::<usize>() as u64,
+        };
+        self.add_node(
+            label,
+            Op::Copies(vec![(copy_shape, src, dst)]),
+            vec![x],
+            out_shape,
+            0,
+        )
+    }
+
+    /// Checks that a run's input has the shape its graph input was declared with.
+    pub(crate) fn check_input(&self, id: TensorId, data: &HostTensor) -> Result<()> {
+        let info = &self.tensors[id.0];
+        if data.shape != info.shape {
+            return Err(Error::Input {
+                name: info.name.clone(),
+                message: format!(
+                    "has shape {:?}, the graph was built for {:?}",
+                    data.shape, info.shape
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// Left-pads a shape of rank <= 4 with ones.
+fn pad4(shape: &[usize]) -> [usize; 4] {
+    let mut s = [1; 4];
+    s[4 - shape.len()..].copy_from_slice(shape);
+    s
+}
+
+/// `W' = W * g`, `b' = (b - mean) * g + beta`, `g = weight / sqrt(var + eps)`.
+fn fold_batch_norm(
+    label: &str,
+    weight: &[f32],
+    bias: Option<&[f32]>,
+    bn: Option<&BatchNorm>,
+    cout: usize,
+) -> Result<(Vec<f32>, Option<Vec<f32>>)> {
+    if bias.is_some_and(|b| b.len() != cout) {
+        return Err(Error::shape(label, format!("bias must have {cout} values")));
+    }
+    let Some(bn) = bn else {
+        return Ok((weight.to_vec(), bias.map(<[f32]>::to_vec)));
+    };
+    if [bn.weight, bn.bias, bn.running_mean, bn.running_var]
+        .iter()
+        .any(|v| v.len() != cout)
+    {
+        return Err(Error::shape(
+            label,
+            format!("batch norm must have {cout} values per parameter"),
+        ));
+    }
+    let per_co = weight.len() / cout;
+    let mut w = weight.to_vec();
+    let mut b = vec![0.0; cout];
+    for co in 0..cout {
+        // In f64 so that folding adds no error of its own.
+        let g =
+            f64::from(bn.weight[co]) / (f64::from(bn.running_var[co]) + f64::from(bn.eps)).sqrt();
+        for v in &mut w[co * per_co..(co + 1) * per_co] {
+            *v = (f64::from(*v) * g) as f32;
+        }
+        let b0 = bias.map_or(0.0, |b| f64::from(b[co]));
+        b[co] = ((b0 - f64::from(bn.running_mean[co])) * g + f64::from(bn.bias[co])) as f32;
+    }
+    Ok((w, Some(b)))
+}

@@ -1,0 +1,21 @@
+//! pano-gpu: indoor 360° panoramas to depth and room layout, with hand-written WGSL
+//! compute kernels on wgpu.
+//!
+//! The engine: [`Gpu`] (a headless device or the host application's own), the kernel
+//! library ([`Kernel`]), and static graphs ([`Graph`]) compiled into an [`Executable`]
+//! that plans memory, records a run into one submission and reads back named taps.
+
+pub mod error;
+pub mod gpu;
+pub mod graph;
+pub mod kernels;
+pub mod tensor;
+
+pub use error::{Error, Result};
+pub use gpu::Gpu;
+pub use graph::{
+    BatchNorm, Conv2d, Executable, Graph, MemoryReport, NodeTime, ResizeMode, RunOptions,
+    RunOutput, TensorId,
+};
+pub use kernels::{Activation, Kernel, PadMode};
+pub use tensor::HostTensor;

@@ -1,0 +1,42 @@
+//! Host-side tensors: what goes into a run and what comes back.
+
+/// A dense row-major f32 tensor in host memory.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+impl HostTensor {
+    /// Panics if `data` does not hold exactly the elements of `shape`: a programming
+    /// error, not an input error (use [`HostTensor::try_new`] for data from outside).
+    pub fn new(shape: &[usize], data: Vec<f32>) -> Self {
+        Self::try_new(shape, data).expect("data length matches shape")
+    }
+
+    pub fn try_new(shape: &[usize], data: Vec<f32>) -> Result<Self, String> {
+        let n: usize = shape.iter().product();
+        if n != data.len() {
+            return Err(format!(
+                "shape {shape:?} needs {n} values, got {}",
+                data.len()
+            ));
+        }
+        Ok(Self {
+            shape: shape.to_vec(),
+            data,
+        })
+    }
+
+    pub fn zeros(shape: &[usize]) -> Self {
+        Self::new(shape, vec![0.0; shape.iter().product()])
+    }
+
+    pub fn len(&self) -> usize {
+        self.data.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+}

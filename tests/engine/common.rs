@@ -1,0 +1,67 @@
+//! Shared device, seeded random data and the comparison used by every test.
+
+use std::sync::OnceLock;
+
+use pano_gpu::{Executable, Gpu, Graph, HostTensor, RunOptions, TensorId};
+use rand::{Rng, SeedableRng, rngs::StdRng};
+
+pub fn gpu() -> &'static Gpu {
+    static GPU: OnceLock<Gpu> = OnceLock::new();
+    GPU.get_or_init(|| Gpu::from_env().expect("a GPU adapter (lavapipe in CI)"))
+}
+
+pub fn random(seed: u64, n: usize) -> Vec<f32> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    (0..n).map(|_| rng.random_range(-1.0..1.0)).collect()
+}
+
+/// Builds a graph over the named inputs with `build`, runs it and returns its output.
+pub fn run_graph(
+    inputs: &[(&str, &HostTensor)],
+    build: impl FnOnce(&mut Graph, &[TensorId]) -> TensorId,
+) -> HostTensor {
+    let mut g = Graph::new();
+    let ids: Vec<TensorId> = inputs
+        .iter()
+        .map(|(n, t)| g.input(n, &t.shape).unwrap())
+        .collect();
+    let y = build(&mut g, &ids);
+    g.output(y);
+    let exe = Executable::new(gpu(), g).expect("graph compiles");
+    let mut out = exe
+        .run(inputs, &RunOptions::default())
+        .expect("graph runs")
+        .outputs;
+    assert_eq!(out.len(), 1);
+    out.drain().next().expect("one output").1
+}
+
+/// [`run_graph`] with one input.
+pub fn run_one(x: &HostTensor, build: impl FnOnce(&mut Graph, TensorId) -> TensorId) -> HostTensor {
+    run_graph(&[("x", x)], |g, ids| build(g, ids[0]))
+}
+
+/// `max |a - b| <= atol + rtol * max |b|`, with the errors in the message.
+#[track_caller]
+pub fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    let max_ref = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    let (mut worst, mut at) = (0.0f32, 0);
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        let e = (g - w).abs();
+        if e > worst || e.is_nan() {
+            worst = e;
+            at = i;
+            if e.is_nan() {
+                break;
+            }
+        }
+    }
+    let bound = atol + rtol * max_ref;
+    assert!(
+        worst <= bound,
+        "{what}: max |a-b| = {worst:e} at {at} (got {}, want {}), bound {bound:e}, max |ref| {max_ref}",
+        got[at],
+        want[at]
+    );
+}
