@@ -5,6 +5,7 @@
 //! library ([`Kernel`]), and static graphs ([`Graph`]) compiled into an [`Executable`]
 //! that plans memory, records a run into one submission and reads back named taps.
 
+pub mod bench;
 pub mod error;
 pub mod gpu;
 pub mod graph;

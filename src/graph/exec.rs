@@ -90,6 +90,7 @@ impl Executable {
         let limits = Limits {
             max_binding: gpu.max_binding(),
             alignment: gpu.binding_alignment().max(16),
+            uniform_alignment: u64::from(gpu.limits().min_uniform_buffer_offset_alignment).max(16),
         };
         let scope = ErrorScope::push(device);
         let (slot_of, slot_sizes) = plan_memory(&graph);
@@ -128,7 +129,7 @@ impl Executable {
                 device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("weights"),
                     contents: &bytes,
-                    usage: wgpu::BufferUsages::STORAGE,
+                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::UNIFORM,
                 })
             })
             .collect();
@@ -640,7 +641,6 @@ fn plan_node(
     match op {
         Op::Conv {
             geometry,
-            layout,
             weights,
             channel,
             activation,
@@ -656,9 +656,15 @@ fn plan_node(
             if geometry.is_depthwise() {
                 kernels::conv2d::plan_depthwise(limits, label, geometry, &bufs, activation)
             } else {
-                kernels::conv2d::plan(limits, label, geometry, *layout, &bufs, activation)
+                kernels::conv2d::plan(limits, label, geometry, &bufs, activation)
             }
         }
+        Op::Linear {
+            geometry,
+            weights,
+            channel,
+            activation,
+        } => kernels::linear::plan(limits, label, geometry, (x, *weights, *channel, y), activation),
         Op::MaxPool(g) => kernels::pool::plan(limits, label, g, x, y),
         Op::Resize(g) => kernels::resize::plan(limits, label, g, x, y),
         Op::Elementwise(e) => kernels::elementwise::plan(limits, label, e, x, y, out_len),

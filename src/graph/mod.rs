@@ -12,9 +12,10 @@ pub use exec::{Executable, MemoryReport, NodeTime, RunOptions, RunOutput};
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
-use crate::kernels::conv2d::{self, ConvGeometry, Layout};
+use crate::kernels::conv2d::{self, ConvGeometry};
 use crate::kernels::copy::{Strided, contiguous_strides};
 use crate::kernels::elementwise::ElementwiseOp;
+use crate::kernels::linear::{self, LinearGeometry};
 use crate::kernels::matmul::MatmulGeometry;
 use crate::kernels::pool::PoolGeometry;
 use crate::kernels::reduce_rows::RowOp;
@@ -46,11 +47,16 @@ impl TensorInfo {
 pub(crate) enum Op {
     Conv {
         geometry: ConvGeometry,
-        layout: Layout,
         weights: Buf,
         channel: Buf,
         activation: Activation,
         residual: Option<Buf>,
+    },
+    Linear {
+        geometry: LinearGeometry,
+        weights: Buf,
+        channel: Buf,
+        activation: Activation,
     },
     MaxPool(PoolGeometry),
     Resize(ResizeGeometry),
@@ -315,13 +321,12 @@ impl Graph {
         let weights = if geometry.is_depthwise() {
             self.add_const(weight)
         } else {
-            self.add_const(conv2d::block_weights(&weight, cout, cin_g, kh * kw, groups))
+            self.add_const(conv2d::group_weights(&weight, cout, cin_g, kh * kw, groups))
         };
         let mut inputs = vec![x];
         inputs.extend(conv.residual);
         let op = Op::Conv {
             geometry,
-            layout: Layout::Planar,
             weights,
             channel,
             activation: conv.activation.clone(),
@@ -358,32 +363,17 @@ impl Graph {
             ));
         }
         let rows = shape.iter().rev().skip(1).product::<usize>();
-        let geometry = ConvGeometry {
-            batch: 1,
-            cin: k,
-            h: 1,
-            w: rows,
-            cout: out,
-            groups: 1,
-            kernel: [1, 1],
-            stride: [1, 1],
-            pad: [0, 0],
-            mode: [PadMode::Zeros; 2],
-            out_h: 1,
-            out_w: rows,
-        };
+        let geometry = LinearGeometry { rows, k, n: out };
         let slopes = activation.slopes(out, label)?;
         let channel = self.add_const(conv2d::channel_values(bias, out, &slopes));
-        let weights = self.add_const(conv2d::block_weights(weight, out, k, 1, 1));
+        let weights = self.add_const(linear::linear_weights(weight, out, k));
         let mut out_shape = shape;
         *out_shape.last_mut().expect("non-empty") = out;
-        let op = Op::Conv {
+        let op = Op::Linear {
             geometry,
-            layout: Layout::Rows,
             weights,
             channel,
             activation,
-            residual: None,
         };
         self.add_node(label, op, vec![x], out_shape, geometry.flops())
     }

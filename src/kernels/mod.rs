@@ -6,6 +6,7 @@
 pub(crate) mod conv2d;
 pub(crate) mod copy;
 pub(crate) mod elementwise;
+pub(crate) mod linear;
 pub(crate) mod matmul;
 pub(crate) mod pool;
 pub(crate) mod reduce_rows;
@@ -18,6 +19,7 @@ use crate::error::{Error, Result};
 pub enum Kernel {
     Conv2d,
     DepthwiseConv2d,
+    Linear,
     MaxPool2d,
     Resize,
     Elementwise,
@@ -27,11 +29,13 @@ pub enum Kernel {
 }
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
+const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
 
 impl Kernel {
-    pub const ALL: [Kernel; 8] = [
+    pub const ALL: [Kernel; 9] = [
         Kernel::Conv2d,
         Kernel::DepthwiseConv2d,
+        Kernel::Linear,
         Kernel::MaxPool2d,
         Kernel::Resize,
         Kernel::Elementwise,
@@ -44,6 +48,7 @@ impl Kernel {
         match self {
             Kernel::Conv2d => "conv2d",
             Kernel::DepthwiseConv2d => "depthwise_conv2d",
+            Kernel::Linear => "linear",
             Kernel::MaxPool2d => "maxpool2d",
             Kernel::Resize => "resize",
             Kernel::Elementwise => "elementwise",
@@ -57,6 +62,7 @@ impl Kernel {
         match self {
             Kernel::Conv2d => include_str!("../../shaders/conv2d.wgsl"),
             Kernel::DepthwiseConv2d => include_str!("../../shaders/depthwise_conv2d.wgsl"),
+            Kernel::Linear => include_str!("../../shaders/linear.wgsl"),
             Kernel::MaxPool2d => include_str!("../../shaders/maxpool2d.wgsl"),
             Kernel::Resize => include_str!("../../shaders/resize.wgsl"),
             Kernel::Elementwise => include_str!("../../shaders/elementwise.wgsl"),
@@ -66,9 +72,13 @@ impl Kernel {
         }
     }
 
-    /// The full WGSL text: the shared prelude, then the kernel.
+    /// The full WGSL text: the shared preludes, then the kernel.
     pub fn source(self) -> String {
-        format!("{COMMON}\n{}", self.body())
+        let loads = match self {
+            Kernel::Conv2d | Kernel::Linear => VEC4_LOADS,
+            _ => "",
+        };
+        format!("{COMMON}\n{loads}\n{}", self.body())
     }
 
     pub(crate) fn create_pipeline(self, device: &wgpu::Device) -> wgpu::ComputePipeline {
@@ -201,7 +211,11 @@ pub(crate) enum Pass {
 pub(crate) struct Limits {
     pub max_binding: u64,
     pub alignment: u64,
+    pub uniform_alignment: u64,
 }
+
+/// Bytes of the uniform weight window of conv2d.wgsl and linear.wgsl (`array<vec4<f32>, 4096>`).
+pub(crate) const UNIFORM_WINDOW: u64 = 65536;
 
 impl Limits {
     /// Most f32 elements a window starting anywhere can hold after alignment.
@@ -218,6 +232,29 @@ impl Limits {
         (
             Binding { buf, offset, size },
             ((start_bytes - offset) / 4) as u32,
+        )
+    }
+}
+
+impl Limits {
+    /// Floats a uniform weight window holds wherever it starts.
+    pub fn uniform_window_elems(&self) -> u64 {
+        (UNIFORM_WINDOW - self.uniform_alignment) / 4
+    }
+
+    /// Binds the uniform window holding elements from `start` (a multiple of 4); returns
+    /// the binding and the vec4 index of `start` inside it. Buffers read this way carry
+    /// a window's worth of padding so that the window never runs past their end.
+    pub fn uniform_window(&self, buf: Buf, start: u64) -> (Binding, u32) {
+        let start_bytes = start * 4;
+        let offset = start_bytes / self.uniform_alignment * self.uniform_alignment;
+        (
+            Binding {
+                buf,
+                offset,
+                size: UNIFORM_WINDOW,
+            },
+            ((start_bytes - offset) / 16) as u32,
         )
     }
 }
