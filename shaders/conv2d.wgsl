@@ -165,36 +165,57 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let live = ox < vec4<u32>(col_end);
     let ix0 = vec4<i32>(ox * p.stride_w) - vec4<i32>(p.pad_w);
     var acc: array<vec4<f32>, 32>;
-    var wi = p.w_base;
-    for (var ci = 0u; ci < p.cin; ci++) {
-        let plane = p.in_base + ci * p.in_plane;
-        for (var ky = 0u; ky < p.k_h; ky++) {
-            let iy = pad_index(i32(oy * p.stride_h + ky) - p.pad_h, i32(p.in_h), p.mode_h);
-            let row_ok = iy >= 0;
-            let row_base = plane + u32(max(iy, 0)) * p.in_w;
-            for (var kx = 0u; kx < p.k_w; kx++) {
-                var x = vec4<f32>(0.0);
-                if (p.border == 0u) {
-                    let e = row_base + u32(ix0.x) + kx;
-                    if (p.stride_w == 1u) {
-                        x = load_run(e);
-                    } else {
-                        x = load_run_stride2(e);
-                    }
-                } else {
-                    let raw = ix0 + vec4<i32>(i32(kx));
-                    let n = i32(p.in_w);
-                    let ix = vec4<i32>(
-                        pad_index(raw.x, n, p.mode_w),
-                        pad_index(raw.y, n, p.mode_w),
-                        pad_index(raw.z, n, p.mode_w),
-                        pad_index(raw.w, n, p.mode_w),
-                    );
-                    x = border_run(row_base, ix, (ix >= vec4<i32>(0)) & live);
-                }
-                x = select(vec4<f32>(0.0), x, row_ok);
-                mac(&acc, x, wi);
-                wi += 8u;
+    // Per kernel row, one flat loop over (ci, kx) with incremental addresses: loops
+    // and branches cost mask bookkeeping per iteration on SIMD-on-CPU drivers, so the
+    // three column paths are separate straight-line loops.
+    let steps = p.cin * p.k_w;
+    // Address steps when kx wraps to the next input channel.
+    let e_wrap = p.in_plane - (p.k_w - 1u);
+    let w_wrap = 8u * (p.k_h - 1u) * p.k_w + 8u;
+    for (var ky = 0u; ky < p.k_h; ky++) {
+        let iy = pad_index(i32(oy * p.stride_h + ky) - p.pad_h, i32(p.in_h), p.mode_h);
+        if (iy < 0) {
+            continue;
+        }
+        var e = p.in_base + u32(iy) * p.in_w;
+        var wi = p.w_base + 8u * ky * p.k_w;
+        var kx = 0u;
+        if (p.border == 0u && p.stride_w == 1u) {
+            e += u32(ix0.x);
+            for (var t = 0u; t < steps; t++) {
+                mac(&acc, load_run(e), wi);
+                kx += 1u;
+                let wrap = kx == p.k_w;
+                e += select(1u, e_wrap, wrap);
+                wi += select(8u, w_wrap, wrap);
+                kx = select(kx, 0u, wrap);
+            }
+        } else if (p.border == 0u) {
+            e += u32(ix0.x);
+            for (var t = 0u; t < steps; t++) {
+                mac(&acc, load_run_stride2(e), wi);
+                kx += 1u;
+                let wrap = kx == p.k_w;
+                e += select(1u, e_wrap, wrap);
+                wi += select(8u, w_wrap, wrap);
+                kx = select(kx, 0u, wrap);
+            }
+        } else {
+            let n = i32(p.in_w);
+            for (var t = 0u; t < steps; t++) {
+                let raw = ix0 + vec4<i32>(i32(kx));
+                let ix = vec4<i32>(
+                    pad_index(raw.x, n, p.mode_w),
+                    pad_index(raw.y, n, p.mode_w),
+                    pad_index(raw.z, n, p.mode_w),
+                    pad_index(raw.w, n, p.mode_w),
+                );
+                mac(&acc, border_run(e, ix, (ix >= vec4<i32>(0)) & live), wi);
+                kx += 1u;
+                let wrap = kx == p.k_w;
+                e += select(0u, p.in_plane, wrap);
+                wi += select(8u, w_wrap, wrap);
+                kx = select(kx, 0u, wrap);
             }
         }
     }

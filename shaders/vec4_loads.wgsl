@@ -3,37 +3,32 @@
 // not per float, so one vec4 load feeds four pixels; a misaligned run of four is
 // assembled from the two aligned vec4s it straddles.
 
-// Elements e .. e+3.
+// Elements e .. e+3. Branch-free but for skipping the second load when aligned:
+// on SIMD-on-CPU drivers every branch costs mask bookkeeping.
 fn load_run(e: u32) -> vec4<f32> {
     let lo = src[e / 4u];
     let s = e % 4u;
-    if (s == 0u) {
-        return lo;
+    var hi = lo;
+    if (s != 0u) {
+        hi = src[e / 4u + 1u];
     }
-    let hi = src[e / 4u + 1u];
-    switch s {
-        case 1u: { return vec4<f32>(lo.yzw, hi.x); }
-        case 2u: { return vec4<f32>(lo.zw, hi.xy); }
-        default: { return vec4<f32>(lo.w, hi.xyz); }
-    }
+    let v = select(lo, vec4<f32>(lo.yzw, hi.x), s == 1u);
+    let v2 = select(v, vec4<f32>(lo.zw, hi.xy), s == 2u);
+    return select(v2, vec4<f32>(lo.w, hi.xyz), s == 3u);
 }
 
 // Elements e, e+2, e+4, e+6 (stride-2 convolutions).
 fn load_run_stride2(e: u32) -> vec4<f32> {
     let a = src[e / 4u];
     let b = src[e / 4u + 1u];
-    switch e % 4u {
-        case 0u: { return vec4<f32>(a.xz, b.xz); }
-        case 1u: { return vec4<f32>(a.yw, b.yw); }
-        case 2u: {
-            let c = src[e / 4u + 2u];
-            return vec4<f32>(a.z, b.x, b.z, c.x);
-        }
-        default: {
-            let c = src[e / 4u + 2u];
-            return vec4<f32>(a.w, b.y, b.w, c.y);
-        }
+    let s = e % 4u;
+    var c = b;
+    if (s >= 2u) {
+        c = src[e / 4u + 2u];
     }
+    let v = select(vec4<f32>(a.xz, b.xz), vec4<f32>(a.yw, b.yw), s == 1u);
+    let v2 = select(v, vec4<f32>(a.z, b.x, b.z, c.x), s == 2u);
+    return select(v2, vec4<f32>(a.w, b.y, b.w, c.y), s == 3u);
 }
 
 // Element e alone.

@@ -5,8 +5,8 @@
 use std::time::Instant;
 
 use crate::error::Result;
-use crate::graph::{Conv2d, Executable, Graph, RunOptions};
 use crate::gpu::Gpu;
+use crate::graph::{Conv2d, Executable, Graph, RunOptions};
 use crate::kernels::{Activation, PadMode};
 use crate::tensor::HostTensor;
 
@@ -29,10 +29,14 @@ impl KernelBench {
 
 /// Deterministic pseudo-random values in [-1, 1) (no RNG dependency needed here).
 pub(crate) fn seeded_values(seed: u64, n: usize) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     (0..n)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         })
         .collect()
@@ -49,9 +53,33 @@ struct ConvShape {
 }
 
 const CONV_SHAPES: [ConvShape; 3] = [
-    ConvShape { name: "conv2d 3x3 256->256 at 64x128", cin: 256, cout: 256, h: 64, w: 128, k: 3, stride: 1 },
-    ConvShape { name: "conv2d 1x1 1024->256 at 32x64", cin: 1024, cout: 256, h: 32, w: 64, k: 1, stride: 1 },
-    ConvShape { name: "conv2d 7x7 s2 3->64 from 512x1024", cin: 3, cout: 64, h: 512, w: 1024, k: 7, stride: 2 },
+    ConvShape {
+        name: "conv2d 3x3 256->256 at 64x128",
+        cin: 256,
+        cout: 256,
+        h: 64,
+        w: 128,
+        k: 3,
+        stride: 1,
+    },
+    ConvShape {
+        name: "conv2d 1x1 1024->256 at 32x64",
+        cin: 1024,
+        cout: 256,
+        h: 32,
+        w: 64,
+        k: 1,
+        stride: 1,
+    },
+    ConvShape {
+        name: "conv2d 7x7 s2 3->64 from 512x1024",
+        cin: 3,
+        cout: 64,
+        h: 512,
+        w: 1024,
+        k: 7,
+        stride: 2,
+    },
 ];
 
 /// Runs every kernel benchmark `runs` times after one warm-up run.
@@ -99,7 +127,13 @@ pub fn kernels(gpu: &Gpu, runs: usize, mut progress: impl FnMut(&str)) -> Result
 }
 
 /// Times a one-node graph over input "x": median of `runs`.
-fn time_graph(gpu: &Gpu, graph: Graph, name: &str, input: &HostTensor, runs: usize) -> Result<KernelBench> {
+fn time_graph(
+    gpu: &Gpu,
+    graph: Graph,
+    name: &str,
+    input: &HostTensor,
+    runs: usize,
+) -> Result<KernelBench> {
     let flops = graph.flops();
     let exe = Executable::new(gpu, graph)?;
     let profile = gpu.has_timestamps();
@@ -110,13 +144,21 @@ fn time_graph(gpu: &Gpu, graph: Graph, name: &str, input: &HostTensor, runs: usi
         let start = Instant::now();
         let out = exe.run(&[("x", input)], &options)?;
         let wall = start.elapsed().as_secs_f64();
-        times.push(if profile { out.node_times.iter().map(|t| t.seconds).sum() } else { wall });
+        times.push(if profile {
+            out.node_times.iter().map(|t| t.seconds).sum()
+        } else {
+            wall
+        });
     }
     times.sort_by(f64::total_cmp);
     Ok(KernelBench {
         name: name.to_string(),
         flops,
         seconds: times[times.len() / 2],
-        timer: if profile { "gpu timestamps" } else { "wall clock" },
+        timer: if profile {
+            "gpu timestamps"
+        } else {
+            "wall clock"
+        },
     })
 }

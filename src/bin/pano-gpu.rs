@@ -6,7 +6,11 @@ use clap::{Parser, Subcommand};
 use pano_gpu::Gpu;
 
 #[derive(Parser)]
-#[command(name = "pano-gpu", version, about = "Indoor 360° panoramas to depth and room layout on any GPU wgpu reaches")]
+#[command(
+    name = "pano-gpu",
+    version,
+    about = "Indoor 360° panoramas to depth and room layout on any GPU wgpu reaches"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -38,11 +42,16 @@ fn main() -> Result<()> {
             let gpu = Gpu::from_env()?;
             println!("{}", gpu.describe());
         }
-        Command::Bench { kernels, runs, json } => {
+        Command::Bench {
+            kernels,
+            runs,
+            json,
+        } => {
             anyhow::ensure!(kernels, "choose what to benchmark: --kernels");
             let gpu = Gpu::from_env()?;
-            let results = pano_gpu::bench::kernels(&gpu, runs, |name| eprintln!("benchmarking {name} ..."))
-                .context("kernel benchmark")?;
+            let results =
+                pano_gpu::bench::kernels(&gpu, runs, |name| eprintln!("benchmarking {name} ..."))
+                    .context("kernel benchmark")?;
             let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
             if json {
                 let rows: Vec<String> = results
@@ -58,12 +67,24 @@ fn main() -> Result<()> {
                         )
                     })
                     .collect();
-                println!("{{\n  \"adapter\": {adapter:?},\n  \"kernels\": [\n{}\n  ]\n}}", rows.join(",\n"));
+                println!(
+                    "{{\n  \"adapter\": {adapter:?},\n  \"kernels\": [\n{}\n  ]\n}}",
+                    rows.join(",\n")
+                );
             } else {
                 println!("adapter: {adapter}");
-                println!("{:<48} {:>9} {:>11} {:>9}", "kernel", "GFLOP", "ms", "GFLOP/s");
+                println!(
+                    "{:<48} {:>9} {:>11} {:>9}",
+                    "kernel", "GFLOP", "ms", "GFLOP/s"
+                );
                 for r in &results {
-                    println!("{:<48} {:>9.3} {:>11.3} {:>9.2}", r.name, r.flops as f64 / 1e9, r.seconds * 1e3, r.gflops());
+                    println!(
+                        "{:<48} {:>9.3} {:>11.3} {:>9.2}",
+                        r.name,
+                        r.flops as f64 / 1e9,
+                        r.seconds * 1e3,
+                        r.gflops()
+                    );
                 }
                 if let Some(r) = results.first() {
                     println!("timer: {}", r.timer);

@@ -3,11 +3,11 @@
 
 use bytemuck::{Pod, Zeroable};
 
+use super::UNIFORM_WINDOW;
 use super::{
     Activation, Buf, DUMMY, Kernel, Limits, PadMode, Pass, dispatch, items_per_window,
     plane_windows, spread, whole,
 };
-use super::UNIFORM_WINDOW;
 use crate::error::{Error, Result};
 
 /// Output channels per dispatch (`acc` in the shader); the weight layout's group size.
@@ -130,7 +130,13 @@ pub(crate) struct ConvBuffers {
 /// dispatch are contiguous, and so is any range of input channels of them, which is
 /// what one uniform window holds. A window's worth of zeros follows (see
 /// [`Limits::uniform_window`]).
-pub(crate) fn group_weights(w: &[f32], cout: usize, cin_g: usize, taps: usize, groups: usize) -> Vec<f32> {
+pub(crate) fn group_weights(
+    w: &[f32],
+    cout: usize,
+    cin_g: usize,
+    taps: usize,
+    groups: usize,
+) -> Vec<f32> {
     let cout_g = cout / groups;
     let co_groups = cout_g.div_ceil(CO_GROUP);
     let len = groups * co_groups * cin_g * taps * CO_GROUP;
@@ -170,7 +176,13 @@ fn interior_columns(g: &ConvGeometry) -> (usize, usize) {
 /// Plans the passes of a dense or grouped (not depthwise) convolution: for each batch
 /// item, group, block of output channels and window of input channels, one dispatch
 /// over the interior columns and one over the border columns.
-pub(crate) fn plan(limits: &Limits, node: &str, g: &ConvGeometry, bufs: &ConvBuffers, act: &Activation) -> Result<Vec<Pass>> {
+pub(crate) fn plan(
+    limits: &Limits,
+    node: &str,
+    g: &ConvGeometry,
+    bufs: &ConvBuffers,
+    act: &Activation,
+) -> Result<Vec<Pass>> {
     let cin_g = g.cin / g.groups;
     let cout_g = g.cout / g.groups;
     let taps = g.kernel[0] * g.kernel[1];
@@ -178,19 +190,38 @@ pub(crate) fn plan(limits: &Limits, node: &str, g: &ConvGeometry, bufs: &ConvBuf
     let (in_plane, out_plane) = ((g.h * g.w) as u64, (g.out_h * g.out_w) as u64);
     let per_ci_weights = (taps * CO_GROUP) as u64;
     if per_ci_weights > limits.uniform_window_elems() {
-        return Err(Error::shape(node, format!("a {}x{} kernel exceeds the weight window", g.kernel[0], g.kernel[1])));
+        return Err(Error::shape(
+            node,
+            format!(
+                "a {}x{} kernel exceeds the weight window",
+                g.kernel[0], g.kernel[1]
+            ),
+        ));
     }
     // Input windows are limited by the binding size and the uniform weight window;
     // output blocks by the binding size (a block's planes share one window).
-    let ci_step = items_per_window(limits, in_plane + 12, node, "one input channel plane must fit a binding")?
-        .min(limits.uniform_window_elems() / per_ci_weights);
-    let co_step = items_per_window(limits, out_plane, node, "one output channel plane must fit a binding")?
-        .min(CO_GROUP as u64);
+    let ci_step = items_per_window(
+        limits,
+        in_plane + 12,
+        node,
+        "one input channel plane must fit a binding",
+    )?
+    .min(limits.uniform_window_elems() / per_ci_weights);
+    let co_step = items_per_window(
+        limits,
+        out_plane,
+        node,
+        "one output channel plane must fit a binding",
+    )?
+    .min(CO_GROUP as u64);
     let slopes = !act.slopes(g.cout, node)?.is_empty();
     let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
     let (first, segs) = interior_columns(g);
     let interior_end = first + SEGMENT * segs;
-    let border_segs = [first.div_ceil(SEGMENT), (g.out_w - interior_end).div_ceil(SEGMENT)];
+    let border_segs = [
+        first.div_ceil(SEGMENT),
+        (g.out_w - interior_end).div_ceil(SEGMENT),
+    ];
     let geometry = Conv2dParams {
         in_h: g.h as u32,
         in_w: g.w as u32,
@@ -217,7 +248,15 @@ pub(crate) fn plan(limits: &Limits, node: &str, g: &ConvGeometry, bufs: &ConvBuf
         sweeps.push((0, first, segs, interior_end, 0, 0, 0));
     }
     if border_segs[0] + border_segs[1] > 0 {
-        sweeps.push((1, 0, border_segs[0], first, interior_end, border_segs[1], g.out_w));
+        sweeps.push((
+            1,
+            0,
+            border_segs[0],
+            first,
+            interior_end,
+            border_segs[1],
+            g.out_w,
+        ));
     }
     let mut passes = Vec::new();
     for b in 0..g.batch as u64 {
@@ -233,16 +272,25 @@ pub(crate) fn plan(limits: &Limits, node: &str, g: &ConvGeometry, bufs: &ConvBuf
                     let nco = co_step.min(cout_g as u64 - co_in_group);
                     let co_global = (grp * cout_g) as u64 + co_in_group;
                     let out_start = out_item + co_global * out_plane;
-                    let (out_bind, out_base) = limits.window(bufs.output, out_start, nco * out_plane);
-                    let (res_bind, res_base) = bufs.residual.map_or((DUMMY, 0), |r| limits.window(r, out_start, nco * out_plane));
-                    let ci_windows: Vec<u64> = (0..cin_g as u64).step_by(ci_step as usize).collect();
+                    let (out_bind, out_base) =
+                        limits.window(bufs.output, out_start, nco * out_plane);
+                    let (res_bind, res_base) = bufs
+                        .residual
+                        .map_or((DUMMY, 0), |r| limits.window(r, out_start, nco * out_plane));
+                    let ci_windows: Vec<u64> =
+                        (0..cin_g as u64).step_by(ci_step as usize).collect();
                     for (i, &ci0) in ci_windows.iter().enumerate() {
                         let nci = ci_step.min(cin_g as u64 - ci0);
                         let ci_global = (grp * cin_g) as u64 + ci0;
-                        let (in_bind, in_base) = limits.window(bufs.input, in_item + ci_global * in_plane, nci * in_plane + 12);
+                        let (in_bind, in_base) = limits.window(
+                            bufs.input,
+                            in_item + ci_global * in_plane,
+                            nci * in_plane + 12,
+                        );
                         // Weights of lanes co0.. of this group: the window starts at the
                         // group's first channel, lanes below co0 are simply not stored.
-                        let w_start = (((grp * co_groups + co_grp) * cin_g) as u64 + ci0) * per_ci_weights;
+                        let w_start =
+                            (((grp * co_groups + co_grp) * cin_g) as u64 + ci0) * per_ci_weights;
                         let (w_bind, w_base) = limits.uniform_window(bufs.weights, w_start);
                         let last = i + 1 == ci_windows.len();
                         let mut flags = if i > 0 { ACCUMULATE } else { 0 };
@@ -360,7 +408,10 @@ mod tests {
         let (cout, cin, taps) = (40, 3, 2);
         let w: Vec<f32> = (0..cout * cin * taps).map(|i| i as f32 + 1.0).collect();
         let b = group_weights(&w, cout, cin, taps, 1);
-        assert_eq!(b.len(), 2 * cin * taps * CO_GROUP + UNIFORM_WINDOW as usize / 4);
+        assert_eq!(
+            b.len(),
+            2 * cin * taps * CO_GROUP + UNIFORM_WINDOW as usize / 4
+        );
         // co 33 (group 1, lane 1), ci 2, tap 1
         let want = w[(33 * cin + 2) * taps + 1];
         assert_eq!(b[((cin + 2) * taps + 1) * CO_GROUP + 1], want);

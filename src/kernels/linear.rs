@@ -2,7 +2,10 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Activation, Buf, Kernel, Limits, Pass, UNIFORM_WINDOW, dispatch, items_per_window, spread, whole};
+use super::{
+    Activation, Buf, Kernel, Limits, Pass, UNIFORM_WINDOW, dispatch, items_per_window, spread,
+    whole,
+};
 use crate::error::Result;
 
 /// Output features per dispatch (`acc` in the shader).
@@ -64,8 +67,18 @@ pub(crate) fn plan(
     act: &Activation,
 ) -> Result<Vec<Pass>> {
     let (rows, k, n) = (g.rows as u64, g.k as u64, g.n as u64);
-    items_per_window(limits, rows * k + 8, node, "a linear layer's input must fit one binding")?;
-    items_per_window(limits, rows * n, node, "a linear layer's output must fit one binding")?;
+    items_per_window(
+        limits,
+        rows * k + 8,
+        node,
+        "a linear layer's input must fit one binding",
+    )?;
+    items_per_window(
+        limits,
+        rows * n,
+        node,
+        "a linear layer's output must fit one binding",
+    )?;
     let k4 = k.div_ceil(4);
     // Features per pass: whole vec4s of all 32 outputs in one uniform window.
     let k_step = 4 * (limits.uniform_window_elems() / (4 * OUT_GROUP as u64));
@@ -79,7 +92,8 @@ pub(crate) fn plan(
         let n0 = grp * OUT_GROUP as u64;
         let windows: Vec<u64> = (0..k).step_by(k_step as usize).collect();
         for (i, &k0) in windows.iter().enumerate() {
-            let (w_bind, w_base) = limits.uniform_window(weights, (grp * k4 + k0 / 4) * OUT_GROUP as u64 * 4);
+            let (w_bind, w_base) =
+                limits.uniform_window(weights, (grp * k4 + k0 / 4) * OUT_GROUP as u64 * 4);
             let mut flags = if i > 0 { 1 } else { 0 };
             if i + 1 == windows.len() {
                 flags |= 2;
@@ -100,7 +114,12 @@ pub(crate) fn plan(
                 elu_alpha: act.elu_alpha(),
                 _pad: [0; 3],
             };
-            passes.push(dispatch(Kernel::Linear, &params, vec![x_bind, w_bind, channel, out_bind], [wx, wy, 1]));
+            passes.push(dispatch(
+                Kernel::Linear,
+                &params,
+                vec![x_bind, w_bind, channel, out_bind],
+                [wx, wy, 1],
+            ));
         }
     }
     Ok(passes)
