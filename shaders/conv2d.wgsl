@@ -1,19 +1,22 @@
-// Direct 2-D convolution with fused epilogue. Each lane computes 4 output pixels of
-// one row (a "segment") for the 32 output channels of the dispatch; the weights of
-// those channels come from a 64 KiB uniform-buffer window laid out [ci][tap][32]
-// (see `group_weights` in src/kernels/conv2d.rs).
+// Direct 2-D convolution with fused epilogue; also linear layers (a 1x1 convolution
+// over rows, output written with row strides). Each lane computes 8 consecutive
+// output pixels of one row (a "segment", two vec4s) for the 32 output channels of the
+// dispatch; the weights of those channels come from a 64 KiB uniform-buffer window
+// laid out [ci][tap][32] (see `group_weights` in src/kernels/conv2d.rs).
 //
-// Why this shape: on CPU drivers a storage-buffer load costs as much as ~50 FMAs
-// while uniform-buffer loads are nearly free, so every input load (a vec4 of four
-// pixels) feeds 128 FMAs. On GPUs the weights are a broadcast constant read.
+// Why this shape: on CPU drivers (llvmpipe) a storage-buffer load costs as much as
+// dozens of FMAs, whatever its width, and a uniform-buffer load is a cheap gather;
+// loops and branches cost mask bookkeeping per iteration. So each run of 8 input
+// pixels (2-3 vec4 loads) feeds 256 FMAs, the weights are uniform loads shared by the
+// 8 pixels, and each column path is one straight-line loop. On GPUs the weights are
+// a broadcast constant read.
 //
-// Interior segments (mode 0) read whole runs of the input row, never crossing the
-// left or right edge: one or two vec4 loads (three at stride 2). Border segments
-// (mode 1) map every pixel through the padding (zeros, circular, reflect) with
-// scalar loads; they are a few columns per row, dispatched separately so the two
-// paths never diverge inside a SIMD group. Rows are padded by index arithmetic in
-// both modes. Input channels beyond one window are reduced in several passes that
-// accumulate into dst; only the last pass applies the epilogue.
+// Interior segments (border == 0) read whole runs of the input row, never crossing
+// the left or right edge. Border segments (border == 1) map every pixel through the
+// padding (zeros, circular, reflect) with scalar loads; they are a few columns per
+// row, dispatched separately so the two paths never diverge inside a SIMD group.
+// Rows are padded by index arithmetic in both. Input channels beyond one window are
+// reduced in passes that accumulate into dst; only the last applies the epilogue.
 
 struct Params {
     in_base: u32,    // element offset of this pass's first input channel in `src`
@@ -23,8 +26,8 @@ struct Params {
     cin: u32,        // input channels reduced by this pass
     out_base: u32,   // element offset of this dispatch's first output channel in `dst`
     out_w: u32,
-    out_plane: u32,
-    cout: u32,       // channels [co_first, cout) of the 32 are written
+    out_sc: u32,     // output strides: channel, linear pixel index (oy * out_w + ox)
+    out_sq: u32,
     k_h: u32,
     k_w: u32,
     stride_h: u32,
@@ -34,8 +37,8 @@ struct Params {
     mode_h: u32,
     mode_w: u32,
     border: u32,     // 0: interior segments, 1: border segments
-    // Columns covered: segments of 4 from col_a (seg_a of them), then from col_b
-    // (seg_b of them); a border pixel at or past `col_end` of its range is skipped.
+    // Columns covered: seg_a segments of 8 from col_a, then seg_b from col_b; a
+    // border pixel at or past the end (end_a, end_b) of its range is skipped.
     col_a: u32,
     seg_a: u32,
     end_a: u32,
@@ -44,16 +47,16 @@ struct Params {
     end_b: u32,
     rows: u32,       // output rows
     w_base: u32,     // vec4 offset of this pass's weights in `w`
-    ch_base: u32,    // index of this dispatch's first output channel in `channel`
+    ch_base: u32,    // index of this dispatch's channel 0 in `channel`
     alpha_base: u32, // offset of the PReLU slopes in `channel` (0 without them)
     res_base: u32,   // element offset of the residual's first channel in `residual`
     flags: u32,
     act: u32,
     elu_alpha: f32,
-    co_first: u32,   // first of the 32 channels written (large planes split a group)
+    co_first: u32,   // channels [co_first, cout) of the 32 are written
+    cout: u32,
     _pad0: u32,
     _pad1: u32,
-    _pad2: u32,
 }
 
 const ACCUMULATE: u32 = 1u;   // add what dst holds (split-K passes after the first)
@@ -67,8 +70,9 @@ const RESIDUAL: u32 = 4u;     // add `residual` before the activation (ResNet bl
 @group(0) @binding(4) var<storage, read> residual: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
-// acc[j] holds output channel j for the lane's four pixels.
-fn mac(acc: ptr<function, array<vec4<f32>, 32>>, x: vec4<f32>, wi: u32) {
+// lo[j] and hi[j] hold output channel j for pixels 0-3 and 4-7 of the segment.
+fn mac(lo: ptr<function, array<vec4<f32>, 32>>, hi: ptr<function, array<vec4<f32>, 32>>,
+       a: vec4<f32>, b: vec4<f32>, wi: u32) {
     let w0 = w[wi];
     let w1 = w[wi + 1u];
     let w2 = w[wi + 2u];
@@ -77,38 +81,70 @@ fn mac(acc: ptr<function, array<vec4<f32>, 32>>, x: vec4<f32>, wi: u32) {
     let w5 = w[wi + 5u];
     let w6 = w[wi + 6u];
     let w7 = w[wi + 7u];
-    (*acc)[0] = fma(x, vec4<f32>(w0.x), (*acc)[0]);
-    (*acc)[1] = fma(x, vec4<f32>(w0.y), (*acc)[1]);
-    (*acc)[2] = fma(x, vec4<f32>(w0.z), (*acc)[2]);
-    (*acc)[3] = fma(x, vec4<f32>(w0.w), (*acc)[3]);
-    (*acc)[4] = fma(x, vec4<f32>(w1.x), (*acc)[4]);
-    (*acc)[5] = fma(x, vec4<f32>(w1.y), (*acc)[5]);
-    (*acc)[6] = fma(x, vec4<f32>(w1.z), (*acc)[6]);
-    (*acc)[7] = fma(x, vec4<f32>(w1.w), (*acc)[7]);
-    (*acc)[8] = fma(x, vec4<f32>(w2.x), (*acc)[8]);
-    (*acc)[9] = fma(x, vec4<f32>(w2.y), (*acc)[9]);
-    (*acc)[10] = fma(x, vec4<f32>(w2.z), (*acc)[10]);
-    (*acc)[11] = fma(x, vec4<f32>(w2.w), (*acc)[11]);
-    (*acc)[12] = fma(x, vec4<f32>(w3.x), (*acc)[12]);
-    (*acc)[13] = fma(x, vec4<f32>(w3.y), (*acc)[13]);
-    (*acc)[14] = fma(x, vec4<f32>(w3.z), (*acc)[14]);
-    (*acc)[15] = fma(x, vec4<f32>(w3.w), (*acc)[15]);
-    (*acc)[16] = fma(x, vec4<f32>(w4.x), (*acc)[16]);
-    (*acc)[17] = fma(x, vec4<f32>(w4.y), (*acc)[17]);
-    (*acc)[18] = fma(x, vec4<f32>(w4.z), (*acc)[18]);
-    (*acc)[19] = fma(x, vec4<f32>(w4.w), (*acc)[19]);
-    (*acc)[20] = fma(x, vec4<f32>(w5.x), (*acc)[20]);
-    (*acc)[21] = fma(x, vec4<f32>(w5.y), (*acc)[21]);
-    (*acc)[22] = fma(x, vec4<f32>(w5.z), (*acc)[22]);
-    (*acc)[23] = fma(x, vec4<f32>(w5.w), (*acc)[23]);
-    (*acc)[24] = fma(x, vec4<f32>(w6.x), (*acc)[24]);
-    (*acc)[25] = fma(x, vec4<f32>(w6.y), (*acc)[25]);
-    (*acc)[26] = fma(x, vec4<f32>(w6.z), (*acc)[26]);
-    (*acc)[27] = fma(x, vec4<f32>(w6.w), (*acc)[27]);
-    (*acc)[28] = fma(x, vec4<f32>(w7.x), (*acc)[28]);
-    (*acc)[29] = fma(x, vec4<f32>(w7.y), (*acc)[29]);
-    (*acc)[30] = fma(x, vec4<f32>(w7.z), (*acc)[30]);
-    (*acc)[31] = fma(x, vec4<f32>(w7.w), (*acc)[31]);
+    (*lo)[0] = fma(a, vec4<f32>(w0.x), (*lo)[0]);
+    (*hi)[0] = fma(b, vec4<f32>(w0.x), (*hi)[0]);
+    (*lo)[1] = fma(a, vec4<f32>(w0.y), (*lo)[1]);
+    (*hi)[1] = fma(b, vec4<f32>(w0.y), (*hi)[1]);
+    (*lo)[2] = fma(a, vec4<f32>(w0.z), (*lo)[2]);
+    (*hi)[2] = fma(b, vec4<f32>(w0.z), (*hi)[2]);
+    (*lo)[3] = fma(a, vec4<f32>(w0.w), (*lo)[3]);
+    (*hi)[3] = fma(b, vec4<f32>(w0.w), (*hi)[3]);
+    (*lo)[4] = fma(a, vec4<f32>(w1.x), (*lo)[4]);
+    (*hi)[4] = fma(b, vec4<f32>(w1.x), (*hi)[4]);
+    (*lo)[5] = fma(a, vec4<f32>(w1.y), (*lo)[5]);
+    (*hi)[5] = fma(b, vec4<f32>(w1.y), (*hi)[5]);
+    (*lo)[6] = fma(a, vec4<f32>(w1.z), (*lo)[6]);
+    (*hi)[6] = fma(b, vec4<f32>(w1.z), (*hi)[6]);
+    (*lo)[7] = fma(a, vec4<f32>(w1.w), (*lo)[7]);
+    (*hi)[7] = fma(b, vec4<f32>(w1.w), (*hi)[7]);
+    (*lo)[8] = fma(a, vec4<f32>(w2.x), (*lo)[8]);
+    (*hi)[8] = fma(b, vec4<f32>(w2.x), (*hi)[8]);
+    (*lo)[9] = fma(a, vec4<f32>(w2.y), (*lo)[9]);
+    (*hi)[9] = fma(b, vec4<f32>(w2.y), (*hi)[9]);
+    (*lo)[10] = fma(a, vec4<f32>(w2.z), (*lo)[10]);
+    (*hi)[10] = fma(b, vec4<f32>(w2.z), (*hi)[10]);
+    (*lo)[11] = fma(a, vec4<f32>(w2.w), (*lo)[11]);
+    (*hi)[11] = fma(b, vec4<f32>(w2.w), (*hi)[11]);
+    (*lo)[12] = fma(a, vec4<f32>(w3.x), (*lo)[12]);
+    (*hi)[12] = fma(b, vec4<f32>(w3.x), (*hi)[12]);
+    (*lo)[13] = fma(a, vec4<f32>(w3.y), (*lo)[13]);
+    (*hi)[13] = fma(b, vec4<f32>(w3.y), (*hi)[13]);
+    (*lo)[14] = fma(a, vec4<f32>(w3.z), (*lo)[14]);
+    (*hi)[14] = fma(b, vec4<f32>(w3.z), (*hi)[14]);
+    (*lo)[15] = fma(a, vec4<f32>(w3.w), (*lo)[15]);
+    (*hi)[15] = fma(b, vec4<f32>(w3.w), (*hi)[15]);
+    (*lo)[16] = fma(a, vec4<f32>(w4.x), (*lo)[16]);
+    (*hi)[16] = fma(b, vec4<f32>(w4.x), (*hi)[16]);
+    (*lo)[17] = fma(a, vec4<f32>(w4.y), (*lo)[17]);
+    (*hi)[17] = fma(b, vec4<f32>(w4.y), (*hi)[17]);
+    (*lo)[18] = fma(a, vec4<f32>(w4.z), (*lo)[18]);
+    (*hi)[18] = fma(b, vec4<f32>(w4.z), (*hi)[18]);
+    (*lo)[19] = fma(a, vec4<f32>(w4.w), (*lo)[19]);
+    (*hi)[19] = fma(b, vec4<f32>(w4.w), (*hi)[19]);
+    (*lo)[20] = fma(a, vec4<f32>(w5.x), (*lo)[20]);
+    (*hi)[20] = fma(b, vec4<f32>(w5.x), (*hi)[20]);
+    (*lo)[21] = fma(a, vec4<f32>(w5.y), (*lo)[21]);
+    (*hi)[21] = fma(b, vec4<f32>(w5.y), (*hi)[21]);
+    (*lo)[22] = fma(a, vec4<f32>(w5.z), (*lo)[22]);
+    (*hi)[22] = fma(b, vec4<f32>(w5.z), (*hi)[22]);
+    (*lo)[23] = fma(a, vec4<f32>(w5.w), (*lo)[23]);
+    (*hi)[23] = fma(b, vec4<f32>(w5.w), (*hi)[23]);
+    (*lo)[24] = fma(a, vec4<f32>(w6.x), (*lo)[24]);
+    (*hi)[24] = fma(b, vec4<f32>(w6.x), (*hi)[24]);
+    (*lo)[25] = fma(a, vec4<f32>(w6.y), (*lo)[25]);
+    (*hi)[25] = fma(b, vec4<f32>(w6.y), (*hi)[25]);
+    (*lo)[26] = fma(a, vec4<f32>(w6.z), (*lo)[26]);
+    (*hi)[26] = fma(b, vec4<f32>(w6.z), (*hi)[26]);
+    (*lo)[27] = fma(a, vec4<f32>(w6.w), (*lo)[27]);
+    (*hi)[27] = fma(b, vec4<f32>(w6.w), (*hi)[27]);
+    (*lo)[28] = fma(a, vec4<f32>(w7.x), (*lo)[28]);
+    (*hi)[28] = fma(b, vec4<f32>(w7.x), (*hi)[28]);
+    (*lo)[29] = fma(a, vec4<f32>(w7.y), (*lo)[29]);
+    (*hi)[29] = fma(b, vec4<f32>(w7.y), (*hi)[29]);
+    (*lo)[30] = fma(a, vec4<f32>(w7.z), (*lo)[30]);
+    (*hi)[30] = fma(b, vec4<f32>(w7.z), (*hi)[30]);
+    (*lo)[31] = fma(a, vec4<f32>(w7.w), (*lo)[31]);
+    (*hi)[31] = fma(b, vec4<f32>(w7.w), (*hi)[31]);
 }
 
 // The four padded columns `ix` of a row; invalid ones read as zero.
@@ -121,30 +157,40 @@ fn border_run(row_base: u32, ix: vec4<i32>, valid: vec4<bool>) -> vec4<f32> {
     return v;
 }
 
-fn store(co: u32, v: vec4<f32>, q: vec4<u32>, live: vec4<bool>) {
+fn pad_columns(raw: vec4<i32>) -> vec4<i32> {
+    let n = i32(p.in_w);
+    return vec4<i32>(
+        pad_index(raw.x, n, p.mode_w),
+        pad_index(raw.y, n, p.mode_w),
+        pad_index(raw.z, n, p.mode_w),
+        pad_index(raw.w, n, p.mode_w),
+    );
+}
+
+fn store_one(co: u32, c: u32, alpha: f32, y_in: f32, q: u32) {
+    let o = p.out_base + (co - p.co_first) * p.out_sc + q * p.out_sq;
+    var y = y_in;
+    if ((p.flags & ACCUMULATE) != 0u) {
+        y += dst[o];
+    }
+    if ((p.flags & EPILOGUE) != 0u) {
+        y += channel[c];
+        if ((p.flags & RESIDUAL) != 0u) {
+            y += residual[p.res_base + (co - p.co_first) * p.out_sc + q * p.out_sq];
+        }
+        y = activate(y, p.act, alpha);
+    }
+    dst[o] = y;
+}
+
+fn store(co: u32, lo: vec4<f32>, hi: vec4<f32>, q: u32, live: u32) {
     if (co < p.co_first || co >= p.cout) {
         return;
     }
     let c = p.ch_base + co;
-    let plane_offset = (co - p.co_first) * p.out_plane;
     let alpha = select(p.elu_alpha, channel[p.alpha_base + c], p.act == ACT_PRELU);
-    for (var i = 0u; i < 4u; i++) {
-        if (!live[i]) {
-            continue;
-        }
-        let o = p.out_base + plane_offset + q[i];
-        var y = v[i];
-        if ((p.flags & ACCUMULATE) != 0u) {
-            y += dst[o];
-        }
-        if ((p.flags & EPILOGUE) != 0u) {
-            y += channel[c];
-            if ((p.flags & RESIDUAL) != 0u) {
-                y += residual[p.res_base + plane_offset + q[i]];
-            }
-            y = activate(y, p.act, alpha);
-        }
-        dst[o] = y;
+    for (var i = 0u; i < live; i++) {
+        store_one(co, c, alpha, select(lo[i % 4u], hi[i % 4u], i >= 4u), q + i);
     }
 }
 
@@ -159,15 +205,15 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let oy = g / segs;
     let s = g % segs;
     let in_a = s < p.seg_a;
-    let ox0 = select(p.col_b + (s - p.seg_a) * 4u, p.col_a + s * 4u, in_a);
-    let col_end = select(p.end_b, p.end_a, in_a);
-    let ox = vec4<u32>(ox0) + vec4<u32>(0u, 1u, 2u, 3u);
-    let live = ox < vec4<u32>(col_end);
-    let ix0 = vec4<i32>(ox * p.stride_w) - vec4<i32>(p.pad_w);
-    var acc: array<vec4<f32>, 32>;
-    // Per kernel row, one flat loop over (ci, kx) with incremental addresses: loops
-    // and branches cost mask bookkeeping per iteration on SIMD-on-CPU drivers, so the
-    // three column paths are separate straight-line loops.
+    let ox0 = select(p.col_b + (s - p.seg_a) * 8u, p.col_a + s * 8u, in_a);
+    let live = min(select(p.end_b, p.end_a, in_a) - ox0, 8u);
+    let ox_lo = vec4<u32>(ox0) + vec4<u32>(0u, 1u, 2u, 3u);
+    let ox_hi = ox_lo + vec4<u32>(4u);
+    let ix_lo = vec4<i32>(ox_lo * p.stride_w) - vec4<i32>(p.pad_w);
+    let ix_hi = vec4<i32>(ox_hi * p.stride_w) - vec4<i32>(p.pad_w);
+    var lo: array<vec4<f32>, 32>;
+    var hi: array<vec4<f32>, 32>;
+    // Per kernel row, one flat loop over (ci, kx) with incremental addresses.
     let steps = p.cin * p.k_w;
     // Address steps when kx wraps to the next input channel.
     let e_wrap = p.in_plane - (p.k_w - 1u);
@@ -181,9 +227,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         var wi = p.w_base + 8u * ky * p.k_w;
         var kx = 0u;
         if (p.border == 0u && p.stride_w == 1u) {
-            e += u32(ix0.x);
+            e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
-                mac(&acc, load_run(e), wi);
+                let run = load_run8(e);
+                mac(&lo, &hi, run[0], run[1], wi);
                 kx += 1u;
                 let wrap = kx == p.k_w;
                 e += select(1u, e_wrap, wrap);
@@ -191,9 +238,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
                 kx = select(kx, 0u, wrap);
             }
         } else if (p.border == 0u) {
-            e += u32(ix0.x);
+            e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
-                mac(&acc, load_run_stride2(e), wi);
+                mac(&lo, &hi, load_run_stride2(e), load_run_stride2(e + 8u), wi);
                 kx += 1u;
                 let wrap = kx == p.k_w;
                 e += select(1u, e_wrap, wrap);
@@ -201,16 +248,14 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
                 kx = select(kx, 0u, wrap);
             }
         } else {
-            let n = i32(p.in_w);
+            let live_lo = vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(live);
+            let live_hi = vec4<u32>(4u, 5u, 6u, 7u) < vec4<u32>(live);
             for (var t = 0u; t < steps; t++) {
-                let raw = ix0 + vec4<i32>(i32(kx));
-                let ix = vec4<i32>(
-                    pad_index(raw.x, n, p.mode_w),
-                    pad_index(raw.y, n, p.mode_w),
-                    pad_index(raw.z, n, p.mode_w),
-                    pad_index(raw.w, n, p.mode_w),
-                );
-                mac(&acc, border_run(e, ix, (ix >= vec4<i32>(0)) & live), wi);
+                let a = pad_columns(ix_lo + vec4<i32>(i32(kx)));
+                let b = pad_columns(ix_hi + vec4<i32>(i32(kx)));
+                mac(&lo, &hi,
+                    border_run(e, a, (a >= vec4<i32>(0)) & live_lo),
+                    border_run(e, b, (b >= vec4<i32>(0)) & live_hi), wi);
                 kx += 1u;
                 let wrap = kx == p.k_w;
                 e += select(0u, p.in_plane, wrap);
@@ -219,37 +264,37 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             }
         }
     }
-    let q = vec4<u32>(oy * p.out_w) + ox;
-    store(0u, acc[0], q, live);
-    store(1u, acc[1], q, live);
-    store(2u, acc[2], q, live);
-    store(3u, acc[3], q, live);
-    store(4u, acc[4], q, live);
-    store(5u, acc[5], q, live);
-    store(6u, acc[6], q, live);
-    store(7u, acc[7], q, live);
-    store(8u, acc[8], q, live);
-    store(9u, acc[9], q, live);
-    store(10u, acc[10], q, live);
-    store(11u, acc[11], q, live);
-    store(12u, acc[12], q, live);
-    store(13u, acc[13], q, live);
-    store(14u, acc[14], q, live);
-    store(15u, acc[15], q, live);
-    store(16u, acc[16], q, live);
-    store(17u, acc[17], q, live);
-    store(18u, acc[18], q, live);
-    store(19u, acc[19], q, live);
-    store(20u, acc[20], q, live);
-    store(21u, acc[21], q, live);
-    store(22u, acc[22], q, live);
-    store(23u, acc[23], q, live);
-    store(24u, acc[24], q, live);
-    store(25u, acc[25], q, live);
-    store(26u, acc[26], q, live);
-    store(27u, acc[27], q, live);
-    store(28u, acc[28], q, live);
-    store(29u, acc[29], q, live);
-    store(30u, acc[30], q, live);
-    store(31u, acc[31], q, live);
+    let q = oy * p.out_w + ox0;
+    store(0u, lo[0], hi[0], q, live);
+    store(1u, lo[1], hi[1], q, live);
+    store(2u, lo[2], hi[2], q, live);
+    store(3u, lo[3], hi[3], q, live);
+    store(4u, lo[4], hi[4], q, live);
+    store(5u, lo[5], hi[5], q, live);
+    store(6u, lo[6], hi[6], q, live);
+    store(7u, lo[7], hi[7], q, live);
+    store(8u, lo[8], hi[8], q, live);
+    store(9u, lo[9], hi[9], q, live);
+    store(10u, lo[10], hi[10], q, live);
+    store(11u, lo[11], hi[11], q, live);
+    store(12u, lo[12], hi[12], q, live);
+    store(13u, lo[13], hi[13], q, live);
+    store(14u, lo[14], hi[14], q, live);
+    store(15u, lo[15], hi[15], q, live);
+    store(16u, lo[16], hi[16], q, live);
+    store(17u, lo[17], hi[17], q, live);
+    store(18u, lo[18], hi[18], q, live);
+    store(19u, lo[19], hi[19], q, live);
+    store(20u, lo[20], hi[20], q, live);
+    store(21u, lo[21], hi[21], q, live);
+    store(22u, lo[22], hi[22], q, live);
+    store(23u, lo[23], hi[23], q, live);
+    store(24u, lo[24], hi[24], q, live);
+    store(25u, lo[25], hi[25], q, live);
+    store(26u, lo[26], hi[26], q, live);
+    store(27u, lo[27], hi[27], q, live);
+    store(28u, lo[28], hi[28], q, live);
+    store(29u, lo[29], hi[29], q, live);
+    store(30u, lo[30], hi[30], q, live);
+    store(31u, lo[31], hi[31], q, live);
 }

@@ -3,8 +3,15 @@
 // not per float, so one vec4 load feeds four pixels; a misaligned run of four is
 // assembled from the two aligned vec4s it straddles.
 
-// Elements e .. e+3. Branch-free but for skipping the second load when aligned:
-// on SIMD-on-CPU drivers every branch costs mask bookkeeping.
+// The four elements starting `s` (0-3) into the aligned pair lo, hi.
+fn shift_run(lo: vec4<f32>, hi: vec4<f32>, s: u32) -> vec4<f32> {
+    let v = select(lo, vec4<f32>(lo.yzw, hi.x), s == 1u);
+    let v2 = select(v, vec4<f32>(lo.zw, hi.xy), s == 2u);
+    return select(v2, vec4<f32>(lo.w, hi.xyz), s == 3u);
+}
+
+// Elements e .. e+3. Branch-free but for skipping a load when aligned: on SIMD-on-CPU
+// drivers every branch costs mask bookkeeping.
 fn load_run(e: u32) -> vec4<f32> {
     let lo = src[e / 4u];
     let s = e % 4u;
@@ -12,9 +19,19 @@ fn load_run(e: u32) -> vec4<f32> {
     if (s != 0u) {
         hi = src[e / 4u + 1u];
     }
-    let v = select(lo, vec4<f32>(lo.yzw, hi.x), s == 1u);
-    let v2 = select(v, vec4<f32>(lo.zw, hi.xy), s == 2u);
-    return select(v2, vec4<f32>(lo.w, hi.xyz), s == 3u);
+    return shift_run(lo, hi, s);
+}
+
+// Elements e .. e+7 as two vec4s (two loads when aligned, three otherwise).
+fn load_run8(e: u32) -> array<vec4<f32>, 2> {
+    let a = src[e / 4u];
+    let b = src[e / 4u + 1u];
+    let s = e % 4u;
+    var c = b;
+    if (s != 0u) {
+        c = src[e / 4u + 2u];
+    }
+    return array<vec4<f32>, 2>(shift_run(a, b, s), shift_run(b, c, s));
 }
 
 // Elements e, e+2, e+4, e+6 (stride-2 convolutions).

@@ -135,7 +135,7 @@ impl Gpu {
 
     /// Largest byte range one storage binding may cover on this device.
     pub(crate) fn max_binding(&self) -> u64 {
-        u64::from(self.device.limits().max_storage_buffer_binding_size)
+        self.device.limits().max_storage_buffer_binding_size
     }
 
     pub(crate) fn binding_alignment(&self) -> u64 {
@@ -204,8 +204,8 @@ fn check_limits(have: &wgpu::Limits) -> Result<()> {
         ),
         (
             "max_storage_buffer_binding_size",
-            have.max_storage_buffer_binding_size.into(),
-            need.max_storage_buffer_binding_size.into(),
+            have.max_storage_buffer_binding_size,
+            need.max_storage_buffer_binding_size,
         ),
     ];
     for (name, have, need) in checks {

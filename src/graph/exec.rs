@@ -659,18 +659,6 @@ fn plan_node(
                 kernels::conv2d::plan(limits, label, geometry, &bufs, activation)
             }
         }
-        Op::Linear {
-            geometry,
-            weights,
-            channel,
-            activation,
-        } => kernels::linear::plan(
-            limits,
-            label,
-            geometry,
-            (x, *weights, *channel, y),
-            activation,
-        ),
         Op::MaxPool(g) => kernels::pool::plan(limits, label, g, x, y),
         Op::Resize(g) => kernels::resize::plan(limits, label, g, x, y),
         Op::Elementwise(e) => kernels::elementwise::plan(limits, label, e, x, y, out_len),

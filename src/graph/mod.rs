@@ -12,10 +12,9 @@ pub use exec::{Executable, MemoryReport, NodeTime, RunOptions, RunOutput};
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
-use crate::kernels::conv2d::{self, ConvGeometry};
+use crate::kernels::conv2d::{self, ConvGeometry, OutLayout};
 use crate::kernels::copy::{Strided, contiguous_strides};
 use crate::kernels::elementwise::ElementwiseOp;
-use crate::kernels::linear::{self, LinearGeometry};
 use crate::kernels::matmul::MatmulGeometry;
 use crate::kernels::pool::PoolGeometry;
 use crate::kernels::reduce_rows::RowOp;
@@ -51,12 +50,6 @@ pub(crate) enum Op {
         channel: Buf,
         activation: Activation,
         residual: Option<Buf>,
-    },
-    Linear {
-        geometry: LinearGeometry,
-        weights: Buf,
-        channel: Buf,
-        activation: Activation,
     },
     MaxPool(PoolGeometry),
     Resize(ResizeGeometry),
@@ -296,6 +289,7 @@ impl Graph {
             mode: conv.pad_mode,
             out_h,
             out_w,
+            out_layout: OutLayout::Planar,
         };
         let out_shape = vec![n, cout, out_h, out_w];
         if let Some(r) = conv.residual
@@ -336,6 +330,9 @@ impl Graph {
     }
 
     /// `nn.Linear` over the last axis (`y = x W^T + b`), weight `(out, in)`.
+    ///
+    /// Runs as a 1x1 convolution over the rows: the input is first transposed to
+    /// features-major (node `{label}:input_t`), and the output is written row-major.
     pub fn linear(
         &mut self,
         label: &str,
@@ -345,8 +342,8 @@ impl Graph {
         activation: Activation,
     ) -> Result<TensorId> {
         let shape = self.shape(x).to_vec();
-        let k = *shape.last().unwrap_or(&0);
-        if k == 0 || weight.len() % k != 0 {
+        let k = *shape.last().expect("shapes are non-empty");
+        if weight.is_empty() || weight.len() % k != 0 {
             return Err(Error::shape(
                 label,
                 format!(
@@ -362,20 +359,37 @@ impl Graph {
                 format!("bias length differs from {out} outputs"),
             ));
         }
-        let rows = shape.iter().rev().skip(1).product::<usize>();
-        let geometry = LinearGeometry { rows, k, n: out };
+        let rows = shape.iter().product::<usize>() / k;
+        let flat = self.reshape(&format!("{label}:input_rows"), x, &[rows, k])?;
+        let transposed = self.permute(&format!("{label}:input_t"), flat, &[1, 0])?;
+        let geometry = ConvGeometry {
+            batch: 1,
+            cin: k,
+            h: 1,
+            w: rows,
+            cout: out,
+            groups: 1,
+            kernel: [1, 1],
+            stride: [1, 1],
+            pad: [0, 0],
+            mode: [PadMode::Zeros; 2],
+            out_h: 1,
+            out_w: rows,
+            out_layout: OutLayout::Rows,
+        };
         let slopes = activation.slopes(out, label)?;
         let channel = self.add_const(conv2d::channel_values(bias, out, &slopes));
-        let weights = self.add_const(linear::linear_weights(weight, out, k));
+        let weights = self.add_const(conv2d::group_weights(weight, out, k, 1, 1));
         let mut out_shape = shape;
-        *out_shape.last_mut().expect("non-empty") = out;
-        let op = Op::Linear {
+        *out_shape.last_mut().expect("shapes are non-empty") = out;
+        let op = Op::Conv {
             geometry,
             weights,
             channel,
             activation,
+            residual: None,
         };
-        self.add_node(label, op, vec![x], out_shape, geometry.flops())
+        self.add_node(label, op, vec![transposed], out_shape, geometry.flops())
     }
 
     /// `nn.MaxPool2d` with per-axis padding mode (zeros = PyTorch's -inf padding).

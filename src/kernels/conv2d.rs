@@ -12,8 +12,8 @@ use crate::error::{Error, Result};
 
 /// Output channels per dispatch (`acc` in the shader); the weight layout's group size.
 pub(crate) const CO_GROUP: usize = 32;
-/// Output pixels per lane (one vec4).
-const SEGMENT: usize = 4;
+/// Output pixels per lane (two vec4s).
+const SEGMENT: usize = 8;
 
 const ACCUMULATE: u32 = 1;
 const EPILOGUE: u32 = 2;
@@ -29,8 +29,8 @@ pub(crate) struct Conv2dParams {
     cin: u32,
     out_base: u32,
     out_w: u32,
-    out_plane: u32,
-    cout: u32,
+    out_sc: u32,
+    out_sq: u32,
     k_h: u32,
     k_w: u32,
     stride_h: u32,
@@ -55,7 +55,8 @@ pub(crate) struct Conv2dParams {
     act: u32,
     elu_alpha: f32,
     co_first: u32,
-    _pad: [u32; 3],
+    cout: u32,
+    _pad: [u32; 2],
 }
 
 #[repr(C)]
@@ -102,6 +103,16 @@ pub(crate) struct ConvGeometry {
     pub mode: [PadMode; 2],
     pub out_h: usize,
     pub out_w: usize,
+    pub out_layout: OutLayout,
+}
+
+/// Layout of a convolution's output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum OutLayout {
+    /// NCHW.
+    Planar,
+    /// `[pixel, channel]`: a linear layer's `[rows, features]` (batch 1, height 1).
+    Rows,
 }
 
 impl ConvGeometry {
@@ -173,9 +184,62 @@ fn interior_columns(g: &ConvGeometry) -> (usize, usize) {
     (first, end.saturating_sub(first) / SEGMENT)
 }
 
-/// Plans the passes of a dense or grouped (not depthwise) convolution: for each batch
-/// item, group, block of output channels and window of input channels, one dispatch
-/// over the interior columns and one over the border columns.
+/// One dispatch's slice of the output: batch item, group, channel group of 32, and
+/// the channels `co0 .. co0 + n` of it that one output window can hold.
+struct OutputBlock {
+    batch: u64,
+    group: usize,
+    co_group: usize,
+    co0: u64,
+    n: u64,
+}
+
+impl ConvGeometry {
+    fn output_blocks(&self, co_step: u64) -> impl Iterator<Item = OutputBlock> + '_ {
+        let cout_g = (self.cout / self.groups) as u64;
+        let co_groups = cout_g.div_ceil(CO_GROUP as u64) as usize;
+        (0..self.batch as u64).flat_map(move |batch| {
+            (0..self.groups).flat_map(move |group| {
+                (0..co_groups).flat_map(move |co_group| {
+                    (0..CO_GROUP as u64)
+                        .step_by(co_step as usize)
+                        .map(move |co0| (co_group as u64 * CO_GROUP as u64 + co0, co0))
+                        .take_while(move |&(first, _)| first < cout_g)
+                        .map(move |(first, co0)| OutputBlock {
+                            batch,
+                            group,
+                            co_group,
+                            co0,
+                            n: co_step.min(cout_g - first),
+                        })
+                })
+            })
+        })
+    }
+}
+
+/// A sweep over columns: (border path, then `col, segments, end` of ranges a and b).
+type Sweep = (u32, [usize; 3], [usize; 3]);
+
+/// The interior sweep (if any) and the border sweep (if any) of a row.
+fn sweeps(g: &ConvGeometry) -> Vec<Sweep> {
+    let (first, segs) = interior_columns(g);
+    let interior_end = first + SEGMENT * segs;
+    let left = first.div_ceil(SEGMENT);
+    let right = (g.out_w - interior_end).div_ceil(SEGMENT);
+    let mut sweeps = Vec::new();
+    if segs > 0 {
+        sweeps.push((0, [first, segs, interior_end], [0, 0, 0]));
+    }
+    if left + right > 0 {
+        sweeps.push((1, [0, left, first], [interior_end, right, g.out_w]));
+    }
+    sweeps
+}
+
+/// Plans the passes of a dense or grouped (not depthwise) convolution: for each
+/// output block and window of input channels, one dispatch over the interior columns
+/// and one over the border columns.
 pub(crate) fn plan(
     limits: &Limits,
     node: &str,
@@ -185,21 +249,18 @@ pub(crate) fn plan(
 ) -> Result<Vec<Pass>> {
     let cin_g = g.cin / g.groups;
     let cout_g = g.cout / g.groups;
-    let taps = g.kernel[0] * g.kernel[1];
     let co_groups = cout_g.div_ceil(CO_GROUP);
     let (in_plane, out_plane) = ((g.h * g.w) as u64, (g.out_h * g.out_w) as u64);
-    let per_ci_weights = (taps * CO_GROUP) as u64;
+    let per_ci_weights = (g.kernel[0] * g.kernel[1] * CO_GROUP) as u64;
     if per_ci_weights > limits.uniform_window_elems() {
+        let [kh, kw] = g.kernel;
         return Err(Error::shape(
             node,
-            format!(
-                "a {}x{} kernel exceeds the weight window",
-                g.kernel[0], g.kernel[1]
-            ),
+            format!("a {kh}x{kw} kernel exceeds the weight window"),
         ));
     }
-    // Input windows are limited by the binding size and the uniform weight window;
-    // output blocks by the binding size (a block's planes share one window).
+    // Input windows are limited by the binding size and the uniform weight window
+    // (+12: a run of 8 may read 3 vec4s past its start).
     let ci_step = items_per_window(
         limits,
         in_plane + 12,
@@ -207,27 +268,37 @@ pub(crate) fn plan(
         "one input channel plane must fit a binding",
     )?
     .min(limits.uniform_window_elems() / per_ci_weights);
-    let co_step = items_per_window(
-        limits,
-        out_plane,
-        node,
-        "one output channel plane must fit a binding",
-    )?
-    .min(CO_GROUP as u64);
+    // Output blocks share one window: planar blocks of planes, or all rows.
+    let (out_sc, out_sq, co_step) = match g.out_layout {
+        OutLayout::Planar => {
+            let step = items_per_window(
+                limits,
+                out_plane,
+                node,
+                "one output channel plane must fit a binding",
+            )?;
+            (out_plane, 1, step.min(CO_GROUP as u64))
+        }
+        OutLayout::Rows => {
+            let n = out_plane * g.cout as u64;
+            items_per_window(
+                limits,
+                n,
+                node,
+                "a linear layer's output must fit one binding",
+            )?;
+            (1, g.cout as u64, CO_GROUP as u64)
+        }
+    };
     let slopes = !act.slopes(g.cout, node)?.is_empty();
     let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
-    let (first, segs) = interior_columns(g);
-    let interior_end = first + SEGMENT * segs;
-    let border_segs = [
-        first.div_ceil(SEGMENT),
-        (g.out_w - interior_end).div_ceil(SEGMENT),
-    ];
     let geometry = Conv2dParams {
         in_h: g.h as u32,
         in_w: g.w as u32,
         in_plane: in_plane as u32,
         out_w: g.out_w as u32,
-        out_plane: out_plane as u32,
+        out_sc: out_sc as u32,
+        out_sq: out_sq as u32,
         k_h: g.kernel[0] as u32,
         k_w: g.kernel[1] as u32,
         stride_h: g.stride[0] as u32,
@@ -242,95 +313,70 @@ pub(crate) fn plan(
         elu_alpha: act.elu_alpha(),
         ..Default::default()
     };
-    // (border, col_a, seg_a, end_a, col_b, seg_b, end_b)
-    let mut sweeps = Vec::new();
-    if segs > 0 {
-        sweeps.push((0, first, segs, interior_end, 0, 0, 0));
-    }
-    if border_segs[0] + border_segs[1] > 0 {
-        sweeps.push((
-            1,
-            0,
-            border_segs[0],
-            first,
-            interior_end,
-            border_segs[1],
-            g.out_w,
-        ));
-    }
+    let sweeps = sweeps(g);
+    let ci_windows: Vec<u64> = (0..cin_g as u64).step_by(ci_step as usize).collect();
     let mut passes = Vec::new();
-    for b in 0..g.batch as u64 {
-        let in_item = b * g.cin as u64 * in_plane;
-        let out_item = b * g.cout as u64 * out_plane;
-        for grp in 0..g.groups {
-            for co_grp in 0..co_groups {
-                for co0 in (0..CO_GROUP as u64).step_by(co_step as usize) {
-                    let co_in_group = co_grp as u64 * CO_GROUP as u64 + co0;
-                    if co_in_group >= cout_g as u64 {
-                        break;
-                    }
-                    let nco = co_step.min(cout_g as u64 - co_in_group);
-                    let co_global = (grp * cout_g) as u64 + co_in_group;
-                    let out_start = out_item + co_global * out_plane;
-                    let (out_bind, out_base) =
-                        limits.window(bufs.output, out_start, nco * out_plane);
-                    let (res_bind, res_base) = bufs
-                        .residual
-                        .map_or((DUMMY, 0), |r| limits.window(r, out_start, nco * out_plane));
-                    let ci_windows: Vec<u64> =
-                        (0..cin_g as u64).step_by(ci_step as usize).collect();
-                    for (i, &ci0) in ci_windows.iter().enumerate() {
-                        let nci = ci_step.min(cin_g as u64 - ci0);
-                        let ci_global = (grp * cin_g) as u64 + ci0;
-                        let (in_bind, in_base) = limits.window(
-                            bufs.input,
-                            in_item + ci_global * in_plane,
-                            nci * in_plane + 12,
-                        );
-                        // Weights of lanes co0.. of this group: the window starts at the
-                        // group's first channel, lanes below co0 are simply not stored.
-                        let w_start =
-                            (((grp * co_groups + co_grp) * cin_g) as u64 + ci0) * per_ci_weights;
-                        let (w_bind, w_base) = limits.uniform_window(bufs.weights, w_start);
-                        let last = i + 1 == ci_windows.len();
-                        let mut flags = if i > 0 { ACCUMULATE } else { 0 };
-                        if last {
-                            flags |= EPILOGUE;
-                            if bufs.residual.is_some() {
-                                flags |= RESIDUAL;
-                            }
-                        }
-                        for &(border, col_a, seg_a, end_a, col_b, seg_b, end_b) in &sweeps {
-                            let lanes = (g.out_h * (seg_a + seg_b)) as u64;
-                            let [wx, wy] = spread(lanes.div_ceil(64), node)?;
-                            let params = Conv2dParams {
-                                in_base,
-                                cin: nci as u32,
-                                out_base,
-                                cout: (co0 + nco) as u32,
-                                border,
-                                col_a: col_a as u32,
-                                seg_a: seg_a as u32,
-                                end_a: end_a as u32,
-                                col_b: col_b as u32,
-                                seg_b: seg_b as u32,
-                                end_b: end_b as u32,
-                                w_base,
-                                ch_base: (co_global - co0) as u32,
-                                res_base,
-                                flags,
-                                co_first: co0 as u32,
-                                ..geometry
-                            };
-                            passes.push(dispatch(
-                                Kernel::Conv2d,
-                                &params,
-                                vec![in_bind, w_bind, channel, res_bind, out_bind],
-                                [wx, wy, 1],
-                            ));
-                        }
-                    }
+    for blk in g.output_blocks(co_step) {
+        let co_global = (blk.group * cout_g + blk.co_group * CO_GROUP) as u64 + blk.co0;
+        let (out_start, out_len) = match g.out_layout {
+            OutLayout::Planar => (
+                (blk.batch * g.cout as u64 + co_global) * out_plane,
+                blk.n * out_plane,
+            ),
+            OutLayout::Rows => (0, out_plane * g.cout as u64),
+        };
+        let (out_bind, mut out_base) = limits.window(bufs.output, out_start, out_len);
+        let (res_bind, mut res_base) = bufs
+            .residual
+            .map_or((DUMMY, 0), |r| limits.window(r, out_start, out_len));
+        if g.out_layout == OutLayout::Rows {
+            // The block's first channel is an offset within each row.
+            out_base += co_global as u32;
+            res_base += co_global as u32;
+        }
+        for (i, &ci0) in ci_windows.iter().enumerate() {
+            let nci = ci_step.min(cin_g as u64 - ci0);
+            let in_start = (blk.batch * g.cin as u64 + (blk.group * cin_g) as u64 + ci0) * in_plane;
+            let (in_bind, in_base) = limits.window(bufs.input, in_start, nci * in_plane + 12);
+            // The window starts at the channel group's lane 0; lanes below co0 are not stored.
+            let w_start =
+                (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0) * per_ci_weights;
+            let (w_bind, w_base) = limits.uniform_window(bufs.weights, w_start);
+            let mut flags = if i > 0 { ACCUMULATE } else { 0 };
+            if i + 1 == ci_windows.len() {
+                flags |= EPILOGUE;
+                if bufs.residual.is_some() {
+                    flags |= RESIDUAL;
                 }
+            }
+            for &(border, [col_a, seg_a, end_a], [col_b, seg_b, end_b]) in &sweeps {
+                let lanes = (g.out_h * (seg_a + seg_b)) as u64;
+                let [wx, wy] = spread(lanes.div_ceil(64), node)?;
+                let params = Conv2dParams {
+                    in_base,
+                    cin: nci as u32,
+                    out_base,
+                    border,
+                    col_a: col_a as u32,
+                    seg_a: seg_a as u32,
+                    end_a: end_a as u32,
+                    col_b: col_b as u32,
+                    seg_b: seg_b as u32,
+                    end_b: end_b as u32,
+                    w_base,
+                    ch_base: (co_global - blk.co0) as u32,
+                    res_base,
+                    flags,
+                    co_first: blk.co0 as u32,
+                    cout: (blk.co0 + blk.n) as u32,
+                    ..geometry
+                };
+                passes.push(dispatch(
+                    Kernel::Conv2d,
+                    &params,
+                    vec![in_bind, w_bind, channel, res_bind, out_bind],
+                    [wx, wy, 1],
+                ));
             }
         }
     }

@@ -6,7 +6,6 @@
 pub(crate) mod conv2d;
 pub(crate) mod copy;
 pub(crate) mod elementwise;
-pub(crate) mod linear;
 pub(crate) mod matmul;
 pub(crate) mod pool;
 pub(crate) mod reduce_rows;
@@ -19,7 +18,6 @@ use crate::error::{Error, Result};
 pub enum Kernel {
     Conv2d,
     DepthwiseConv2d,
-    Linear,
     MaxPool2d,
     Resize,
     Elementwise,
@@ -32,10 +30,9 @@ const COMMON: &str = include_str!("../../shaders/common.wgsl");
 const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
 
 impl Kernel {
-    pub const ALL: [Kernel; 9] = [
+    pub const ALL: [Kernel; 8] = [
         Kernel::Conv2d,
         Kernel::DepthwiseConv2d,
-        Kernel::Linear,
         Kernel::MaxPool2d,
         Kernel::Resize,
         Kernel::Elementwise,
@@ -48,7 +45,6 @@ impl Kernel {
         match self {
             Kernel::Conv2d => "conv2d",
             Kernel::DepthwiseConv2d => "depthwise_conv2d",
-            Kernel::Linear => "linear",
             Kernel::MaxPool2d => "maxpool2d",
             Kernel::Resize => "resize",
             Kernel::Elementwise => "elementwise",
@@ -62,7 +58,6 @@ impl Kernel {
         match self {
             Kernel::Conv2d => include_str!("../../shaders/conv2d.wgsl"),
             Kernel::DepthwiseConv2d => include_str!("../../shaders/depthwise_conv2d.wgsl"),
-            Kernel::Linear => include_str!("../../shaders/linear.wgsl"),
             Kernel::MaxPool2d => include_str!("../../shaders/maxpool2d.wgsl"),
             Kernel::Resize => include_str!("../../shaders/resize.wgsl"),
             Kernel::Elementwise => include_str!("../../shaders/elementwise.wgsl"),
@@ -75,7 +70,7 @@ impl Kernel {
     /// The full WGSL text: the shared preludes, then the kernel.
     pub fn source(self) -> String {
         let loads = match self {
-            Kernel::Conv2d | Kernel::Linear => VEC4_LOADS,
+            Kernel::Conv2d => VEC4_LOADS,
             _ => "",
         };
         format!("{COMMON}\n{loads}\n{}", self.body())
@@ -214,7 +209,7 @@ pub(crate) struct Limits {
     pub uniform_alignment: u64,
 }
 
-/// Bytes of the uniform weight window of conv2d.wgsl and linear.wgsl (`array<vec4<f32>, 4096>`).
+/// Bytes of the uniform weight window of conv2d.wgsl (`array<vec4<f32>, 4096>`).
 pub(crate) const UNIFORM_WINDOW: u64 = 65536;
 
 impl Limits {

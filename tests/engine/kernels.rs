@@ -81,7 +81,6 @@ impl Default for ConvCase {
 }
 
 /// PyTorch's conv2d (+ residual, activation) on the CPU, in f64.
-#[allow(clippy::too_many_arguments)]
 fn conv_cpu(
     c: &ConvCase,
     x: &[f32],
@@ -467,7 +466,8 @@ fn resize_cpu(
 #[test]
 fn resize_nearest_and_bilinear() {
     let x = HostTensor::new(&[1, 3, 5, 7], random(41, 105));
-    let cases: [(&str, [usize; 2], Option<[f64; 2]>, ResizeMode); 5] = [
+    type Case = (&'static str, [usize; 2], Option<[f64; 2]>, ResizeMode);
+    let cases: [Case; 5] = [
         (
             "nearest x(2,1)",
             [10, 7],
