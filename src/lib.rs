@@ -20,3 +20,5 @@ pub use graph::{
 };
 pub use kernels::{Activation, Kernel, PadMode};
 pub use tensor::HostTensor;
+/// The wgpu this crate is built on, for host applications that share their device.
+pub use wgpu;

@@ -309,7 +309,6 @@ impl Executable {
     /// Uploads the inputs, runs every node in one submission and reads back the
     /// outputs and the requested taps.
     pub fn run(&self, inputs: &[(&str, &HostTensor)], options: &RunOptions) -> Result<RunOutput> {
-        let scope = ErrorScope::push(&self.device);
         for &(name, data) in inputs {
             let id = self
                 .graph
@@ -339,6 +338,7 @@ impl Executable {
             tap_ids.push(id);
         }
         let profile = options.profile && !self.query_sets.is_empty();
+        let scope = ErrorScope::push(&self.device);
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
         let mut readbacks: Vec<(String, TensorId, wgpu::Buffer, bool)> = Vec::new();
@@ -527,9 +527,11 @@ fn read_mapped(rx: MapResult, buffer: &wgpu::Buffer) -> Result<Vec<u8>> {
 }
 
 /// Validation and out-of-memory errors of a block of wgpu calls, as a `Result`.
+/// Scopes nest: `validation` (pushed last) is declared first so that an early return
+/// drops it first.
 struct ErrorScope {
-    out_of_memory: wgpu::ErrorScopeGuard,
     validation: wgpu::ErrorScopeGuard,
+    out_of_memory: wgpu::ErrorScopeGuard,
 }
 
 impl ErrorScope {
@@ -537,8 +539,8 @@ impl ErrorScope {
         let out_of_memory = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
         Self {
-            out_of_memory,
             validation,
+            out_of_memory,
         }
     }
 
