@@ -37,8 +37,9 @@ struct Params {
     mode_h: u32,
     mode_w: u32,
     border: u32,     // 0: interior segments, 1: border segments
-    // Columns covered: seg_a segments of 8 from col_a, then seg_b from col_b; a
-    // border pixel at or past the end (end_a, end_b) of its range is skipped.
+    // Columns covered: seg_a segments of 8 from col_a, then seg_b from col_b; pixels
+    // at or past the end (end_a, end_b) of their range are not written, nor the first
+    // skip_b pixels of range b (an interior tail segment overlapping the one before).
     col_a: u32,
     seg_a: u32,
     end_a: u32,
@@ -55,8 +56,8 @@ struct Params {
     elu_alpha: f32,
     co_first: u32,   // channels [co_first, cout) of the 32 are written
     cout: u32,
-    _pad0: u32,
-    _pad1: u32,
+    skip_b: u32,
+    _pad: u32,
 }
 
 const ACCUMULATE: u32 = 1u;   // add what dst holds (split-K passes after the first)
@@ -72,15 +73,15 @@ const RESIDUAL: u32 = 4u;     // add `residual` before the activation (ResNet bl
 
 // lo[j] and hi[j] hold output channel j for pixels 0-3 and 4-7 of the segment.
 fn mac(lo: ptr<function, array<vec4<f32>, 32>>, hi: ptr<function, array<vec4<f32>, 32>>,
-       a: vec4<f32>, b: vec4<f32>, wi: u32) {
-    let w0 = w[wi];
-    let w1 = w[wi + 1u];
-    let w2 = w[wi + 2u];
-    let w3 = w[wi + 3u];
-    let w4 = w[wi + 4u];
-    let w5 = w[wi + 5u];
-    let w6 = w[wi + 6u];
-    let w7 = w[wi + 7u];
+       a: vec4<f32>, b: vec4<f32>, ws: array<vec4<f32>, 8>) {
+    let w0 = ws[0];
+    let w1 = ws[1];
+    let w2 = ws[2];
+    let w3 = ws[3];
+    let w4 = ws[4];
+    let w5 = ws[5];
+    let w6 = ws[6];
+    let w7 = ws[7];
     (*lo)[0] = fma(a, vec4<f32>(w0.x), (*lo)[0]);
     (*hi)[0] = fma(b, vec4<f32>(w0.x), (*hi)[0]);
     (*lo)[1] = fma(a, vec4<f32>(w0.y), (*lo)[1]);
@@ -147,9 +148,16 @@ fn mac(lo: ptr<function, array<vec4<f32>, 32>>, hi: ptr<function, array<vec4<f32
     (*hi)[31] = fma(b, vec4<f32>(w7.w), (*hi)[31]);
 }
 
+fn zero_unless(v: vec4<f32>, keep: bool) -> vec4<f32> {
+    return select(vec4<f32>(0.0), v, keep);
+}
+
 // The four padded columns `ix` of a row; invalid ones read as zero.
 fn border_run(row_base: u32, ix: vec4<i32>, valid: vec4<bool>) -> vec4<f32> {
     var v = vec4<f32>(0.0);
+    if (!any(valid)) {
+        return v;
+    }
     if (valid.x) { v.x = load_one(row_base + u32(ix.x)); }
     if (valid.y) { v.y = load_one(row_base + u32(ix.y)); }
     if (valid.z) { v.z = load_one(row_base + u32(ix.z)); }
@@ -183,30 +191,31 @@ fn store_one(co: u32, c: u32, alpha: f32, y_in: f32, q: u32) {
     dst[o] = y;
 }
 
-fn store(co: u32, lo: vec4<f32>, hi: vec4<f32>, q: u32, live: u32) {
+fn store(co: u32, lo: vec4<f32>, hi: vec4<f32>, q: u32, live_from: u32, live: u32) {
     if (co < p.co_first || co >= p.cout) {
         return;
     }
     let c = p.ch_base + co;
     let alpha = select(p.elu_alpha, channel[p.alpha_base + c], p.act == ACT_PRELU);
-    for (var i = 0u; i < live; i++) {
+    for (var i = live_from; i < live; i++) {
         store_one(co, c, alpha, select(lo[i % 4u], hi[i % 4u], i >= 4u), q + i);
     }
 }
 
-@compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-        @builtin(local_invocation_index) lane: u32) {
+// The body of the entry point, which the variant prelude declares (conv2d_subgroup.wgsl
+// or conv2d_uniform.wgsl). Every lane runs every loop iteration, even past the last
+// segment or on a padding row: subgroup broadcasts need the whole subgroup.
+fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
     let segs = p.seg_a + p.seg_b;
-    let g = flat_workgroup(wg, nwg) * 64u + lane;
-    if (g >= segs * p.rows) {
-        return;
-    }
+    let total = segs * p.rows;
+    let g_raw = flat_workgroup(wg, nwg) * 64u + lane;
+    let g = min(g_raw, total - 1u);
     let oy = g / segs;
     let s = g % segs;
     let in_a = s < p.seg_a;
     let ox0 = select(p.col_b + (s - p.seg_a) * 8u, p.col_a + s * 8u, in_a);
-    let live = min(select(p.end_b, p.end_a, in_a) - ox0, 8u);
+    let live_from = select(p.skip_b, 0u, in_a);
+    let live = select(0u, min(select(p.end_b, p.end_a, in_a) - ox0, 8u), g_raw < total);
     let ox_lo = vec4<u32>(ox0) + vec4<u32>(0u, 1u, 2u, 3u);
     let ox_hi = ox_lo + vec4<u32>(4u);
     let ix_lo = vec4<i32>(ox_lo * p.stride_w) - vec4<i32>(p.pad_w);
@@ -220,17 +229,16 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let w_wrap = 8u * (p.k_h - 1u) * p.k_w + 8u;
     for (var ky = 0u; ky < p.k_h; ky++) {
         let iy = pad_index(i32(oy * p.stride_h + ky) - p.pad_h, i32(p.in_h), p.mode_h);
-        if (iy < 0) {
-            continue;
-        }
-        var e = p.in_base + u32(iy) * p.in_w;
+        // A zero-padding row reads row 0 and discards it.
+        let row = iy >= 0;
+        var e = p.in_base + u32(max(iy, 0)) * p.in_w;
         var wi = p.w_base + 8u * ky * p.k_w;
         var kx = 0u;
         if (p.border == 0u && p.stride_w == 1u) {
             e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
                 let run = load_run8(e);
-                mac(&lo, &hi, run[0], run[1], wi);
+                mac(&lo, &hi, zero_unless(run[0], row), zero_unless(run[1], row), load_weights(wi, sid));
                 kx += 1u;
                 let wrap = kx == p.k_w;
                 e += select(1u, e_wrap, wrap);
@@ -240,7 +248,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         } else if (p.border == 0u) {
             e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
-                mac(&lo, &hi, load_run_stride2(e), load_run_stride2(e + 8u), wi);
+                mac(&lo, &hi, zero_unless(load_run_stride2(e), row),
+                    zero_unless(load_run_stride2(e + 8u), row), load_weights(wi, sid));
                 kx += 1u;
                 let wrap = kx == p.k_w;
                 e += select(1u, e_wrap, wrap);
@@ -254,8 +263,9 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
                 let a = pad_columns(ix_lo + vec4<i32>(i32(kx)));
                 let b = pad_columns(ix_hi + vec4<i32>(i32(kx)));
                 mac(&lo, &hi,
-                    border_run(e, a, (a >= vec4<i32>(0)) & live_lo),
-                    border_run(e, b, (b >= vec4<i32>(0)) & live_hi), wi);
+                    border_run(e, a, (a >= vec4<i32>(0)) & live_lo & vec4<bool>(row)),
+                    border_run(e, b, (b >= vec4<i32>(0)) & live_hi & vec4<bool>(row)),
+                    load_weights(wi, sid));
                 kx += 1u;
                 let wrap = kx == p.k_w;
                 e += select(0u, p.in_plane, wrap);
@@ -265,36 +275,36 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         }
     }
     let q = oy * p.out_w + ox0;
-    store(0u, lo[0], hi[0], q, live);
-    store(1u, lo[1], hi[1], q, live);
-    store(2u, lo[2], hi[2], q, live);
-    store(3u, lo[3], hi[3], q, live);
-    store(4u, lo[4], hi[4], q, live);
-    store(5u, lo[5], hi[5], q, live);
-    store(6u, lo[6], hi[6], q, live);
-    store(7u, lo[7], hi[7], q, live);
-    store(8u, lo[8], hi[8], q, live);
-    store(9u, lo[9], hi[9], q, live);
-    store(10u, lo[10], hi[10], q, live);
-    store(11u, lo[11], hi[11], q, live);
-    store(12u, lo[12], hi[12], q, live);
-    store(13u, lo[13], hi[13], q, live);
-    store(14u, lo[14], hi[14], q, live);
-    store(15u, lo[15], hi[15], q, live);
-    store(16u, lo[16], hi[16], q, live);
-    store(17u, lo[17], hi[17], q, live);
-    store(18u, lo[18], hi[18], q, live);
-    store(19u, lo[19], hi[19], q, live);
-    store(20u, lo[20], hi[20], q, live);
-    store(21u, lo[21], hi[21], q, live);
-    store(22u, lo[22], hi[22], q, live);
-    store(23u, lo[23], hi[23], q, live);
-    store(24u, lo[24], hi[24], q, live);
-    store(25u, lo[25], hi[25], q, live);
-    store(26u, lo[26], hi[26], q, live);
-    store(27u, lo[27], hi[27], q, live);
-    store(28u, lo[28], hi[28], q, live);
-    store(29u, lo[29], hi[29], q, live);
-    store(30u, lo[30], hi[30], q, live);
-    store(31u, lo[31], hi[31], q, live);
+    store(0u, lo[0], hi[0], q, live_from, live);
+    store(1u, lo[1], hi[1], q, live_from, live);
+    store(2u, lo[2], hi[2], q, live_from, live);
+    store(3u, lo[3], hi[3], q, live_from, live);
+    store(4u, lo[4], hi[4], q, live_from, live);
+    store(5u, lo[5], hi[5], q, live_from, live);
+    store(6u, lo[6], hi[6], q, live_from, live);
+    store(7u, lo[7], hi[7], q, live_from, live);
+    store(8u, lo[8], hi[8], q, live_from, live);
+    store(9u, lo[9], hi[9], q, live_from, live);
+    store(10u, lo[10], hi[10], q, live_from, live);
+    store(11u, lo[11], hi[11], q, live_from, live);
+    store(12u, lo[12], hi[12], q, live_from, live);
+    store(13u, lo[13], hi[13], q, live_from, live);
+    store(14u, lo[14], hi[14], q, live_from, live);
+    store(15u, lo[15], hi[15], q, live_from, live);
+    store(16u, lo[16], hi[16], q, live_from, live);
+    store(17u, lo[17], hi[17], q, live_from, live);
+    store(18u, lo[18], hi[18], q, live_from, live);
+    store(19u, lo[19], hi[19], q, live_from, live);
+    store(20u, lo[20], hi[20], q, live_from, live);
+    store(21u, lo[21], hi[21], q, live_from, live);
+    store(22u, lo[22], hi[22], q, live_from, live);
+    store(23u, lo[23], hi[23], q, live_from, live);
+    store(24u, lo[24], hi[24], q, live_from, live);
+    store(25u, lo[25], hi[25], q, live_from, live);
+    store(26u, lo[26], hi[26], q, live_from, live);
+    store(27u, lo[27], hi[27], q, live_from, live);
+    store(28u, lo[28], hi[28], q, live_from, live);
+    store(29u, lo[29], hi[29], q, live_from, live);
+    store(30u, lo[30], hi[30], q, live_from, live);
+    store(31u, lo[31], hi[31], q, live_from, live);
 }

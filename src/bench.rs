@@ -17,13 +17,21 @@ pub struct KernelBench {
     pub flops: u64,
     /// Median seconds per run of the measured node.
     pub seconds: f64,
+    /// Fastest run (the least disturbed by other load on the machine).
+    pub best_seconds: f64,
     /// "gpu timestamps" or "wall clock".
     pub timer: &'static str,
 }
 
 impl KernelBench {
+    /// GFLOP/s of the median run.
     pub fn gflops(&self) -> f64 {
         self.flops as f64 / self.seconds / 1e9
+    }
+
+    /// GFLOP/s of the fastest run.
+    pub fn best_gflops(&self) -> f64 {
+        self.flops as f64 / self.best_seconds / 1e9
     }
 }
 
@@ -155,6 +163,7 @@ fn time_graph(
         name: name.to_string(),
         flops,
         seconds: times[times.len() / 2],
+        best_seconds: times[0],
         timer: if profile {
             "gpu timestamps"
         } else {

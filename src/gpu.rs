@@ -76,7 +76,8 @@ impl Gpu {
         };
         let limits = adapter.limits();
         check_limits(&limits)?;
-        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
+        let features =
+            adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("pano-gpu"),
@@ -133,6 +134,13 @@ impl Gpu {
             .contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
+    /// Whether kernels may share loads through subgroup operations: the device has
+    /// them and its subgroups are at least 8 lanes wide.
+    pub fn subgroups(&self) -> bool {
+        self.device.features().contains(wgpu::Features::SUBGROUP)
+            && self.info.subgroup_min_size >= 8
+    }
+
     /// Largest byte range one storage binding may cover on this device.
     pub(crate) fn max_binding(&self) -> u64 {
         self.device.limits().max_storage_buffer_binding_size
@@ -147,7 +155,7 @@ impl Gpu {
         let mut cache = self.pipelines.lock().unwrap_or_else(|e| e.into_inner());
         cache
             .entry(kernel)
-            .or_insert_with(|| Arc::new(kernel.create_pipeline(&self.device)))
+            .or_insert_with(|| Arc::new(kernel.create_pipeline(&self.device, self.subgroups())))
             .clone()
     }
 
@@ -160,7 +168,8 @@ impl Gpu {
              max_buffer_size: {} MiB\nmax_storage_buffer_binding_size: {} MiB\n\
              min_storage_buffer_offset_alignment: {} B\nmax_storage_buffers_per_shader_stage: {}\n\
              max_compute_workgroups_per_dimension: {}\nmax_compute_invocations_per_workgroup: {}\n\
-             max_compute_workgroup_storage_size: {} KiB\ntimestamp queries: {}",
+             max_compute_workgroup_storage_size: {} KiB\ntimestamp queries: {}\n\
+             subgroups: {} (sizes {}-{})",
             i.name,
             i.backend,
             i.device_type,
@@ -174,6 +183,9 @@ impl Gpu {
             l.max_compute_invocations_per_workgroup,
             l.max_compute_workgroup_storage_size >> 10,
             if self.has_timestamps() { "yes" } else { "no" },
+            if self.subgroups() { "used" } else { "not used" },
+            i.subgroup_min_size,
+            i.subgroup_max_size,
         )
     }
 }

@@ -58,11 +58,13 @@ fn main() -> Result<()> {
                     .iter()
                     .map(|r| {
                         format!(
-                            "    {{\"name\": {:?}, \"gflop\": {:.3}, \"seconds\": {:.6}, \"gflops_per_s\": {:.2}, \"timer\": {:?}}}",
+                            "    {{\"name\": {:?}, \"gflop\": {:.3}, \"median_s\": {:.6}, \"best_s\": {:.6}, \"median_gflops\": {:.2}, \"best_gflops\": {:.2}, \"timer\": {:?}}}",
                             r.name,
                             r.flops as f64 / 1e9,
                             r.seconds,
+                            r.best_seconds,
                             r.gflops(),
+                            r.best_gflops(),
                             r.timer
                         )
                     })
@@ -74,16 +76,18 @@ fn main() -> Result<()> {
             } else {
                 println!("adapter: {adapter}");
                 println!(
-                    "{:<48} {:>9} {:>11} {:>9}",
-                    "kernel", "GFLOP", "ms", "GFLOP/s"
+                    "{:<48} {:>7} {:>10} {:>10} {:>8} {:>8}",
+                    "kernel", "GFLOP", "median ms", "best ms", "GFLOP/s", "best"
                 );
                 for r in &results {
                     println!(
-                        "{:<48} {:>9.3} {:>11.3} {:>9.2}",
+                        "{:<48} {:>7.3} {:>10.2} {:>10.2} {:>8.2} {:>8.2}",
                         r.name,
                         r.flops as f64 / 1e9,
                         r.seconds * 1e3,
-                        r.gflops()
+                        r.best_seconds * 1e3,
+                        r.gflops(),
+                        r.best_gflops()
                     );
                 }
                 if let Some(r) = results.first() {

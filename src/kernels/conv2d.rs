@@ -56,7 +56,8 @@ pub(crate) struct Conv2dParams {
     elu_alpha: f32,
     co_first: u32,
     cout: u32,
-    _pad: [u32; 2],
+    skip_b: u32,
+    _pad: u32,
 }
 
 #[repr(C)]
@@ -172,8 +173,8 @@ pub(crate) fn channel_values(bias: Option<&[f32]>, cout: usize, slopes: &[f32]) 
     v
 }
 
-/// Output columns whose reads never cross the left or right edge (stride 1 or 2):
-/// `(first, segments of 4)`. Other columns go through the border path.
+/// Output columns `first .. end` whose reads never cross the left or right edge
+/// (stride 1 or 2); the other columns go through the border path.
 fn interior_columns(g: &ConvGeometry) -> (usize, usize) {
     let (sw, pw, kw) = (g.stride[1], g.pad[1], g.kernel[1]);
     if sw > 2 || g.w + pw < kw {
@@ -181,7 +182,7 @@ fn interior_columns(g: &ConvGeometry) -> (usize, usize) {
     }
     let first = pw.div_ceil(sw).min(g.out_w);
     let end = ((g.w + pw - kw) / sw + 1).min(g.out_w);
-    (first, end.saturating_sub(first) / SEGMENT)
+    (first, end.max(first))
 }
 
 /// One dispatch's slice of the output: batch item, group, channel group of 32, and
@@ -218,21 +219,44 @@ impl ConvGeometry {
     }
 }
 
-/// A sweep over columns: (border path, then `col, segments, end` of ranges a and b).
-type Sweep = (u32, [usize; 3], [usize; 3]);
+/// A sweep over columns: border path or not, ranges a and b as `col, segments, end`,
+/// and the pixels of range b's segments that range a already covers.
+struct Sweep {
+    border: u32,
+    a: [usize; 3],
+    b: [usize; 3],
+    skip_b: usize,
+}
 
-/// The interior sweep (if any) and the border sweep (if any) of a row.
+/// The interior sweep (if any) and the border sweep (if any) of a row. The interior
+/// is whole segments from its first column plus, when its width is not a multiple
+/// of 8, one tail segment ending at its last column that skips what it overlaps.
 fn sweeps(g: &ConvGeometry) -> Vec<Sweep> {
-    let (first, segs) = interior_columns(g);
-    let interior_end = first + SEGMENT * segs;
-    let left = first.div_ceil(SEGMENT);
-    let right = (g.out_w - interior_end).div_ceil(SEGMENT);
+    let (first, end) = interior_columns(g);
     let mut sweeps = Vec::new();
-    if segs > 0 {
-        sweeps.push((0, [first, segs, interior_end], [0, 0, 0]));
-    }
+    let (interior_first, interior_end) = if end - first >= SEGMENT {
+        let segs = (end - first) / SEGMENT;
+        let rest = (end - first) % SEGMENT;
+        let tail = usize::from(rest > 0);
+        sweeps.push(Sweep {
+            border: 0,
+            a: [first, segs, first + SEGMENT * segs],
+            b: [end - SEGMENT, tail, end],
+            skip_b: SEGMENT - rest,
+        });
+        (first, end)
+    } else {
+        (0, 0)
+    };
+    let left = interior_first.div_ceil(SEGMENT);
+    let right = (g.out_w - interior_end).div_ceil(SEGMENT);
     if left + right > 0 {
-        sweeps.push((1, [0, left, first], [interior_end, right, g.out_w]));
+        sweeps.push(Sweep {
+            border: 1,
+            a: [0, left, interior_first],
+            b: [interior_end, right, g.out_w],
+            skip_b: 0,
+        });
     }
     sweeps
 }
@@ -261,13 +285,15 @@ pub(crate) fn plan(
     }
     // Input windows are limited by the binding size and the uniform weight window
     // (+12: a run of 8 may read 3 vec4s past its start).
-    let ci_step = items_per_window(
+    let ci_max = items_per_window(
         limits,
         in_plane + 12,
         node,
         "one input channel plane must fit a binding",
     )?
     .min(limits.uniform_window_elems() / per_ci_weights);
+    // Equal windows: a last window of a few channels would cost a whole pass.
+    let ci_step = (cin_g as u64).div_ceil((cin_g as u64).div_ceil(ci_max));
     // Output blocks share one window: planar blocks of planes, or all rows.
     let (out_sc, out_sq, co_step) = match g.out_layout {
         OutLayout::Planar => {
@@ -349,14 +375,15 @@ pub(crate) fn plan(
                     flags |= RESIDUAL;
                 }
             }
-            for &(border, [col_a, seg_a, end_a], [col_b, seg_b, end_b]) in &sweeps {
+            for sweep in &sweeps {
+                let ([col_a, seg_a, end_a], [col_b, seg_b, end_b]) = (sweep.a, sweep.b);
                 let lanes = (g.out_h * (seg_a + seg_b)) as u64;
                 let [wx, wy] = spread(lanes.div_ceil(64), node)?;
                 let params = Conv2dParams {
                     in_base,
                     cin: nci as u32,
                     out_base,
-                    border,
+                    border: sweep.border,
                     col_a: col_a as u32,
                     seg_a: seg_a as u32,
                     end_a: end_a as u32,
@@ -369,6 +396,7 @@ pub(crate) fn plan(
                     flags,
                     co_first: blk.co0 as u32,
                     cout: (blk.co0 + blk.n) as u32,
+                    skip_b: sweep.skip_b as u32,
                     ..geometry
                 };
                 passes.push(dispatch(

@@ -28,6 +28,8 @@ pub enum Kernel {
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
 const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
+const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl");
+const CONV2D_UNIFORM: &str = include_str!("../../shaders/conv2d_uniform.wgsl");
 
 impl Kernel {
     pub const ALL: [Kernel; 8] = [
@@ -67,19 +69,25 @@ impl Kernel {
         }
     }
 
-    /// The full WGSL text: the shared preludes, then the kernel.
-    pub fn source(self) -> String {
-        let loads = match self {
-            Kernel::Conv2d => VEC4_LOADS,
-            _ => "",
+    /// The full WGSL text: the shared preludes, then the kernel. `subgroups` picks the
+    /// variant for devices with subgroup operations on subgroups of at least 8 lanes.
+    pub fn source(self, subgroups: bool) -> String {
+        let preludes: &[&str] = match (self, subgroups) {
+            (Kernel::Conv2d, true) => &[VEC4_LOADS, CONV2D_SUBGROUP],
+            (Kernel::Conv2d, false) => &[VEC4_LOADS, CONV2D_UNIFORM],
+            _ => &[],
         };
-        format!("{COMMON}\n{loads}\n{}", self.body())
+        format!("{COMMON}\n{}\n{}", preludes.join("\n"), self.body())
     }
 
-    pub(crate) fn create_pipeline(self, device: &wgpu::Device) -> wgpu::ComputePipeline {
+    pub(crate) fn create_pipeline(
+        self,
+        device: &wgpu::Device,
+        subgroups: bool,
+    ) -> wgpu::ComputePipeline {
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(self.name()),
-            source: wgpu::ShaderSource::Wgsl(self.source().into()),
+            source: wgpu::ShaderSource::Wgsl(self.source(subgroups).into()),
         });
         device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
             label: Some(self.name()),
@@ -370,19 +378,28 @@ pub(crate) fn plane_windows(
 mod tests {
     use super::Kernel;
 
-    /// Every shader parses and validates with naga, the compiler wgpu itself uses.
+    /// Every shader, in each variant, parses and validates with naga, the compiler
+    /// wgpu itself uses.
     #[test]
     fn every_shader_validates() {
         for kernel in Kernel::ALL {
-            let module = naga::front::wgsl::parse_str(&kernel.source()).unwrap_or_else(|e| {
-                panic!("{}: {}", kernel.name(), e.emit_to_string(&kernel.source()))
-            });
-            naga::valid::Validator::new(
-                naga::valid::ValidationFlags::all(),
-                naga::valid::Capabilities::empty(),
-            )
-            .validate(&module)
-            .unwrap_or_else(|e| panic!("{}: {e:?}", kernel.name()));
+            for subgroups in [false, true] {
+                let source = kernel.source(subgroups);
+                let module = naga::front::wgsl::parse_str(&source)
+                    .unwrap_or_else(|e| panic!("{}: {}", kernel.name(), e.emit_to_string(&source)));
+                let capabilities = if subgroups {
+                    naga::valid::Capabilities::SUBGROUP
+                } else {
+                    naga::valid::Capabilities::empty()
+                };
+                naga::valid::Validator::new(naga::valid::ValidationFlags::all(), capabilities)
+                    .subgroup_stages(naga::valid::ShaderStages::COMPUTE)
+                    .subgroup_operations(naga::valid::SubgroupOperationSet::all())
+                    .validate(&module)
+                    .unwrap_or_else(|e| {
+                        panic!("{} (subgroups: {subgroups}): {e:?}", kernel.name())
+                    });
+            }
         }
     }
 }
