@@ -25,6 +25,16 @@ pub enum Error {
     UnknownTensor(String),
     #[error("GPU error: {0}")]
     Gpu(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("weights {source_name}: {message}")]
+    Weights {
+        source_name: String,
+        message: String,
+    },
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -10,7 +10,9 @@ pub mod error;
 pub mod gpu;
 pub mod graph;
 pub mod kernels;
+pub mod layers;
 pub mod tensor;
+pub mod weights;
 
 pub use error::{Error, Result};
 pub use gpu::Gpu;
@@ -20,5 +22,6 @@ pub use graph::{
 };
 pub use kernels::{Activation, Kernel, PadMode};
 pub use tensor::HostTensor;
+pub use weights::Weights;
 /// The wgpu this crate is built on, for host applications that share their device.
 pub use wgpu;

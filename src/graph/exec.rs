@@ -317,6 +317,7 @@ impl Executable {
                 .ok_or_else(|| Error::UnknownTensor(format!("{name} (not an input)")))?;
             self.graph.check_input(id, data)?;
         }
+        let mut uploads = Vec::new();
         for &id in &self.graph.inputs {
             let name = &self.graph.tensors[id.0].name;
             let Some(&(_, data)) = inputs.iter().find(|(n, _)| n == name) else {
@@ -325,9 +326,7 @@ impl Executable {
                     message: "not given".into(),
                 });
             };
-            let buffer = self.buffer_of[id.0].as_ref().expect("inputs have buffers");
-            self.queue
-                .write_buffer(buffer, 0, bytemuck::cast_slice(&data.data));
+            uploads.push((id, data));
         }
         let mut tap_ids: Vec<TensorId> = Vec::new();
         for &name in options.taps {
@@ -339,6 +338,11 @@ impl Executable {
         }
         let profile = options.profile && !self.query_sets.is_empty();
         let scope = ErrorScope::push(&self.device);
+        for (id, data) in uploads {
+            let buffer = self.buffer_of[id.0].as_ref().expect("inputs have buffers");
+            self.queue
+                .write_buffer(buffer, 0, bytemuck::cast_slice(&data.data));
+        }
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
         let mut readbacks: Vec<(String, TensorId, wgpu::Buffer, bool)> = Vec::new();

@@ -1,14 +1,11 @@
 //! Shared device, seeded random data and the comparison used by every test.
 
-use std::sync::OnceLock;
-
-use pano_gpu::{Executable, Gpu, Graph, HostTensor, RunOptions, TensorId};
+use pano_gpu::{Executable, Graph, HostTensor, RunOptions, TensorId};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
-pub fn gpu() -> &'static Gpu {
-    static GPU: OnceLock<Gpu> = OnceLock::new();
-    GPU.get_or_init(|| Gpu::from_env().expect("a GPU adapter (lavapipe in CI)"))
-}
+#[path = "../support/device.rs"]
+mod device;
+pub use device::gpu;
 
 pub fn random(seed: u64, n: usize) -> Vec<f32> {
     let mut rng = StdRng::seed_from_u64(seed);

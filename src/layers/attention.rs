@@ -1,0 +1,115 @@
+//! `nn.MultiheadAttention` (self-attention, batch 1) and the pre-norm transformer
+//! encoder layer of pytorch-semantics.md, shared by DPC and Deep3DLayout.
+
+use crate::error::{Error, Result};
+use crate::graph::{Graph, TensorId};
+use crate::kernels::Activation;
+use crate::weights::Weights;
+
+/// Self-attention of `x` `[L, E]` with `heads` heads; weights `{prefix}.in_proj_weight`
+/// `(3E, E)`, `{prefix}.in_proj_bias`, `{prefix}.out_proj.{weight,bias}`.
+pub fn self_attention(
+    g: &mut Graph,
+    w: &Weights,
+    prefix: &str,
+    x: TensorId,
+    heads: usize,
+) -> Result<TensorId> {
+    let [len, e] = match *g.shape(x) {
+        [l, e] => [l, e],
+        ref s => {
+            return Err(Error::shape(
+                prefix,
+                format!("attention takes [L, E], got {s:?}"),
+            ));
+        }
+    };
+    if heads == 0 || e % heads != 0 {
+        return Err(Error::shape(
+            prefix,
+            format!("{e} features do not split into {heads} heads"),
+        ));
+    }
+    let dh = e / heads;
+    let in_w = w.get_shaped(&format!("{prefix}.in_proj_weight"), &[3 * e, e])?;
+    let in_b = w.get_shaped(&format!("{prefix}.in_proj_bias"), &[3 * e])?;
+    let qkv = g.linear(
+        &format!("{prefix}:in_proj"),
+        x,
+        &in_w.data,
+        Some(&in_b.data),
+        Activation::Identity,
+    )?;
+    // [L, E] slices -> [heads, L, dh]
+    let split = |g: &mut Graph, i: usize, name: &str| -> Result<TensorId> {
+        let part = g.slice(&format!("{prefix}:{name}"), qkv, 1, i * e, e)?;
+        let view = g.reshape(&format!("{prefix}:{name}_heads"), part, &[len, heads, dh])?;
+        g.permute(&format!("{prefix}:{name}_by_head"), view, &[1, 0, 2])
+    };
+    let q = split(g, 0, "q")?;
+    let k = split(g, 1, "k")?;
+    let v = split(g, 2, "v")?;
+    let scores = g.matmul(
+        &format!("{prefix}:scores"),
+        q,
+        k,
+        true,
+        1.0 / (dh as f32).sqrt(),
+    )?;
+    let probs = g.softmax(&format!("{prefix}:softmax"), scores)?;
+    let ctx = g.matmul(&format!("{prefix}:context"), probs, v, false, 1.0)?;
+    let by_token = g.permute(&format!("{prefix}:context_by_token"), ctx, &[1, 0, 2])?;
+    let merged = g.reshape(&format!("{prefix}:context_merged"), by_token, &[len, e])?;
+    let out_w = w.get_shaped(&format!("{prefix}.out_proj.weight"), &[e, e])?;
+    let out_b = w.get_shaped(&format!("{prefix}.out_proj.bias"), &[e])?;
+    let out = g.linear(
+        &format!("{prefix}.out_proj"),
+        merged,
+        &out_w.data,
+        Some(&out_b.data),
+        Activation::Identity,
+    )?;
+    g.reshape(prefix, out, &[len, e])
+}
+
+/// `x = x + MHA(LN1(x)); x = x + Linear2(ReLU(Linear1(LN2(x))))` over `x` `[L, E]`;
+/// weights `{prefix}.{norm1,self_attn,norm2,linear1,linear2}.*`.
+pub fn prenorm_encoder_layer(
+    g: &mut Graph,
+    w: &Weights,
+    prefix: &str,
+    x: TensorId,
+    heads: usize,
+) -> Result<TensorId> {
+    let e = *g.shape(x).last().expect("shapes are non-empty");
+    let norm = |g: &mut Graph, name: &str, x: TensorId| -> Result<TensorId> {
+        let p = format!("{prefix}.{name}");
+        let weight = w.get_shaped(&format!("{p}.weight"), &[e])?;
+        let bias = w.get_shaped(&format!("{p}.bias"), &[e])?;
+        g.layer_norm(&p, x, Some((&weight.data, &bias.data)), 1e-5)
+    };
+    let n1 = norm(g, "norm1", x)?;
+    let attn = self_attention(g, w, &format!("{prefix}.self_attn"), n1, heads)?;
+    let x1 = g.add(&format!("{prefix}:attention_residual"), x, attn)?;
+    let n2 = norm(g, "norm2", x1)?;
+    let l1w = w.get(&format!("{prefix}.linear1.weight"))?;
+    let l1b = w.get(&format!("{prefix}.linear1.bias"))?;
+    let h = g.linear(
+        &format!("{prefix}.linear1"),
+        n2,
+        &l1w.data,
+        Some(&l1b.data),
+        Activation::Identity,
+    )?;
+    let r = g.activation(&format!("{prefix}:relu"), h, Activation::Relu)?;
+    let l2w = w.get(&format!("{prefix}.linear2.weight"))?;
+    let l2b = w.get(&format!("{prefix}.linear2.bias"))?;
+    let f = g.linear(
+        &format!("{prefix}.linear2"),
+        r,
+        &l2w.data,
+        Some(&l2b.data),
+        Activation::Identity,
+    )?;
+    g.add(prefix, x1, f)
+}

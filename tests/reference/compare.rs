@@ -1,0 +1,170 @@
+//! Dumps and the layer-by-layer comparison.
+
+use std::path::PathBuf;
+
+use pano_gpu::{Executable, Graph, HostTensor, RunOptions, Weights};
+
+use crate::device::gpu;
+
+/// One reference dump: its tensors plus the case's configuration and module order.
+pub struct Dump {
+    pub name: String,
+    pub tensors: Weights,
+    pub config: serde_json::Value,
+    /// Module paths in the order PyTorch ran them (the last is "output").
+    pub order: Vec<String>,
+    pub inputs: Vec<String>,
+}
+
+impl Dump {
+    pub fn load(case: &str) -> Dump {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/reference/dumps/ops")
+            .join(format!("{case}.safetensors"));
+        let tensors = Weights::load(&path)
+            .unwrap_or_else(|e| panic!("{e} (regenerate with tests/reference/generate.py)"));
+        let json = |key: &str| -> serde_json::Value {
+            serde_json::from_str(
+                tensors
+                    .metadata(key)
+                    .unwrap_or_else(|| panic!("{case}: no metadata {key}")),
+            )
+            .unwrap_or_else(|e| panic!("{case}: metadata {key}: {e}"))
+        };
+        let strings = |v: serde_json::Value| -> Vec<String> {
+            v.as_array()
+                .expect("a list")
+                .iter()
+                .map(|s| s.as_str().expect("a string").to_string())
+                .collect()
+        };
+        Dump {
+            name: case.to_string(),
+            config: json("config"),
+            order: strings(json("order")),
+            inputs: strings(json("inputs")),
+            tensors,
+        }
+    }
+
+    pub fn get(&self, key: &str) -> &HostTensor {
+        self.tensors.get(key).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    pub fn config_usizes(&self, key: &str) -> Vec<usize> {
+        self.config[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("{}: config {key}", self.name))
+            .iter()
+            .map(|v| v.as_u64().expect("an integer") as usize)
+            .collect()
+    }
+}
+
+/// `max |a-b| <= atol + rtol * max |b|` per layer.
+#[derive(Clone, Copy, Debug)]
+pub struct Tolerance {
+    pub atol: f32,
+    pub rtol: f32,
+}
+
+struct Row {
+    path: String,
+    shape: Vec<usize>,
+    max_abs: f32,
+    max_rel: f32,
+    ok: bool,
+}
+
+/// Builds a graph over the dump's input(s) with `build`, taps every module path of
+/// the dump the graph computes, and compares them in PyTorch's order. On failure the
+/// panic message is a table of the first layer that diverges and its neighbours.
+/// Returns the worst relative error seen (for the tolerance comments).
+pub fn check(
+    dump: &Dump,
+    tol: Tolerance,
+    build: impl FnOnce(&mut Graph, &[pano_gpu::TensorId]),
+) -> f32 {
+    let mut g = Graph::new();
+    let names: Vec<String> = if dump.inputs.len() == 1 {
+        vec!["input".into()]
+    } else {
+        dump.inputs.iter().map(|n| format!("input.{n}")).collect()
+    };
+    let ids: Vec<_> = names
+        .iter()
+        .map(|n| g.input(n, &dump.get(n).shape).unwrap())
+        .collect();
+    build(&mut g, &ids);
+    let taps: Vec<&str> = dump
+        .order
+        .iter()
+        .map(String::as_str)
+        .filter(|p| g.tensor(p).is_some())
+        .collect();
+    assert!(
+        taps.contains(&"output"),
+        "{}: the graph must label its result \"output\"",
+        dump.name
+    );
+    let exe = Executable::new(gpu(), g).unwrap_or_else(|e| panic!("{}: {e}", dump.name));
+    let inputs: Vec<(&str, &HostTensor)> =
+        names.iter().map(|n| (n.as_str(), dump.get(n))).collect();
+    let options = RunOptions {
+        taps: &taps,
+        profile: false,
+    };
+    let out = exe
+        .run(&inputs, &options)
+        .unwrap_or_else(|e| panic!("{}: {e}", dump.name));
+    let rows: Vec<Row> = taps
+        .iter()
+        .map(|&path| {
+            let got = &out.taps[path];
+            let want = dump.get(path);
+            let same_shape = got.data.len() == want.data.len();
+            let max_ref = want.data.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+            let max_abs = if same_shape {
+                got.data.iter().zip(&want.data).fold(0.0f32, |m, (a, b)| {
+                    let e = (a - b).abs();
+                    if e.is_nan() { f32::INFINITY } else { m.max(e) }
+                })
+            } else {
+                f32::INFINITY
+            };
+            Row {
+                path: path.to_string(),
+                shape: want.shape.clone(),
+                max_abs,
+                max_rel: max_abs / max_ref.max(f32::MIN_POSITIVE),
+                ok: max_abs <= tol.atol + tol.rtol * max_ref,
+            }
+        })
+        .collect();
+    if let Some(bad) = rows.iter().position(|r| !r.ok) {
+        let mut table = format!(
+            "{}: layer {} diverges from PyTorch (atol {:e}, rtol {:e})\n{:<36} {:<18} {:>12} {:>12}\n",
+            dump.name, rows[bad].path, tol.atol, tol.rtol, "module", "shape", "max abs", "max rel"
+        );
+        for r in &rows[bad.saturating_sub(2)..(bad + 3).min(rows.len())] {
+            table += &format!(
+                "{:<36} {:<18} {:>12.3e} {:>12.3e}{}\n",
+                r.path,
+                format!("{:?}", r.shape),
+                r.max_abs,
+                r.max_rel,
+                if r.ok { "" } else { "  <-- fails" }
+            );
+        }
+        panic!("{table}");
+    }
+    rows.iter().map(|r| r.max_rel).fold(0.0, f32::max)
+}
+
+/// The errors of every case, printed when PANO_REPORT_ERRORS is set (to justify the
+/// tolerances from measured figures).
+pub fn report(case: &str, worst_rel: f32) {
+    if std::env::var_os("PANO_REPORT_ERRORS").is_some() {
+        eprintln!("{case}: worst max|a-b|/max|ref| = {worst_rel:.3e}");
+    }
+}

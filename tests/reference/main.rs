@@ -1,0 +1,10 @@
+//! Layer-by-layer comparison with the PyTorch reference dumps in tests/reference/dumps
+//! (written by generate.py; CI needs no PyTorch). Each test loads a dump, builds the op
+//! or block from the dump's own weights, runs it with a tap on every module the engine
+//! computes, and compares each tap with the dump's tensor of the same module path.
+
+#[path = "../support/device.rs"]
+mod device;
+
+mod compare;
+mod ops;
