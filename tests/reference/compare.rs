@@ -17,10 +17,18 @@ pub struct Dump {
 }
 
 impl Dump {
+    /// An op-level case from tests/reference/dumps/ops.
     pub fn load(case: &str) -> Dump {
+        Dump::load_from(&format!("dumps/ops/{case}"))
+    }
+
+    /// A dump by its path under tests/reference, without the extension
+    /// (`dumps/slicenet_tiny`, `full/dpc_512x1024`).
+    pub fn load_from(relative: &str) -> Dump {
+        let case = relative.rsplit('/').next().expect("a name");
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/reference/dumps/ops")
-            .join(format!("{case}.safetensors"));
+            .join("tests/reference")
+            .join(format!("{relative}.safetensors"));
         let tensors = Weights::load(&path)
             .unwrap_or_else(|e| panic!("{e} (regenerate with tests/reference/generate.py)"));
         let json = |key: &str| -> serde_json::Value {
@@ -49,6 +57,12 @@ impl Dump {
 
     pub fn get(&self, key: &str) -> &HostTensor {
         self.tensors.get(key).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    pub fn config_usize(&self, key: &str) -> usize {
+        self.config[key]
+            .as_u64()
+            .unwrap_or_else(|| panic!("{}: config {key}", self.name)) as usize
     }
 
     pub fn config_usizes(&self, key: &str) -> Vec<usize> {
@@ -86,11 +100,7 @@ pub fn check(
     build: impl FnOnce(&mut Graph, &[pano_gpu::TensorId]),
 ) -> f32 {
     let mut g = Graph::new();
-    let names: Vec<String> = if dump.inputs.len() == 1 {
-        vec!["input".into()]
-    } else {
-        dump.inputs.iter().map(|n| format!("input.{n}")).collect()
-    };
+    let names: Vec<String> = dump.inputs.iter().map(|n| format!("input.{n}")).collect();
     let ids: Vec<_> = names
         .iter()
         .map(|n| g.input(n, &dump.get(n).shape).unwrap())

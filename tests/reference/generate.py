@@ -8,7 +8,7 @@ safetensors file holds:
 
 - the module's state dict, keyed as PyTorch names it (the weight prefix is the module
   path, e.g. ``conv.1.weight`` for a circularly padded conv);
-- the input(s), keyed ``input`` or ``input.<name>``;
+- the input(s), keyed ``input.<name>``;
 - the output of every named module, keyed by its module path;
 
 and, as metadata, the case's configuration (JSON), the module paths in the order they
@@ -123,8 +123,8 @@ def sinusoidal_encoding(length, d):
 
 def randomise(module, gen):
     """Every parameter and buffer from the seed, at scales that keep activations in a
-    realistic range: weights ~ U(-1, 1) / sqrt(fan_in), biases small, batch-norm
-    statistics spread around identity, PReLU slopes in [0, 0.5]."""
+    realistic range: weights ~ U(-1, 1) * sqrt(6 / fan_in) (He), biases small, PReLU
+    slopes in [0, 0.5]; batch-norm statistics are set by `calibrate_batch_norm`."""
     with torch.no_grad():
         for name, p in module.named_parameters():
             leaf = name.rsplit(".", 1)[-1]
@@ -138,13 +138,28 @@ def randomise(module, gen):
                 p.copy_(0.1 * u)
             else:
                 fan_in = p[0].numel() if leaf != "in_proj_weight" else p.shape[1]
-                p.copy_(u * math.sqrt(3.0 / fan_in))
-        for name, b in module.named_buffers():
-            leaf = name.rsplit(".", 1)[-1]
-            if leaf == "running_mean":
-                b.copy_(0.2 * (torch.rand(b.shape, generator=gen) * 2 - 1))
-            elif leaf == "running_var":
-                b.copy_(0.5 + torch.rand(b.shape, generator=gen))
+                # A graph convolution adds w1 of about six neighbours, whose features
+                # are alike, to w0: seven nearly equal terms.
+                terms = 7 if ".gconvs." in f".{name}" else 1
+                p.copy_(u * math.sqrt(6.0 / fan_in) / terms)
+
+
+def calibrate_batch_norm(module, inputs, gen):
+    """Running statistics from the case's own input (one train-mode pass, cumulative
+    average), then jittered by up to 10%: every batch norm sees realistic statistics,
+    none is the identity, and none blows its input up or crushes it."""
+    norms = [m for m in module.modules() if isinstance(m, nn.BatchNorm2d)]
+    if not norms:
+        return
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None
+    module.train()
+    with torch.no_grad():
+        module(*inputs.values())
+        for m in norms:
+            m.running_mean.mul_(1 + 0.1 * (torch.rand(m.running_mean.shape, generator=gen) * 2 - 1))
+            m.running_var.mul_(1 + 0.1 * (torch.rand(m.running_var.shape, generator=gen) * 2 - 1))
 
 
 # --- capture -----------------------------------------------------------------------
@@ -160,6 +175,7 @@ def run_case(module, inputs, gen):
     """Runs `module` in eval mode on `inputs` (name -> tensor), recording the output of
     every named submodule by its path, in the order they finish."""
     randomise(module, gen)
+    calibrate_batch_norm(module, inputs, gen)
     module.eval()
     outputs, order = {}, []
 
@@ -182,18 +198,26 @@ def run_case(module, inputs, gen):
     return outputs, order
 
 
-def save_case(out_dir, name, module, inputs, config, seed, gen):
+def save_case(out_dir, name, module, inputs, config, seed, gen, max_activation=None):
+    """`max_activation` (bytes) leaves out larger intermediate outputs (listed in the
+    metadata as `skipped`) so that the committed tiny dumps stay small; the final
+    output is always kept."""
     outputs, order = run_case(module, inputs, gen)
     tensors = {k: v.detach().contiguous().float() for k, v in module.state_dict().items()}
     for k, v in inputs.items():
-        tensors["input" if len(inputs) == 1 else f"input.{k}"] = v.contiguous().float()
+        tensors[f"input.{k}"] = v.contiguous().float()
+    skipped = []
     for k, v in outputs.items():
+        if max_activation and k != "output" and v.numel() * 4 > max_activation:
+            skipped.append(k)
+            continue
         tensors[k] = v.contiguous().float()
     meta = {
         "case": name,
         "config": json.dumps(config),
         "order": json.dumps(order),
         "inputs": json.dumps(list(inputs)),
+        "skipped": json.dumps(skipped),
         "seed": str(seed),
         "torch": torch.__version__,
     }
@@ -256,23 +280,519 @@ def op_cases(gen):
     return cases
 
 
+# --- networks ----------------------------------------------------------------------
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class Normalize(nn.Module):
+    def forward(self, rgb):
+        mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+        std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+        return (rgb - mean) / std
+
+
+def widen(x, out_w):
+    """HorizonNet-style width interpolation of the slicing (slicenet.md step 3)."""
+    factor = out_w // x.shape[3]
+    x = torch.cat([x[..., -1:], x, x[..., :1]], dim=3)
+    x = F.interpolate(x, size=(x.shape[2], out_w + 2 * factor), mode="bilinear", align_corners=False)
+    return x[..., factor:-factor]
+
+
+class DPCConv(nn.Conv2d):
+    """nn.Conv2d with DPC's spherical padding of k//2 when k > 1."""
+
+    def forward(self, x):
+        p = self.kernel_size[0] // 2
+        if p:
+            x = SphericalPad(p)(x)
+        return super().forward(x)
+
+
+class GatedConv(nn.Module):
+    def __init__(self, cin, cout, k, stride):
+        super().__init__()
+        self.feature = DPCConv(cin, cout, k, stride)
+        self.gate_dw = DPCConv(cin, cin, k, stride, groups=cin)
+        self.gate_pw = nn.Conv2d(cin, cout, 1)
+
+    def forward(self, x):
+        return torch.sigmoid(self.gate_pw(self.gate_dw(x))) * F.elu(self.feature(x))
+
+
+class GatedResidual(nn.Module):
+    def __init__(self, cin, cout, stride):
+        super().__init__()
+        self.conv1 = GatedConv(cin, cout, 3, stride)
+        self.conv2 = GatedConv(cout, cout, 3, 1)
+        self.shortcut = nn.Conv2d(cin, cout, 1, stride) if stride != 1 or cin != cout else nn.Identity()
+
+    def forward(self, x):
+        return self.conv2(self.conv1(x)) + self.shortcut(x)
+
+
+class DPCEncoder(nn.Module):
+    def __init__(self, base):
+        super().__init__()
+        self.stem = GatedConv(4, base, 7, 2)
+        self.pool = nn.MaxPool2d(3, 2)
+        self.layer1 = GatedResidual(base, base, 1)
+        self.layer2 = GatedResidual(base, 2 * base, 2)
+        self.layer3 = GatedResidual(2 * base, 4 * base, 2)
+        self.layer4 = GatedResidual(4 * base, 8 * base, 2)
+
+    def forward(self, x):
+        x = self.pool(SphericalPad(1)(self.stem(x)))
+        f1 = self.layer1(x)
+        f2 = self.layer2(f1)
+        f3 = self.layer3(f2)
+        f4 = self.layer4(f3)
+        return f1, f2, f3, f4
+
+
+class Compress(nn.Sequential):
+    def __init__(self, c):
+        chans = [c, c // 2, c // 4, c // 4]
+        super().__init__(*[DPCConv(chans[j], chans[j + 1], 3, (2, 1)) for j in range(3)])
+
+    def forward(self, x):
+        for conv in self:
+            x = F.elu(conv(x))
+        return x
+
+
+class DPCDecoderBlock(DPCConv):
+    def __init__(self, cin, cout, scale):
+        super().__init__(cin, cout, 3)
+        self.scale = scale
+
+    def forward(self, x):
+        return F.elu(super().forward(F.interpolate(x, scale_factor=self.scale, mode="nearest")))
+
+
+class DPC(nn.Module):
+    """dpc.md, our definition of the network: RGB + sparse depth -> dense depth."""
+
+    def __init__(self, height, base=64, ff=2048, heads=4):
+        super().__init__()
+        self.normalize = Normalize()
+        self.encoder = DPCEncoder(base)
+        self.compress = nn.ModuleList([Compress(base * m) for m in (1, 2, 4, 8)])
+        # Features per token: (c/4) * (h/8) summed over the levels.
+        l = sum((base * m // 4) * max(1, height // (4 * m) // 8) for m in (1, 2, 4, 8))
+        self.tokens = l
+        self.attention = PreNormEncoderLayer(l, heads, ff)
+        n = int(math.log2(height))
+        chans = [l]
+        for _ in range(n):
+            chans.append(max(8, chans[-1] // 2))
+        self.decoder = nn.ModuleList(
+            [DPCDecoderBlock(chans[j], chans[j + 1], (2, 2) if j >= n - 2 else (2, 1)) for j in range(n)]
+        )
+        self.head = DPCConv(chans[-1], 1, 3)
+
+    def forward(self, rgb, sparse):
+        x = torch.cat([self.normalize(rgb), sparse], dim=1)
+        s = x.shape[3] // 4
+        levels = self.encoder(x)
+        feats = []
+        for f, compress in zip(levels, self.compress):
+            y = widen(compress(f), s)
+            feats.append(y.reshape(y.shape[0], -1, s))
+        seq = torch.cat(feats, dim=1).permute(2, 0, 1)  # (s, B, l)
+        seq = seq + sinusoidal_encoding(s, seq.shape[2])[:, None, :]
+        seq = self.attention(seq)
+        x = seq.permute(1, 2, 0).unsqueeze(2)  # (B, l, 1, s)
+        for block in self.decoder:
+            x = block(x)
+        return self.head(x)
+
+
+class ConvBlock(nn.Module):
+    """SliceNet's block: Conv2d 3x3 (+bias), BatchNorm2d, PReLU per channel, under
+    `layers.{0,1,2}`."""
+
+    def __init__(self, cin, cout, stride):
+        super().__init__()
+        self.layers = nn.Sequential(nn.Conv2d(cin, cout, 3, stride, padding=1), nn.BatchNorm2d(cout), nn.PReLU(cout))
+
+    def forward(self, x):
+        return self.layers(x)
+
+
+class SliceLevel(nn.Module):
+    """One level of the slicing: c -> c/2 -> c/4 -> c/8 at stride (2,1), then widened."""
+
+    def __init__(self, c):
+        super().__init__()
+        self.layer = nn.Sequential(ConvBlock(c, c // 2, (2, 1)), ConvBlock(c // 2, c // 4, (2, 1)),
+                                   ConvBlock(c // 4, c // 8, (2, 1)))
+
+    def forward(self, x, out_w):
+        return widen(self.layer(x), out_w)
+
+
+class SlicingModule(nn.Module):
+    def __init__(self, channels):
+        super().__init__()
+        self.slc_lst = nn.ModuleList([SliceLevel(c) for c in channels])
+
+    def forward(self, features, out_w):
+        return [level(f, out_w) for level, f in zip(self.slc_lst, features)]
+
+
+class ResNetEncoder(nn.Module):
+    """torchvision's ResNet layout (conv1, bn1, relu, maxpool, layer1-4; no fc) with
+    torchvision's own blocks; `base` narrows it for the tiny configurations."""
+
+    def __init__(self, block, layers, base=64):
+        super().__init__()
+        from torchvision.models.resnet import conv1x1
+
+        self.conv1 = nn.Conv2d(3, base, 7, 2, 3, bias=False)
+        self.bn1 = nn.BatchNorm2d(base)
+        self.relu = nn.ReLU(inplace=True)
+        self.maxpool = nn.MaxPool2d(3, 2, 1)
+        inplanes = base
+        for i, n in enumerate(layers):
+            planes, stride = base * 2**i, 1 if i == 0 else 2
+            blocks = []
+            for j in range(n):
+                downsample = None
+                if j == 0 and (stride != 1 or inplanes != planes * block.expansion):
+                    downsample = nn.Sequential(conv1x1(inplanes, planes * block.expansion, stride),
+                                               nn.BatchNorm2d(planes * block.expansion))
+                blocks.append(block(inplanes, planes, stride if j == 0 else 1, downsample))
+                inplanes = planes * block.expansion
+            setattr(self, f"layer{i + 1}", nn.Sequential(*blocks))
+        self.channels = [base * 2**i * block.expansion for i in range(4)]
+
+    def forward(self, x):
+        x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
+        f1 = self.layer1(x)
+        f2 = self.layer2(f1)
+        f3 = self.layer3(f2)
+        return [f1, f2, f3, self.layer4(f3)]
+
+
+def resnet_encoder(name):
+    """The published backbones, exactly torchvision's."""
+    import torchvision
+
+    net = getattr(torchvision.models, name)(weights=None)
+    del net.fc, net.avgpool
+    net.channels = [64, 128, 256, 512] if name in ("resnet18", "resnet34") else [256, 512, 1024, 2048]
+    net.forward = lambda x, n=net: [f for f in ResNetEncoder.forward.__get__(n)(x)]
+    return net
+
+
+class FeatureExtractor(nn.Module):
+    def __init__(self, encoder):
+        super().__init__()
+        self.encoder = encoder
+
+    def forward(self, x):
+        return self.encoder(x)
+
+
+def wrap_lr_pad(model):
+    """slicenet.md's LR_PAD: every Conv2d with W padding p gets W padding 0 and a
+    circular pad of p columns before it (its keys gain `.1`)."""
+    for name, module in list(model.named_modules()):
+        for child_name, child in list(module.named_children()):
+            if isinstance(child, nn.Conv2d) and child.padding[1] > 0:
+                pad = child.padding[1]
+                child.padding = (child.padding[0], 0)
+                setattr(module, child_name, nn.Sequential(CircularPadW(pad), child))
+
+
+def sliced_height(h):
+    for _ in range(3):
+        h = (h - 1) // 2 + 1
+    return h
+
+
+class SliceNet(nn.Module):
+    """slicenet.md, with the authors' module names. `hidden` narrows the LSTM (and so
+    the decoder) for the tiny configurations (published: 512); decoder channels halve
+    per block, never below `decoder_min`, and the last block has one."""
+
+    def __init__(self, encoder, height, hidden=512, decoder_min=1):
+        super().__init__()
+        self.normalize = Normalize()
+        self.feature_extractor = FeatureExtractor(encoder)
+        channels = encoder.channels
+        self.slicing_module = SlicingModule(channels)
+        features = sum(c // 8 * sliced_height(height // 2 ** (i + 2)) for i, c in enumerate(channels))
+        self.bi_rnn = nn.LSTM(features, hidden, num_layers=2, dropout=0.5, bidirectional=True)
+        self.drop_out = nn.Dropout(0.5)
+        n = int(math.log2(height))
+        chans = [2 * hidden]
+        for _ in range(n - 1):
+            chans.append(max(decoder_min, chans[-1] // 2))
+        chans.append(1)
+        self.decoder = nn.ModuleList([ConvBlock(chans[j], chans[j + 1], 1) for j in range(n)])
+        wrap_lr_pad(self)
+
+    def forward(self, rgb):
+        w = rgb.shape[3]
+        levels = self.slicing_module(self.feature_extractor(self.normalize(rgb[:, :3])), w)
+        seq = torch.cat([y.reshape(y.shape[0], -1, w) for y in levels], dim=1).permute(2, 0, 1)
+        out, _ = self.bi_rnn(seq)
+        x = self.drop_out(out).permute(1, 2, 0).unsqueeze(2)
+        for block in self.decoder:
+            x = block(F.interpolate(x, scale_factor=(2, 1), mode="nearest"))
+        return x.squeeze(1)
+
+
+# Deep3DLayout (deep3dlayout.md): the icosphere exactly as PyTorch3D builds it.
+
+ICO_A, ICO_B = 0.5257, 0.8507
+ICO_VERTS = [[-ICO_A, ICO_B, 0], [ICO_A, ICO_B, 0], [-ICO_A, -ICO_B, 0], [ICO_A, -ICO_B, 0],
+             [0, -ICO_A, ICO_B], [0, ICO_A, ICO_B], [0, -ICO_A, -ICO_B], [0, ICO_A, -ICO_B],
+             [ICO_B, 0, -ICO_A], [ICO_B, 0, ICO_A], [-ICO_B, 0, -ICO_A], [-ICO_B, 0, ICO_A]]
+ICO_FACES = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+             [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
+             [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]]
+
+
+def mesh_edges(faces, n_verts):
+    """Unique undirected edges sorted by (a, b), and each face's edges opposite v0, v1, v2."""
+    pairs = torch.cat([faces[:, [1, 2]], faces[:, [2, 0]], faces[:, [0, 1]]], dim=0)
+    pairs, _ = pairs.sort(dim=1)
+    keys = pairs[:, 0] * n_verts + pairs[:, 1]
+    unique, inverse = torch.unique(keys, sorted=True, return_inverse=True)
+    edges = torch.stack([unique // n_verts, unique % n_verts], dim=1)
+    return edges, inverse.view(3, -1).t()
+
+
+def subdivide(verts, faces, feats=None):
+    edges, face_edges = mesh_edges(faces, verts.shape[0])
+    g = face_edges + verts.shape[0]
+    v0, v1, v2 = faces.unbind(1)
+    g0, g1, g2 = g.unbind(1)
+    new_faces = torch.cat([torch.stack(f, dim=1) for f in
+                           ((v0, g2, g1), (v1, g0, g2), (v2, g1, g0), (g0, g1, g2))], dim=0)
+    new_verts = torch.cat([verts, verts[edges].mean(dim=1)], dim=0)
+    new_feats = None if feats is None else torch.cat([feats, feats[edges].mean(dim=1)], dim=0)
+    return new_verts, new_faces, new_feats
+
+
+def ico_sphere(level):
+    verts = torch.tensor(ICO_VERTS, dtype=torch.float32)
+    faces = torch.tensor(ICO_FACES, dtype=torch.int64)
+    for _ in range(level):
+        verts, faces, _ = subdivide(verts, faces)
+        verts = verts / verts.norm(dim=1, keepdim=True)
+    return verts, faces
+
+
+class GAFBlock(nn.Module):
+    def __init__(self, cin, cout):
+        super().__init__()
+        self.layers = nn.Sequential(nn.Conv2d(cin, cout, 3, (2, 1), padding=1), nn.ELU())
+
+    def forward(self, x):
+        return self.layers(x)
+
+
+class GAFLevel(nn.Module):
+    """Gravity-aligned features: c -> c/2 -> c/4 -> c, height / 8, no widening."""
+
+    def __init__(self, c):
+        super().__init__()
+        self.layer = nn.Sequential(GAFBlock(c, c // 2), GAFBlock(c // 2, c // 4), GAFBlock(c // 4, c))
+
+    def forward(self, x):
+        return self.layer(x)
+
+
+class GAF(nn.Module):
+    def __init__(self, channels):
+        super().__init__()
+        self.slc_lst = nn.ModuleList([GAFLevel(c) for c in channels])
+
+    def forward(self, features):
+        return [level(f) for level, f in zip(self.slc_lst, features)]
+
+
+class Transen(nn.Module):
+    """`projection.mhsa.encoder.transen`: PyTorch's own pre-norm encoder layer."""
+
+    def __init__(self, d, heads, ff):
+        super().__init__()
+        layer = nn.TransformerEncoderLayer(d, heads, ff, dropout=0.1, activation="relu", norm_first=True)
+        self.transen = nn.TransformerEncoder(layer, 1, enable_nested_tensor=False)
+
+    def forward(self, x):
+        return self.transen(x)
+
+
+class Wrap(nn.Module):
+    """A named level of nesting (`projection.mhsa.encoder`)."""
+
+    def __init__(self, name, inner):
+        super().__init__()
+        self.add_module(name, inner)
+        self.inner = name
+
+    def forward(self, x):
+        return getattr(self, self.inner)(x)
+
+
+def vertex_pool(verts, maps):
+    """Spherical projection of each vertex (+0.001) and bilinear sampling (zeros
+    padding, align_corners=True) of every level, concatenated: (n, sum of channels)."""
+    x, y, z = (verts + 0.001).unbind(1)
+    u = (torch.atan2(x, -y) / math.pi).clamp(-1, 1)
+    v = (-2 * torch.atan(z / torch.sqrt(x * x + y * y)) / math.pi).clamp(-1, 1)
+    grid = torch.stack([u, v], dim=1).view(1, 1, -1, 2)
+    return torch.cat([F.grid_sample(m, grid, mode="bilinear", padding_mode="zeros", align_corners=True)[0, :, 0].t()
+                      for m in maps], dim=1)
+
+
+class GraphConv(nn.Module):
+    """y = w0(h) + sum over undirected neighbours j of w1(h_j)."""
+
+    def __init__(self, cin, cout):
+        super().__init__()
+        self.w0 = nn.Linear(cin, cout)
+        self.w1 = nn.Linear(cin, cout)
+
+    def forward(self, h, edges):
+        n = self.w1(h)
+        y = self.w0(h)
+        y = y.index_add(0, edges[:, 0], n[edges[:, 1]])
+        return y.index_add(0, edges[:, 1], n[edges[:, 0]])
+
+
+class Stage(nn.Module):
+    def __init__(self, features, hidden, heads, ff, extra):
+        super().__init__()
+        self.projection = Wrap("mhsa", Wrap("encoder", Transen(features, heads, ff)))
+        self.bottleneck = nn.Linear(features, hidden)
+        self.gconvs = nn.ModuleList([GraphConv((hidden + 3 + extra) if k == 0 else hidden + 3, hidden)
+                                     for k in range(6)])
+        self.vert_offset = nn.Linear(hidden + 3, 3)
+
+    def forward(self, verts, faces, maps, prev):
+        x = vertex_pool(verts, maps)
+        x = x + sinusoidal_encoding(x.shape[0], x.shape[1])
+        x = self.projection(x[:, None, :])[:, 0]
+        h = torch.cat([F.relu(self.bottleneck(x)), verts] + ([] if prev is None else [prev]), dim=1)
+        edges, _ = mesh_edges(faces, verts.shape[0])
+        for gconv in self.gconvs:
+            f = F.relu(gconv(h, edges))
+            h = torch.cat([f, verts], dim=1)
+        return verts + self.vert_offset(h), f
+
+
+class P2M(nn.Module):
+    def __init__(self, features, hidden, heads, ff):
+        super().__init__()
+        self.stages = nn.ModuleList([Stage(features, hidden, heads, ff, 0), Stage(features, hidden, heads, ff, hidden)])
+
+
+class Deep3DLayout(nn.Module):
+    """deep3dlayout.md with the authors' module names; `base`, `hidden`, `ff` and the
+    icosphere level narrow it for the tiny configuration (published: 64, 128, 2048, 3)."""
+
+    def __init__(self, encoder, hidden=128, heads=4, ff=2048, level=3):
+        super().__init__()
+        self.normalize = Normalize()
+        self.feature_extractor = FeatureExtractor(encoder)
+        self.slicing_module = GAF(encoder.channels)
+        self.p2m = P2M(sum(encoder.channels), hidden, heads, ff)
+        self.level = level
+        wrap_lr_pad(self)
+
+    def forward(self, rgb):
+        maps = self.slicing_module(self.feature_extractor(self.normalize(rgb[:, :3])))
+        verts, faces = ico_sphere(self.level)
+        verts, feats = self.p2m.stages[0](verts, faces, maps, None)
+        verts, faces, feats = subdivide(verts, faces, feats)
+        verts, _ = self.p2m.stages[1](verts, faces, maps, feats)
+        return verts
+
+
+def sparse_depth(gen, h, w, p=0.05):
+    """Bernoulli samples of a smooth positive depth field, 0 elsewhere."""
+    yy, xx = torch.meshgrid(torch.linspace(0, 1, h), torch.linspace(0, 2 * math.pi, w), indexing="ij")
+    depth = 2.5 + 1.5 * torch.sin(xx) * torch.cos(3 * yy) + torch.rand(h, w, generator=gen)
+    keep = torch.rand(h, w, generator=gen) < p
+    return (depth * keep).view(1, 1, h, w)
+
+
+def network_cases(gen, full):
+    """(name, module, inputs, config): tiny configurations for CI, or the full ones."""
+    rgb = lambda h, w: torch.rand(1, 3, h, w, generator=gen)  # noqa: E731
+    cases = []
+    if full:
+        for h, w in ((256, 512), (512, 1024)):
+            cases.append((f"slicenet_resnet50_{h}x{w}", SliceNet(resnet_encoder("resnet50"), h), {"rgb": rgb(h, w)},
+                          {"backbone": "resnet50", "height": h, "width": w, "hidden": 512}))
+        cases.append(("deep3dlayout_512x1024", Deep3DLayout(resnet_encoder("resnet18")), {"rgb": rgb(512, 1024)},
+                      {"backbone": "resnet18", "height": 512, "width": 1024, "hidden": 128, "ff": 2048, "level": 3}))
+        cases.append(("dpc_512x1024", DPC(512), {"rgb": rgb(512, 1024), "sparse": sparse_depth(gen, 512, 1024)},
+                      {"height": 512, "width": 1024, "base": 64, "ff": 2048, "heads": 4}))
+    else:
+        from torchvision.models.resnet import Bottleneck
+
+        # ResNet-50's topology (Bottleneck blocks, 3-4-6-3) with 8 base channels.
+        tiny = ResNetEncoder(Bottleneck, [3, 4, 6, 3], base=8)
+        cases.append(("slicenet_tiny", SliceNet(tiny, 64, hidden=16, decoder_min=2), {"rgb": rgb(64, 128)},
+                      {"backbone": "resnet50-topology-base8", "height": 64, "width": 128, "hidden": 16}))
+        from torchvision.models.resnet import BasicBlock
+
+        tiny18 = ResNetEncoder(BasicBlock, [2, 2, 2, 2], base=8)
+        cases.append(("deep3dlayout_tiny", Deep3DLayout(tiny18, hidden=16, ff=64, level=2), {"rgb": rgb(128, 256)},
+                      {"backbone": "resnet18-topology-base8", "height": 128, "width": 256, "hidden": 16, "ff": 64,
+                       "level": 2}))
+        # 256x512 is DPC's smallest size: the last level's compression needs height 8.
+        cases.append(("dpc_tiny", DPC(256, base=8, ff=64), {"rgb": rgb(256, 512), "sparse": sparse_depth(gen, 256, 512)},
+                      {"height": 256, "width": 512, "base": 8, "ff": 64, "heads": 4}))
+    return cases
+
+
+# Intermediate outputs larger than this are left out of the committed tiny dumps.
+TINY_MAX_ACTIVATION = 1 << 17
+
+
+def case_generator(seed, name):
+    """The weights of each case come from a generator derived from the seed and the
+    case's name, so regenerating one case reproduces it exactly."""
+    return torch.Generator().manual_seed(seed + sum(map(ord, name)))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default=os.path.join(HERE, "dumps"))
     parser.add_argument("--seed", type=int, default=1234)
     parser.add_argument("--only", nargs="*", help="case names to regenerate")
+    parser.add_argument("--full", action="store_true",
+                        help="full-size networks into tests/reference/full/ (not committed)")
     args = parser.parse_args(argv)
     torch.manual_seed(args.seed)
     gen = torch.Generator().manual_seed(args.seed)
+    if args.full:
+        out_dir = os.path.join(HERE, "full")
+        os.makedirs(out_dir, exist_ok=True)
+        for name, module, inputs, config in network_cases(gen, full=True):
+            if not args.only or name in args.only:
+                save_case(out_dir, name, module, inputs, config, args.seed, case_generator(args.seed, name))
+        return 0
     ops_dir = os.path.join(args.out, "ops")
     os.makedirs(ops_dir, exist_ok=True)
+    for name, module, inputs, config in network_cases(gen, full=False):
+        if not args.only or name in args.only:
+            save_case(args.out, name, module, inputs, config, args.seed, case_generator(args.seed, name),
+                      max_activation=TINY_MAX_ACTIVATION)
     for name, module, inputs, config in op_cases(gen):
         if args.only and name not in args.only:
             continue
-        # Each case gets its own generator state derived from the seed and its name,
-        # so regenerating one case reproduces it exactly.
-        case_gen = torch.Generator().manual_seed(args.seed + sum(map(ord, name)))
-        save_case(ops_dir, name, module, inputs, config, args.seed, case_gen)
+        save_case(ops_dir, name, module, inputs, config, args.seed, case_generator(args.seed, name))
     return 0
 
 

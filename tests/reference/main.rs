@@ -7,4 +7,5 @@
 mod device;
 
 mod compare;
+mod networks;
 mod ops;

@@ -4,14 +4,14 @@
 //! `PANO_REPORT_ERRORS=1 cargo test --test reference -- --nocapture` (worst
 //! max|a-b| / max|ref| over the layers of the family's cases):
 //! - convolutions and linear layers, f32 sums in another order than PyTorch's:
-//!   measured <= 2.9e-7 (reductions of up to 196 terms); rtol 1e-5, the engine tests'
+//!   measured <= 3.5e-7 (reductions of up to 196 terms); rtol 1e-5, the engine tests'
 //!   bound, leaves margin for longer reductions without hiding an indexing error
 //!   (those show as errors of order 1);
-//! - batch norm folded into the weights (one rounding per weight): 6.6e-8, same bound;
+//! - batch norm folded into the weights (one rounding per weight): 1.6e-7, same bound;
 //! - pooling and nearest resize: exact; bilinear: the same formula, <= 1.3e-7,
 //!   rtol 1e-6;
-//! - layer norm 1.9e-7, softmax 3.4e-8, attention 2.6e-7, the pre-norm transformer
-//!   layer 5.0e-7 (exp, rsqrt, two matmuls): rtol 1e-5.
+//! - layer norm 1.2e-7, softmax 4.1e-8, attention 3.0e-7, the pre-norm transformer
+//!   layer 3.2e-7 (exp, rsqrt, two matmuls): rtol 1e-5.
 
 use pano_gpu::layers::attention;
 use pano_gpu::{Activation, BatchNorm, Conv2d, PadMode, ResizeMode, TensorId};

@@ -1,0 +1,259 @@
+//! The network dumps. Until a network runs on the Rust side, its dumps stand alone:
+//! these tests check that each loads and holds the layout its spec defines (state-dict
+//! names and shapes, parameter counts, outputs), so that the model issues can build on
+//! them. Tiny configurations run in CI; the full-size ones are opt-in (`--ignored`,
+//! after `python tests/reference/generate.py --full`).
+
+use crate::compare::Dump;
+
+/// Parameters (not buffers) in a dump's state dict.
+fn parameter_count(dump: &Dump) -> usize {
+    dump.tensors
+        .keys()
+        .filter(|k| !k.contains("running_") && !k.ends_with("num_batches_tracked"))
+        .filter(|k| {
+            k.ends_with("weight")
+                || k.ends_with("bias")
+                || k.contains("weight_")
+                || k.contains("bias_")
+        })
+        .map(|k| dump.get(k).len())
+        .sum()
+}
+
+fn assert_finite_with_spread(dump: &Dump, key: &str) {
+    let t = &dump.get(key).data;
+    assert!(
+        t.iter().all(|v| v.is_finite()),
+        "{}: {key} has non-finite values",
+        dump.name
+    );
+    let mean = t.iter().map(|&v| f64::from(v)).sum::<f64>() / t.len() as f64;
+    let var = t
+        .iter()
+        .map(|&v| (f64::from(v) - mean).powi(2))
+        .sum::<f64>()
+        / t.len() as f64;
+    assert!(
+        var.sqrt() > 0.05,
+        "{}: {key} has vanishing spread (std {})",
+        dump.name,
+        var.sqrt()
+    );
+}
+
+/// Sliced height of a level: three stride-2 3x3 convolutions with padding 1.
+fn sliced(mut h: usize) -> usize {
+    for _ in 0..3 {
+        h = (h - 1) / 2 + 1;
+    }
+    h
+}
+
+fn check_slicenet(dump: &Dump, channels: [usize; 4]) {
+    let (h, w, hidden) = (
+        dump.config_usize("height"),
+        dump.config_usize("width"),
+        dump.config_usize("hidden"),
+    );
+    assert_eq!(dump.get("input.rgb").shape, [1, 3, h, w]);
+    assert_eq!(dump.get("output").shape, [1, h, w]);
+    // LR_PAD: the stem and every 3x3 conv carry `.1`; 1x1 convs keep plain names.
+    assert_eq!(
+        dump.get("feature_extractor.encoder.conv1.1.weight").shape[2..],
+        [7, 7]
+    );
+    assert!(
+        dump.tensors
+            .contains("feature_extractor.encoder.layer1.0.conv2.1.weight")
+    );
+    assert!(
+        dump.tensors
+            .contains("feature_extractor.encoder.layer1.0.downsample.0.weight")
+    );
+    let mut features = 0;
+    for (i, c) in channels.into_iter().enumerate() {
+        for (j, (cin, cout)) in [(c, c / 2), (c / 2, c / 4), (c / 4, c / 8)]
+            .into_iter()
+            .enumerate()
+        {
+            let p = format!("slicing_module.slc_lst.{i}.layer.{j}.layers");
+            assert_eq!(
+                dump.get(&format!("{p}.0.1.weight")).shape,
+                [cout, cin, 3, 3]
+            );
+            assert_eq!(dump.get(&format!("{p}.1.running_var")).shape, [cout]);
+            assert_eq!(
+                dump.get(&format!("{p}.2.weight")).shape,
+                [cout],
+                "per-channel PReLU"
+            );
+        }
+        features += c / 8 * sliced(h >> (i + 2));
+    }
+    for l in 0..2 {
+        let input = if l == 0 { features } else { 2 * hidden };
+        for suffix in ["", "_reverse"] {
+            assert_eq!(
+                dump.get(&format!("bi_rnn.weight_ih_l{l}{suffix}")).shape,
+                [4 * hidden, input]
+            );
+            assert_eq!(
+                dump.get(&format!("bi_rnn.weight_hh_l{l}{suffix}")).shape,
+                [4 * hidden, hidden]
+            );
+        }
+    }
+    let blocks = h.ilog2() as usize;
+    assert_eq!(dump.get("decoder.0.layers.0.1.weight").shape[1], 2 * hidden);
+    assert_eq!(
+        dump.get(&format!("decoder.{}.layers.0.1.weight", blocks - 1))
+            .shape[0],
+        1
+    );
+    assert!(
+        !dump
+            .tensors
+            .contains(&format!("decoder.{blocks}.layers.0.1.weight"))
+    );
+    assert_finite_with_spread(dump, "output");
+}
+
+fn check_deep3dlayout(dump: &Dump, features: usize) {
+    let (hidden, level) = (dump.config_usize("hidden"), dump.config_usize("level"));
+    // The published model's 224 state-dict keys, whatever the widths.
+    assert_eq!(
+        dump.tensors
+            .keys()
+            .filter(|k| !k.starts_with("input") && dump.order.iter().all(|o| o != k))
+            .count(),
+        224
+    );
+    for stage in 0..2 {
+        let p = format!("p2m.stages.{stage}");
+        let t = format!("{p}.projection.mhsa.encoder.transen.layers.0");
+        assert_eq!(
+            dump.get(&format!("{t}.self_attn.in_proj_weight")).shape,
+            [3 * features, features]
+        );
+        assert_eq!(
+            dump.get(&format!("{p}.bottleneck.weight")).shape,
+            [hidden, features]
+        );
+        let first_in = if stage == 0 {
+            hidden + 3
+        } else {
+            2 * hidden + 3
+        };
+        assert_eq!(
+            dump.get(&format!("{p}.gconvs.0.w0.weight")).shape,
+            [hidden, first_in]
+        );
+        assert_eq!(
+            dump.get(&format!("{p}.gconvs.5.w1.weight")).shape,
+            [hidden, hidden + 3]
+        );
+        assert_eq!(
+            dump.get(&format!("{p}.vert_offset.weight")).shape,
+            [3, hidden + 3]
+        );
+    }
+    for i in 0..4 {
+        assert!(dump.tensors.contains(&format!(
+            "slicing_module.slc_lst.{i}.layer.2.layers.0.1.bias"
+        )));
+    }
+    // Icosphere level L has 10 * 4^L + 2 vertices; the second stage subdivides once.
+    let n1 = 10 * 4usize.pow(level as u32 + 1) + 2;
+    assert_eq!(dump.get("output").shape, [n1, 3]);
+    assert_eq!(
+        dump.get("p2m.stages.0").shape,
+        [10 * 4usize.pow(level as u32) + 2, 3]
+    );
+    assert_finite_with_spread(dump, "output");
+}
+
+fn check_dpc(dump: &Dump) {
+    let (h, w, base) = (
+        dump.config_usize("height"),
+        dump.config_usize("width"),
+        dump.config_usize("base"),
+    );
+    assert_eq!(dump.get("input.rgb").shape, [1, 3, h, w]);
+    assert_eq!(dump.get("input.sparse").shape, [1, 1, h, w]);
+    assert_eq!(dump.get("output").shape, [1, 1, h, w]);
+    assert_eq!(
+        dump.get("encoder.stem.feature.weight").shape,
+        [base, 4, 7, 7]
+    );
+    assert_eq!(dump.get("encoder.stem.gate_dw.weight").shape, [4, 1, 7, 7]);
+    assert_eq!(
+        dump.get("encoder.stem.gate_pw.weight").shape,
+        [base, 4, 1, 1]
+    );
+    assert!(
+        !dump.tensors.contains("encoder.layer1.shortcut.weight"),
+        "identity shortcut"
+    );
+    assert_eq!(
+        dump.get("encoder.layer2.shortcut.weight").shape,
+        [2 * base, base, 1, 1]
+    );
+    let tokens: usize = [1usize, 2, 4, 8]
+        .iter()
+        .map(|m| base * m / 4 * (h / (4 * m) / 8).max(1))
+        .sum();
+    assert_eq!(
+        dump.get("attention.self_attn.in_proj_weight").shape,
+        [3 * tokens, tokens]
+    );
+    let blocks = h.ilog2() as usize;
+    assert_eq!(dump.get("decoder.0.weight").shape[1], tokens);
+    assert!(
+        dump.tensors
+            .contains(&format!("decoder.{}.weight", blocks - 1))
+    );
+    assert_eq!(dump.get("head.weight").shape, [1, 8, 3, 3]);
+    // Sparse input: zeros where there is no sample, positive metres elsewhere.
+    let sparse = &dump.get("input.sparse").data;
+    assert!(sparse.iter().all(|&v| v >= 0.0) && sparse.iter().any(|&v| v > 0.0));
+    assert_finite_with_spread(dump, "output");
+}
+
+#[test]
+fn slicenet_tiny_dump() {
+    check_slicenet(&Dump::load_from("dumps/slicenet_tiny"), [32, 64, 128, 256]);
+}
+
+#[test]
+fn deep3dlayout_tiny_dump() {
+    check_deep3dlayout(
+        &Dump::load_from("dumps/deep3dlayout_tiny"),
+        8 + 16 + 32 + 64,
+    );
+}
+
+#[test]
+fn dpc_tiny_dump() {
+    check_dpc(&Dump::load_from("dumps/dpc_tiny"));
+}
+
+#[test]
+#[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
+fn full_size_dumps() {
+    for (size, params) in [("256x512", 75_317_100), ("512x1024", 79_511_672)] {
+        let dump = Dump::load_from(&format!("full/slicenet_resnet50_{size}"));
+        check_slicenet(&dump, [256, 512, 1024, 2048]);
+        assert_eq!(
+            parameter_count(&dump),
+            params,
+            "SliceNet resnet50 {size} (slicenet.md: 75.3 M / 79.5 M)"
+        );
+    }
+    let dump = Dump::load_from("full/deep3dlayout_512x1024");
+    check_deep3dlayout(&dump, 960);
+    assert_eq!(parameter_count(&dump), 29_863_528, "deep3dlayout.md");
+    let dump = Dump::load_from("full/dpc_512x1024");
+    check_dpc(&dump);
+    assert_eq!(parameter_count(&dump), 22_295_897, "dpc.md: 22.30 M");
+}
