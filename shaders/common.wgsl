@@ -5,6 +5,19 @@ const PAD_ZERO: u32 = 0u;
 const PAD_CIRCULAR: u32 = 1u;
 const PAD_REFLECT: u32 = 2u;
 
+// A sliding window over the two spatial axes (convolution, pooling), mirrored by
+// `WindowParams` in src/kernels/mod.rs. First member of each Params that has one.
+struct Window {
+    k_h: u32,
+    k_w: u32,
+    stride_h: u32,
+    stride_w: u32,
+    pad_h: i32,
+    pad_w: i32,
+    mode_h: u32,
+    mode_w: u32,
+}
+
 // Maps coordinate `i` of an axis of length `n` into the axis, or returns -1 where
 // zero padding applies. Reflect follows PyTorch: -1 reads 1 (needs pad < n).
 fn pad_index(i: i32, n: i32, mode: u32) -> i32 {

@@ -19,6 +19,7 @@
 // reduced in passes that accumulate into dst; only the last applies the epilogue.
 
 struct Params {
+    win: Window,
     in_base: u32,    // element offset of this pass's first input channel in `src`
     in_h: u32,
     in_w: u32,
@@ -28,14 +29,6 @@ struct Params {
     out_w: u32,
     out_sc: u32,     // output strides: channel, linear pixel index (oy * out_w + ox)
     out_sq: u32,
-    k_h: u32,
-    k_w: u32,
-    stride_h: u32,
-    stride_w: u32,
-    pad_h: i32,
-    pad_w: i32,
-    mode_h: u32,
-    mode_w: u32,
     border: u32,     // 0: interior segments, 1: border segments
     // Columns covered: seg_a segments of 8 from col_a, then seg_b from col_b; pixels
     // at or past the end (end_a, end_b) of their range are not written, nor the first
@@ -168,10 +161,10 @@ fn border_run(row_base: u32, ix: vec4<i32>, valid: vec4<bool>) -> vec4<f32> {
 fn pad_columns(raw: vec4<i32>) -> vec4<i32> {
     let n = i32(p.in_w);
     return vec4<i32>(
-        pad_index(raw.x, n, p.mode_w),
-        pad_index(raw.y, n, p.mode_w),
-        pad_index(raw.z, n, p.mode_w),
-        pad_index(raw.w, n, p.mode_w),
+        pad_index(raw.x, n, p.win.mode_w),
+        pad_index(raw.y, n, p.win.mode_w),
+        pad_index(raw.z, n, p.win.mode_w),
+        pad_index(raw.w, n, p.win.mode_w),
     );
 }
 
@@ -218,29 +211,29 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
     let live = select(0u, min(select(p.end_b, p.end_a, in_a) - ox0, 8u), g_raw < total);
     let ox_lo = vec4<u32>(ox0) + vec4<u32>(0u, 1u, 2u, 3u);
     let ox_hi = ox_lo + vec4<u32>(4u);
-    let ix_lo = vec4<i32>(ox_lo * p.stride_w) - vec4<i32>(p.pad_w);
-    let ix_hi = vec4<i32>(ox_hi * p.stride_w) - vec4<i32>(p.pad_w);
+    let ix_lo = vec4<i32>(ox_lo * p.win.stride_w) - vec4<i32>(p.win.pad_w);
+    let ix_hi = vec4<i32>(ox_hi * p.win.stride_w) - vec4<i32>(p.win.pad_w);
     var lo: array<vec4<f32>, 32>;
     var hi: array<vec4<f32>, 32>;
     // Per kernel row, one flat loop over (ci, kx) with incremental addresses.
-    let steps = p.cin * p.k_w;
+    let steps = p.cin * p.win.k_w;
     // Address steps when kx wraps to the next input channel.
-    let e_wrap = p.in_plane - (p.k_w - 1u);
-    let w_wrap = 8u * (p.k_h - 1u) * p.k_w + 8u;
-    for (var ky = 0u; ky < p.k_h; ky++) {
-        let iy = pad_index(i32(oy * p.stride_h + ky) - p.pad_h, i32(p.in_h), p.mode_h);
+    let e_wrap = p.in_plane - (p.win.k_w - 1u);
+    let w_wrap = 8u * (p.win.k_h - 1u) * p.win.k_w + 8u;
+    for (var ky = 0u; ky < p.win.k_h; ky++) {
+        let iy = pad_index(i32(oy * p.win.stride_h + ky) - p.win.pad_h, i32(p.in_h), p.win.mode_h);
         // A zero-padding row reads row 0 and discards it.
         let row = iy >= 0;
         var e = p.in_base + u32(max(iy, 0)) * p.in_w;
-        var wi = p.w_base + 8u * ky * p.k_w;
+        var wi = p.w_base + 8u * ky * p.win.k_w;
         var kx = 0u;
-        if (p.border == 0u && p.stride_w == 1u) {
+        if (p.border == 0u && p.win.stride_w == 1u) {
             e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
                 let run = load_run8(e);
                 mac(&lo, &hi, zero_unless(run[0], row), zero_unless(run[1], row), load_weights(wi, sid));
                 kx += 1u;
-                let wrap = kx == p.k_w;
+                let wrap = kx == p.win.k_w;
                 e += select(1u, e_wrap, wrap);
                 wi += select(8u, w_wrap, wrap);
                 kx = select(kx, 0u, wrap);
@@ -251,7 +244,7 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
                 mac(&lo, &hi, zero_unless(load_run_stride2(e), row),
                     zero_unless(load_run_stride2(e + 8u), row), load_weights(wi, sid));
                 kx += 1u;
-                let wrap = kx == p.k_w;
+                let wrap = kx == p.win.k_w;
                 e += select(1u, e_wrap, wrap);
                 wi += select(8u, w_wrap, wrap);
                 kx = select(kx, 0u, wrap);
@@ -267,7 +260,7 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
                     border_run(e, b, (b >= vec4<i32>(0)) & live_hi & vec4<bool>(row)),
                     load_weights(wi, sid));
                 kx += 1u;
-                let wrap = kx == p.k_w;
+                let wrap = kx == p.win.k_w;
                 e += select(0u, p.in_plane, wrap);
                 wi += select(8u, w_wrap, wrap);
                 kx = select(kx, 0u, wrap);

@@ -2,6 +2,7 @@
 // channel per workgroup row (z), weights read as uniform scalars.
 
 struct Params {
+    win: Window,
     in_base: u32,
     in_h: u32,
     in_w: u32,
@@ -10,14 +11,6 @@ struct Params {
     out_w: u32,
     npix: u32,
     out_plane: u32,
-    k_h: u32,
-    k_w: u32,
-    stride_h: u32,
-    stride_w: u32,
-    pad_h: i32,
-    pad_w: i32,
-    mode_h: u32,
-    mode_w: u32,
     ch_base: u32,    // first channel of this pass (weights, bias, slopes)
     alpha_base: u32,
     act: u32,
@@ -43,15 +36,15 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         return;
     }
     let c = wg.z;
-    let oy = i32(q / p.out_w) * i32(p.stride_h) - p.pad_h;
-    let ox = i32(q % p.out_w) * i32(p.stride_w) - p.pad_w;
+    let oy = i32(q / p.out_w) * i32(p.win.stride_h) - p.win.pad_h;
+    let ox = i32(q % p.out_w) * i32(p.win.stride_w) - p.win.pad_w;
     let plane = p.in_base + c * p.in_plane;
-    var wi = (p.ch_base + c) * p.k_h * p.k_w;
+    var wi = (p.ch_base + c) * p.win.k_h * p.win.k_w;
     var acc = 0.0;
-    for (var ky = 0u; ky < p.k_h; ky++) {
-        let iy = pad_index(oy + i32(ky), i32(p.in_h), p.mode_h);
-        for (var kx = 0u; kx < p.k_w; kx++) {
-            let ix = pad_index(ox + i32(kx), i32(p.in_w), p.mode_w);
+    for (var ky = 0u; ky < p.win.k_h; ky++) {
+        let iy = pad_index(oy + i32(ky), i32(p.in_h), p.win.mode_h);
+        for (var kx = 0u; kx < p.win.k_w; kx++) {
+            let ix = pad_index(ox + i32(kx), i32(p.in_w), p.win.mode_w);
             if (iy >= 0 && ix >= 0) {
                 acc = fma(src[plane + u32(iy) * p.in_w + u32(ix)], weights[wi], acc);
             }

@@ -2,6 +2,7 @@
 // chosen (PyTorch's MaxPool2d); circular and reflect padding read real cells.
 
 struct Params {
+    win: Window,
     in_base: u32,
     in_h: u32,
     in_w: u32,
@@ -10,14 +11,6 @@ struct Params {
     out_w: u32,
     npix: u32,
     out_plane: u32,
-    k_h: u32,
-    k_w: u32,
-    stride_h: u32,
-    stride_w: u32,
-    pad_h: i32,
-    pad_w: i32,
-    mode_h: u32,
-    mode_w: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -32,14 +25,14 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         return;
     }
     let c = wg.z;
-    let oy = i32(q / p.out_w) * i32(p.stride_h) - p.pad_h;
-    let ox = i32(q % p.out_w) * i32(p.stride_w) - p.pad_w;
+    let oy = i32(q / p.out_w) * i32(p.win.stride_h) - p.win.pad_h;
+    let ox = i32(q % p.out_w) * i32(p.win.stride_w) - p.win.pad_w;
     let plane = p.in_base + c * p.in_plane;
     var best = -bitcast<f32>(0x7f800000u);
-    for (var ky = 0u; ky < p.k_h; ky++) {
-        let iy = pad_index(oy + i32(ky), i32(p.in_h), p.mode_h);
-        for (var kx = 0u; kx < p.k_w; kx++) {
-            let ix = pad_index(ox + i32(kx), i32(p.in_w), p.mode_w);
+    for (var ky = 0u; ky < p.win.k_h; ky++) {
+        let iy = pad_index(oy + i32(ky), i32(p.in_h), p.win.mode_h);
+        for (var kx = 0u; kx < p.win.k_w; kx++) {
+            let ix = pad_index(ox + i32(kx), i32(p.in_w), p.win.mode_w);
             if (iy >= 0 && ix >= 0) {
                 best = max(best, src[plane + u32(iy) * p.in_w + u32(ix)]);
             }

@@ -19,7 +19,7 @@ use crate::kernels::matmul::MatmulGeometry;
 use crate::kernels::pool::PoolGeometry;
 use crate::kernels::reduce_rows::RowOp;
 use crate::kernels::resize::ResizeGeometry;
-use crate::kernels::{Activation, Buf, PadMode};
+use crate::kernels::{Activation, Buf, PadMode, Window2d};
 use crate::tensor::HostTensor;
 
 pub use crate::kernels::resize::ResizeMode;
@@ -116,38 +116,38 @@ pub struct Graph {
     names: HashMap<String, TensorId>,
 }
 
-/// Output length of a padded, strided window along one axis (None if it is empty).
-fn window_out(size: usize, kernel: usize, stride: usize, pad: usize) -> Option<usize> {
-    (size + 2 * pad)
-        .checked_sub(kernel)
-        .map(|span| span / stride + 1)
-}
-
-fn check_padding(
-    label: &str,
-    sizes: [usize; 2],
-    pad: [usize; 2],
-    modes: [PadMode; 2],
-) -> Result<()> {
-    for axis in 0..2 {
-        let (n, p) = (sizes[axis], pad[axis]);
-        let ok = match modes[axis] {
+/// Output size of `window` sliding over `[h, w]`: a clear error when the padding
+/// does not fit its mode (reflect needs pad < size, circular pad <= size) or the
+/// window does not fit the padded input.
+fn slide(label: &str, [h, w]: [usize; 2], window: &Window2d) -> Result<[usize; 2]> {
+    let mut out = [0; 2];
+    for (axis, size) in [h, w].into_iter().enumerate() {
+        let (p, k, s) = (window.pad[axis], window.kernel[axis], window.stride[axis]);
+        let mode = window.mode[axis];
+        let fits = match mode {
             PadMode::Zeros => true,
-            PadMode::Circular => p <= n,
-            PadMode::Reflect => p < n,
+            PadMode::Circular => p <= size,
+            PadMode::Reflect => p < size,
         };
-        if !ok {
+        let name = ["height", "width"][axis];
+        if !fits {
             return Err(Error::shape(
                 label,
-                format!(
-                    "{:?} padding of {p} needs a larger {} than {n}",
-                    modes[axis],
-                    ["height", "width"][axis]
-                ),
+                format!("{mode:?} padding of {p} needs a larger {name} than {size}"),
             ));
         }
+        out[axis] = (size + 2 * p)
+            .checked_sub(k)
+            .map(|span| span / s + 1)
+            .ok_or_else(|| {
+                let [kh, kw] = window.kernel;
+                Error::shape(
+                    label,
+                    format!("input {h}x{w} is smaller than the {kh}x{kw} window"),
+                )
+            })?;
     }
-    Ok(())
+    Ok(out)
 }
 
 impl Graph {
@@ -265,17 +265,13 @@ impl Graph {
                 ),
             ));
         }
-        let stride = conv.stride.map(|s| s.max(1));
-        check_padding(label, [h, w], conv.padding, conv.pad_mode)?;
-        let (Some(out_h), Some(out_w)) = (
-            window_out(h, kh, stride[0], conv.padding[0]),
-            window_out(w, kw, stride[1], conv.padding[1]),
-        ) else {
-            return Err(Error::shape(
-                label,
-                format!("input {h}x{w} is smaller than the {kh}x{kw} kernel"),
-            ));
+        let window = Window2d {
+            kernel: [kh, kw],
+            stride: conv.stride.map(|s| s.max(1)),
+            pad: conv.padding,
+            mode: conv.pad_mode,
         };
+        let [out_h, out_w] = slide(label, [h, w], &window)?;
         let geometry = ConvGeometry {
             batch: n,
             cin: c,
@@ -283,10 +279,7 @@ impl Graph {
             w,
             cout,
             groups,
-            kernel: [kh, kw],
-            stride,
-            pad: conv.padding,
-            mode: conv.pad_mode,
+            window,
             out_h,
             out_w,
             out_layout: OutLayout::Planar,
@@ -369,10 +362,12 @@ impl Graph {
             w: rows,
             cout: out,
             groups: 1,
-            kernel: [1, 1],
-            stride: [1, 1],
-            pad: [0, 0],
-            mode: [PadMode::Zeros; 2],
+            window: Window2d {
+                kernel: [1, 1],
+                stride: [1, 1],
+                pad: [0, 0],
+                mode: [PadMode::Zeros; 2],
+            },
             out_h: 1,
             out_w: rows,
             out_layout: OutLayout::Rows,
@@ -403,32 +398,25 @@ impl Graph {
         pad_mode: [PadMode; 2],
     ) -> Result<TensorId> {
         let [n, c, h, w] = self.nchw(label, x)?;
-        check_padding(label, [h, w], padding, pad_mode)?;
         if padding[0] * 2 > kernel[0] || padding[1] * 2 > kernel[1] {
             return Err(Error::shape(
                 label,
                 "max-pool padding must be at most half the kernel",
             ));
         }
-        let stride = stride.map(|s| s.max(1));
-        let (Some(out_h), Some(out_w)) = (
-            window_out(h, kernel[0], stride[0], padding[0]),
-            window_out(w, kernel[1], stride[1], padding[1]),
-        ) else {
-            return Err(Error::shape(
-                label,
-                format!("input {h}x{w} is smaller than the pooling window"),
-            ));
+        let window = Window2d {
+            kernel,
+            stride: stride.map(|s| s.max(1)),
+            pad: padding,
+            mode: pad_mode,
         };
+        let [out_h, out_w] = slide(label, [h, w], &window)?;
         let g = PoolGeometry {
             batch: n,
             channels: c,
             h,
             w,
-            kernel,
-            stride,
-            pad: padding,
-            mode: pad_mode,
+            window,
             out_h,
             out_w,
         };

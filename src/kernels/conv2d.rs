@@ -3,10 +3,9 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::UNIFORM_WINDOW;
 use super::{
-    Activation, Buf, DUMMY, Kernel, Limits, PadMode, Pass, dispatch, items_per_window,
-    plane_windows, spread, whole,
+    Activation, Buf, DUMMY, Kernel, Limits, Pass, UNIFORM_WINDOW, Window2d, WindowParams, dispatch,
+    items_per_window, plane_windows, spread, whole,
 };
 use crate::error::{Error, Result};
 
@@ -22,6 +21,7 @@ const RESIDUAL: u32 = 4;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct Conv2dParams {
+    win: WindowParams,
     in_base: u32,
     in_h: u32,
     in_w: u32,
@@ -31,14 +31,6 @@ pub(crate) struct Conv2dParams {
     out_w: u32,
     out_sc: u32,
     out_sq: u32,
-    k_h: u32,
-    k_w: u32,
-    stride_h: u32,
-    stride_w: u32,
-    pad_h: i32,
-    pad_w: i32,
-    mode_h: u32,
-    mode_w: u32,
     border: u32,
     col_a: u32,
     seg_a: u32,
@@ -63,6 +55,7 @@ pub(crate) struct Conv2dParams {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct DepthwiseConv2dParams {
+    win: WindowParams,
     in_base: u32,
     in_h: u32,
     in_w: u32,
@@ -71,14 +64,6 @@ pub(crate) struct DepthwiseConv2dParams {
     out_w: u32,
     npix: u32,
     out_plane: u32,
-    k_h: u32,
-    k_w: u32,
-    stride_h: u32,
-    stride_w: u32,
-    pad_h: i32,
-    pad_w: i32,
-    mode_h: u32,
-    mode_w: u32,
     ch_base: u32,
     alpha_base: u32,
     act: u32,
@@ -98,10 +83,7 @@ pub(crate) struct ConvGeometry {
     pub w: usize,
     pub cout: usize,
     pub groups: usize,
-    pub kernel: [usize; 2],
-    pub stride: [usize; 2],
-    pub pad: [usize; 2],
-    pub mode: [PadMode; 2],
+    pub window: Window2d,
     pub out_h: usize,
     pub out_w: usize,
     pub out_layout: OutLayout,
@@ -123,7 +105,7 @@ impl ConvGeometry {
 
     pub fn flops(&self) -> u64 {
         2 * (self.batch * self.cout * self.out_h * self.out_w) as u64
-            * (self.cin / self.groups * self.kernel[0] * self.kernel[1]) as u64
+            * (self.cin / self.groups * self.window.taps()) as u64
     }
 }
 
@@ -176,7 +158,7 @@ pub(crate) fn channel_values(bias: Option<&[f32]>, cout: usize, slopes: &[f32]) 
 /// Output columns `first .. end` whose reads never cross the left or right edge
 /// (stride 1 or 2); the other columns go through the border path.
 fn interior_columns(g: &ConvGeometry) -> (usize, usize) {
-    let (sw, pw, kw) = (g.stride[1], g.pad[1], g.kernel[1]);
+    let (sw, pw, kw) = (g.window.stride[1], g.window.pad[1], g.window.kernel[1]);
     if sw > 2 || g.w + pw < kw {
         return (0, 0);
     }
@@ -275,9 +257,9 @@ pub(crate) fn plan(
     let cout_g = g.cout / g.groups;
     let co_groups = cout_g.div_ceil(CO_GROUP);
     let (in_plane, out_plane) = ((g.h * g.w) as u64, (g.out_h * g.out_w) as u64);
-    let per_ci_weights = (g.kernel[0] * g.kernel[1] * CO_GROUP) as u64;
+    let per_ci_weights = (g.window.taps() * CO_GROUP) as u64;
     if per_ci_weights > limits.uniform_window_elems() {
-        let [kh, kw] = g.kernel;
+        let [kh, kw] = g.window.kernel;
         return Err(Error::shape(
             node,
             format!("a {kh}x{kw} kernel exceeds the weight window"),
@@ -325,14 +307,7 @@ pub(crate) fn plan(
         out_w: g.out_w as u32,
         out_sc: out_sc as u32,
         out_sq: out_sq as u32,
-        k_h: g.kernel[0] as u32,
-        k_w: g.kernel[1] as u32,
-        stride_h: g.stride[0] as u32,
-        stride_w: g.stride[1] as u32,
-        pad_h: g.pad[0] as i32,
-        pad_w: g.pad[1] as i32,
-        mode_h: g.mode[0].code(),
-        mode_w: g.mode[1].code(),
+        win: g.window.params(),
         rows: g.out_h as u32,
         alpha_base: if slopes { g.cout as u32 } else { 0 },
         act: act.code(),
@@ -422,7 +397,7 @@ pub(crate) fn plan_depthwise(
     let out_plane = (g.out_h * g.out_w) as u64;
     let slopes = !act.slopes(g.cout, node)?.is_empty();
     let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
-    let weights = whole(bufs.weights, g.cout * g.kernel[0] * g.kernel[1]);
+    let weights = whole(bufs.weights, g.cout * g.window.taps());
     let groups = out_plane.div_ceil(64);
     let [wx, wy] = spread(groups, node)?;
     let windows = plane_windows(
@@ -446,14 +421,7 @@ pub(crate) fn plan_depthwise(
             out_w: g.out_w as u32,
             npix: out_plane as u32,
             out_plane: out_plane as u32,
-            k_h: g.kernel[0] as u32,
-            k_w: g.kernel[1] as u32,
-            stride_h: g.stride[0] as u32,
-            stride_w: g.stride[1] as u32,
-            pad_h: g.pad[0] as i32,
-            pad_w: g.pad[1] as i32,
-            mode_h: g.mode[0].code(),
-            mode_w: g.mode[1].code(),
+            win: g.window.params(),
             ch_base: win.first as u32,
             alpha_base: if slopes { g.cout as u32 } else { 0 },
             act: act.code(),

@@ -122,6 +122,50 @@ impl PadMode {
     }
 }
 
+/// A sliding window over the two spatial axes (H, W): convolution or pooling.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Window2d {
+    pub kernel: [usize; 2],
+    pub stride: [usize; 2],
+    /// Padding on both sides of each axis.
+    pub pad: [usize; 2],
+    pub mode: [PadMode; 2],
+}
+
+/// Mirror of `Window` in shaders/common.wgsl, the first member of the Params of the
+/// kernels that slide one.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
+pub(crate) struct WindowParams {
+    k_h: u32,
+    k_w: u32,
+    stride_h: u32,
+    stride_w: u32,
+    pad_h: i32,
+    pad_w: i32,
+    mode_h: u32,
+    mode_w: u32,
+}
+
+impl Window2d {
+    pub fn params(&self) -> WindowParams {
+        WindowParams {
+            k_h: self.kernel[0] as u32,
+            k_w: self.kernel[1] as u32,
+            stride_h: self.stride[0] as u32,
+            stride_w: self.stride[1] as u32,
+            pad_h: self.pad[0] as i32,
+            pad_w: self.pad[1] as i32,
+            mode_h: self.mode[0].code(),
+            mode_w: self.mode[1].code(),
+        }
+    }
+
+    pub fn taps(&self) -> usize {
+        self.kernel[0] * self.kernel[1]
+    }
+}
+
 /// Activation fused into a kernel's epilogue.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub enum Activation {

@@ -2,12 +2,13 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, PadMode, Pass, dispatch, plane_windows, spread};
+use super::{Buf, Kernel, Limits, Pass, Window2d, WindowParams, dispatch, plane_windows, spread};
 use crate::error::Result;
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct MaxPool2dParams {
+    win: WindowParams,
     in_base: u32,
     in_h: u32,
     in_w: u32,
@@ -16,14 +17,6 @@ pub(crate) struct MaxPool2dParams {
     out_w: u32,
     npix: u32,
     out_plane: u32,
-    k_h: u32,
-    k_w: u32,
-    stride_h: u32,
-    stride_w: u32,
-    pad_h: i32,
-    pad_w: i32,
-    mode_h: u32,
-    mode_w: u32,
 }
 
 /// Geometry of a pooling window over NCHW.
@@ -33,10 +26,7 @@ pub(crate) struct PoolGeometry {
     pub channels: usize,
     pub h: usize,
     pub w: usize,
-    pub kernel: [usize; 2],
-    pub stride: [usize; 2],
-    pub pad: [usize; 2],
-    pub mode: [PadMode; 2],
+    pub window: Window2d,
     pub out_h: usize,
     pub out_w: usize,
 }
@@ -71,14 +61,7 @@ pub(crate) fn plan(
                 out_w: g.out_w as u32,
                 npix: out_plane as u32,
                 out_plane: out_plane as u32,
-                k_h: g.kernel[0] as u32,
-                k_w: g.kernel[1] as u32,
-                stride_h: g.stride[0] as u32,
-                stride_w: g.stride[1] as u32,
-                pad_h: g.pad[0] as i32,
-                pad_w: g.pad[1] as i32,
-                mode_h: g.mode[0].code(),
-                mode_w: g.mode[1].code(),
+                win: g.window.params(),
             };
             dispatch(
                 Kernel::MaxPool2d,

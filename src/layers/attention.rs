@@ -1,6 +1,7 @@
 //! `nn.MultiheadAttention` (self-attention, batch 1) and the pre-norm transformer
 //! encoder layer of pytorch-semantics.md, shared by DPC and Deep3DLayout.
 
+use super::linear;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
@@ -60,13 +61,11 @@ pub fn self_attention(
     let ctx = g.matmul(&format!("{prefix}:context"), probs, v, false, 1.0)?;
     let by_token = g.permute(&format!("{prefix}:context_by_token"), ctx, &[1, 0, 2])?;
     let merged = g.reshape(&format!("{prefix}:context_merged"), by_token, &[len, e])?;
-    let out_w = w.get_shaped(&format!("{prefix}.out_proj.weight"), &[e, e])?;
-    let out_b = w.get_shaped(&format!("{prefix}.out_proj.bias"), &[e])?;
-    let out = g.linear(
+    let out = linear(
+        g,
+        w,
         &format!("{prefix}.out_proj"),
         merged,
-        &out_w.data,
-        Some(&out_b.data),
         Activation::Identity,
     )?;
     g.reshape(prefix, out, &[len, e])
@@ -92,24 +91,8 @@ pub fn prenorm_encoder_layer(
     let attn = self_attention(g, w, &format!("{prefix}.self_attn"), n1, heads)?;
     let x1 = g.add(&format!("{prefix}:attention_residual"), x, attn)?;
     let n2 = norm(g, "norm2", x1)?;
-    let l1w = w.get(&format!("{prefix}.linear1.weight"))?;
-    let l1b = w.get(&format!("{prefix}.linear1.bias"))?;
-    let h = g.linear(
-        &format!("{prefix}.linear1"),
-        n2,
-        &l1w.data,
-        Some(&l1b.data),
-        Activation::Identity,
-    )?;
+    let h = linear(g, w, &format!("{prefix}.linear1"), n2, Activation::Identity)?;
     let r = g.activation(&format!("{prefix}:relu"), h, Activation::Relu)?;
-    let l2w = w.get(&format!("{prefix}.linear2.weight"))?;
-    let l2b = w.get(&format!("{prefix}.linear2.bias"))?;
-    let f = g.linear(
-        &format!("{prefix}.linear2"),
-        r,
-        &l2w.data,
-        Some(&l2b.data),
-        Activation::Identity,
-    )?;
+    let f = linear(g, w, &format!("{prefix}.linear2"), r, Activation::Identity)?;
     g.add(prefix, x1, f)
 }

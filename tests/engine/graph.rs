@@ -129,7 +129,7 @@ fn sizes_a_graph_cannot_take_fail_when_it_is_built() {
         "{err}"
     );
     assert!(
-        err.to_string().contains("smaller than the 3x3 kernel"),
+        err.to_string().contains("smaller than the 3x3 window"),
         "{err}"
     );
     let reflect = Conv2d {
