@@ -17,8 +17,8 @@ pub mod weights;
 pub use error::{Error, Result};
 pub use gpu::Gpu;
 pub use graph::{
-    BatchNorm, Conv2d, Executable, Graph, MemoryReport, NodeTime, ResizeMode, RunOptions,
-    RunOutput, TensorId,
+    BatchNorm, Conv2d, Executable, Graph, LstmLayer, MemoryReport, NodeTime, ResizeMode,
+    RunOptions, RunOutput, TensorId,
 };
 pub use kernels::{Activation, Kernel, PadMode};
 pub use tensor::HostTensor;

@@ -23,6 +23,8 @@ pub struct MemoryReport {
     pub unshared_bytes: u64,
     /// Bytes of weights and other constants.
     pub weight_bytes: u64,
+    /// Bytes of the nodes' private working memory (recurrent state).
+    pub scratch_bytes: u64,
     /// Number of shared activation buffers.
     pub buffers: usize,
 }
@@ -146,10 +148,27 @@ impl Executable {
             .iter()
             .map(|s| s.map(|s| slots[s].clone()))
             .collect();
+        let scratch: Vec<Option<wgpu::Buffer>> = graph
+            .nodes
+            .iter()
+            .map(|node| {
+                (node.scratch > 0).then(|| {
+                    device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some(&node.label),
+                        size: (node.scratch as u64 * 4).next_multiple_of(16),
+                        usage: wgpu::BufferUsages::STORAGE,
+                        mapped_at_creation: false,
+                    })
+                })
+            })
+            .collect();
         let resolve = |buf: Buf| -> wgpu::Buffer {
             match buf {
                 Buf::Tensor(t) => buffer_of[t].clone().expect("every tensor has a buffer"),
                 Buf::Const(c) => constants[c].clone(),
+                Buf::Scratch(n) => scratch[n]
+                    .clone()
+                    .expect("the node asked for scratch memory"),
                 Buf::Dummy => dummy.clone(),
             }
         };
@@ -157,16 +176,11 @@ impl Executable {
         let planned: Vec<Vec<Pass>> = graph
             .nodes
             .iter()
-            .map(|node| {
+            .enumerate()
+            .map(|(i, node)| {
                 let out_len = graph.tensors[node.output.0].len();
-                plan_node(
-                    &limits,
-                    &node.label,
-                    &node.op,
-                    node.inputs[0],
-                    node.output,
-                    out_len,
-                )
+                let tensors = (node.inputs[0], node.output, i);
+                plan_node(&limits, &node.label, &node.op, tensors, out_len)
             })
             .collect::<Result<_>>()?;
 
@@ -275,6 +289,7 @@ impl Executable {
             activation_bytes: slot_sizes.iter().sum(),
             unshared_bytes,
             weight_bytes,
+            scratch_bytes: scratch.iter().flatten().map(wgpu::Buffer::size).sum(),
             buffers: slot_sizes.len(),
         };
         scope.pop()?;
@@ -639,8 +654,7 @@ fn plan_node(
     limits: &Limits,
     label: &str,
     op: &Op,
-    input: TensorId,
-    output: TensorId,
+    (input, output, index): (TensorId, TensorId, usize),
     out_len: usize,
 ) -> Result<Vec<Pass>> {
     let (x, y) = (Buf::Tensor(input.0), Buf::Tensor(output.0));
@@ -671,6 +685,16 @@ fn plan_node(
         Op::Rows { op, rows, len } => {
             kernels::reduce_rows::plan(limits, label, *op, x, y, *rows, *len)
         }
+        Op::LstmRecurrence {
+            steps,
+            hidden,
+            w_hh,
+        } => kernels::lstm::plan(
+            limits,
+            label,
+            (*steps, *hidden),
+            (x, *w_hh, Buf::Scratch(index), y),
+        ),
         Op::Matmul { geometry, b } => kernels::matmul::plan(limits, label, geometry, x, *b, y),
         Op::Copies(copies) => {
             let mut passes = Vec::new();

@@ -63,6 +63,12 @@ pub(crate) enum Op {
         geometry: MatmulGeometry,
         b: Buf,
     },
+    /// The recurrence of a bidirectional LSTM layer over its input projections.
+    LstmRecurrence {
+        steps: usize,
+        hidden: usize,
+        w_hh: Buf,
+    },
     /// Strided copies of the node's inputs into its output (permute, concat, slice).
     Copies(Vec<([usize; 4], Strided, Strided)>),
 }
@@ -75,6 +81,20 @@ pub(crate) struct Node {
     pub inputs: Vec<TensorId>,
     pub output: TensorId,
     pub flops: u64,
+    /// Floats of private working memory the node needs (`Buf::Scratch`).
+    pub scratch: usize,
+}
+
+/// The parameters of one bidirectional `nn.LSTM` layer, forward direction first:
+/// `weight_ih_l{k}` / `weight_ih_l{k}_reverse` `(4H, in)`, `weight_hh_*` `(4H, H)`,
+/// `bias_ih_*`, `bias_hh_*` `(4H)`, gates in PyTorch's order i, f, g, o.
+#[derive(Clone, Copy, Debug)]
+pub struct LstmLayer<'a> {
+    pub hidden: usize,
+    pub weight_ih: [&'a [f32]; 2],
+    pub weight_hh: [&'a [f32]; 2],
+    pub bias_ih: [&'a [f32]; 2],
+    pub bias_hh: [&'a [f32]; 2],
 }
 
 /// Batch norm in eval mode, folded into the preceding convolution when it is built.
@@ -207,6 +227,7 @@ impl Graph {
             inputs,
             output,
             flops,
+            scratch: 0,
         });
         Ok(output)
     }
@@ -630,6 +651,77 @@ impl Graph {
             shape,
             flops,
         )
+    }
+
+    /// One bidirectional LSTM layer over the sequence `x` `[T, in]` (h0 = c0 = 0):
+    /// `[T, 2H]`, forward then reverse hidden state at each step. The input
+    /// projections of all steps are one GEMM (node `{label}:input_projection`); the
+    /// recurrence is one dispatch per step, both directions in each.
+    pub fn lstm_bidirectional(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        layer: &LstmLayer,
+    ) -> Result<TensorId> {
+        let [steps, input] = match *self.shape(x) {
+            [t, f] => [t, f],
+            ref s => {
+                return Err(Error::shape(
+                    label,
+                    format!("an LSTM takes a [T, features] sequence, got {s:?}"),
+                ));
+            }
+        };
+        let h = layer.hidden;
+        if h == 0 || h % 4 != 0 {
+            return Err(Error::shape(
+                label,
+                format!("hidden size {h} must be a positive multiple of 4"),
+            ));
+        }
+        for dir in 0..2 {
+            let sizes = [
+                (layer.weight_ih[dir].len(), 4 * h * input, "weight_ih"),
+                (layer.weight_hh[dir].len(), 4 * h * h, "weight_hh"),
+                (layer.bias_ih[dir].len(), 4 * h, "bias_ih"),
+                (layer.bias_hh[dir].len(), 4 * h, "bias_hh"),
+            ];
+            if let Some((have, _, name)) = sizes.iter().find(|(have, want, _)| have != want) {
+                return Err(Error::shape(
+                    label,
+                    format!(
+                        "{name} has {have} values; hidden {h} and input {input} need {}",
+                        { sizes.iter().find(|s| s.2 == *name).map_or(0, |s| s.1) }
+                    ),
+                ));
+            }
+        }
+        let w_ih = [layer.weight_ih[0], layer.weight_ih[1]].concat();
+        let bias: Vec<f32> = (0..2)
+            .flat_map(|d| {
+                layer.bias_ih[d]
+                    .iter()
+                    .zip(layer.bias_hh[d])
+                    .map(|(a, b)| a + b)
+            })
+            .collect();
+        let gates = self.linear(
+            &format!("{label}:input_projection"),
+            x,
+            &w_ih,
+            Some(&bias),
+            Activation::Identity,
+        )?;
+        let w_hh = self.add_const([layer.weight_hh[0], layer.weight_hh[1]].concat());
+        let op = Op::LstmRecurrence {
+            steps,
+            hidden: h,
+            w_hh,
+        };
+        let flops = 2 * 2 * (steps * 4 * h * h) as u64;
+        let out = self.add_node(label, op, vec![gates], vec![steps, 2 * h], flops)?;
+        self.nodes.last_mut().expect("just added").scratch = crate::kernels::lstm::cell_elems(h);
+        Ok(out)
     }
 
     /// A view with another shape of the same elements (no copy).

@@ -6,6 +6,7 @@
 pub(crate) mod conv2d;
 pub(crate) mod copy;
 pub(crate) mod elementwise;
+pub(crate) mod lstm;
 pub(crate) mod matmul;
 pub(crate) mod pool;
 pub(crate) mod reduce_rows;
@@ -24,6 +25,7 @@ pub enum Kernel {
     ReduceRows,
     Copy,
     Matmul,
+    LstmStep,
 }
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
@@ -32,7 +34,7 @@ const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl")
 const CONV2D_UNIFORM: &str = include_str!("../../shaders/conv2d_uniform.wgsl");
 
 impl Kernel {
-    pub const ALL: [Kernel; 8] = [
+    pub const ALL: [Kernel; 9] = [
         Kernel::Conv2d,
         Kernel::DepthwiseConv2d,
         Kernel::MaxPool2d,
@@ -41,6 +43,7 @@ impl Kernel {
         Kernel::ReduceRows,
         Kernel::Copy,
         Kernel::Matmul,
+        Kernel::LstmStep,
     ];
 
     pub fn name(self) -> &'static str {
@@ -53,6 +56,7 @@ impl Kernel {
             Kernel::ReduceRows => "reduce_rows",
             Kernel::Copy => "copy",
             Kernel::Matmul => "matmul",
+            Kernel::LstmStep => "lstm_step",
         }
     }
 
@@ -66,6 +70,7 @@ impl Kernel {
             Kernel::ReduceRows => include_str!("../../shaders/reduce_rows.wgsl"),
             Kernel::Copy => include_str!("../../shaders/copy.wgsl"),
             Kernel::Matmul => include_str!("../../shaders/matmul.wgsl"),
+            Kernel::LstmStep => include_str!("../../shaders/lstm_step.wgsl"),
         }
     }
 
@@ -221,6 +226,8 @@ pub(crate) enum Buf {
     Tensor(usize),
     /// A constant (weights) uploaded once.
     Const(usize),
+    /// The private working memory of the node with this index (not shared).
+    Scratch(usize),
     /// A placeholder for a binding the kernel does not read in this configuration.
     Dummy,
 }

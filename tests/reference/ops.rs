@@ -11,7 +11,9 @@
 //! - pooling and nearest resize: exact; bilinear: the same formula, <= 1.3e-7,
 //!   rtol 1e-6;
 //! - layer norm 1.2e-7, softmax 4.1e-8, attention 3.0e-7, the pre-norm transformer
-//!   layer 3.2e-7 (exp, rsqrt, two matmuls): rtol 1e-5.
+//!   layer 3.2e-7 (exp, rsqrt, two matmuls): rtol 1e-5;
+//! - the 2-layer bidirectional LSTM over 9 steps: 5.2e-7, rtol 1e-5 (long sequences
+//!   are measured with the networks).
 
 use pano_gpu::layers::attention;
 use pano_gpu::{Activation, BatchNorm, Conv2d, PadMode, ResizeMode, TensorId};
@@ -29,6 +31,10 @@ const EXACT: Tolerance = Tolerance {
 const INTERPOLATION: Tolerance = Tolerance {
     atol: 1e-6,
     rtol: 1e-6,
+};
+const RECURRENT: Tolerance = Tolerance {
+    atol: 1e-6,
+    rtol: 1e-5,
 };
 const NORMALISATION: Tolerance = Tolerance {
     atol: 1e-6,
@@ -228,6 +234,7 @@ fn layer_norm_and_softmax() {
 
 /// (L, 1, E) sequences as [L, E].
 fn tokens(g: &mut pano_gpu::Graph, x: TensorId) -> TensorId {
+    // (L, N=1, E) -> [L, E]
     let s = g.shape(x).to_vec();
     g.reshape("input:tokens", x, &[s[0], s[2]]).unwrap()
 }
@@ -257,31 +264,25 @@ fn transformer_prenorm_layer() {
     report("transformer_prenorm", worst);
 }
 
-/// Dumps of families the engine has no kernel for yet (grid_sample: Deep3DLayout;
-/// LSTM: SliceNet) stand alone: they load, and hold what their configuration says.
 #[test]
-fn dumps_without_kernels_yet_are_well_formed() {
+fn lstm_bidirectional_two_layers() {
+    let dump = Dump::load("lstm_bidirectional_2_layers");
+    let worst = check(&dump, RECURRENT, |g, ids| {
+        let x = tokens(g, ids[0]);
+        let layers = dump.config_usize("layers");
+        let y = pano_gpu::layers::bidirectional_lstm(g, &dump.tensors, "rnn", x, layers).unwrap();
+        g.reshape("output", y, &dump.get("output").shape).unwrap();
+    });
+    report("lstm_bidirectional_2_layers", worst);
+}
+
+/// grid_sample has no kernel yet (Deep3DLayout's issue): its dump stands alone.
+#[test]
+fn grid_sample_dump_is_well_formed() {
     let dump = Dump::load("grid_sample_zeros_align");
     assert_eq!(dump.get("input.x").shape, [1, 3, 5, 7]);
     assert_eq!(dump.get("input.grid").shape, [1, 1, 23, 2]);
     assert_eq!(dump.get("output").shape, [1, 3, 1, 23]);
-    let dump = Dump::load("lstm_bidirectional_2_layers");
-    let (h, layers) = (8, 2);
-    assert_eq!(dump.config["hidden"], h);
-    for l in 0..layers {
-        let input = if l == 0 { 12 } else { 2 * h };
-        for suffix in ["", "_reverse"] {
-            assert_eq!(
-                dump.get(&format!("rnn.weight_ih_l{l}{suffix}")).shape,
-                [4 * h, input]
-            );
-            assert_eq!(
-                dump.get(&format!("rnn.weight_hh_l{l}{suffix}")).shape,
-                [4 * h, h]
-            );
-        }
-    }
-    assert_eq!(dump.get("output").shape, [9, 1, 2 * h]);
 }
 
 /// The harness itself: a layer built wrongly (circular instead of zero padding) is
