@@ -11,6 +11,7 @@ pub mod gpu;
 pub mod graph;
 pub mod kernels;
 pub mod layers;
+pub mod models;
 pub mod tensor;
 pub mod weights;
 

@@ -1,5 +1,6 @@
 //! Dumps and the layer-by-layer comparison.
 
+use std::collections::HashMap;
 use std::path::PathBuf;
 
 use pano_gpu::{Executable, Graph, HostTensor, RunOptions, Weights};
@@ -14,6 +15,8 @@ pub struct Dump {
     /// Module paths in the order PyTorch ran them (the last is "output").
     pub order: Vec<String>,
     pub inputs: Vec<String>,
+    /// PyTorch's own float32 rounding per output: max |f32 - f64| (generate.py).
+    pub noise: HashMap<String, f32>,
 }
 
 impl Dump {
@@ -46,8 +49,15 @@ impl Dump {
                 .map(|s| s.as_str().expect("a string").to_string())
                 .collect()
         };
+        let noise = json("noise")
+            .as_object()
+            .expect("a map")
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_f64().expect("a number") as f32))
+            .collect();
         Dump {
             name: case.to_string(),
+            noise,
             config: json("config"),
             order: strings(json("order")),
             inputs: strings(json("inputs")),
@@ -75,7 +85,16 @@ impl Dump {
     }
 }
 
-/// `max |a-b| <= atol + rtol * max |b|` per layer.
+/// A layer passes when `max |a-b| <= atol + rtol * max |b| + NOISE_FACTOR * noise`,
+/// `noise` being PyTorch's own float32 error on that layer (max |f32 - f64|). Our
+/// result is off the exact one by a similar amount as PyTorch's, in other directions:
+/// the two differ by up to about twice the noise: measured at most 2.42 x noise over
+/// every case and layer (SliceNet tiny; `PANO_REPORT_ERRORS=1`), so 3. For op-level
+/// cases the noise is of the order of the rtol term; in deep randomised networks it
+/// dominates (SliceNet tiny: 2.5e-3 relative at the LSTM output).
+pub const NOISE_FACTOR: f32 = 3.0;
+
+/// Per-family bound on top of the noise term.
 #[derive(Clone, Copy, Debug)]
 pub struct Tolerance {
     pub atol: f32,
@@ -87,18 +106,20 @@ struct Row {
     shape: Vec<usize>,
     max_abs: f32,
     max_rel: f32,
+    noise: f32,
     ok: bool,
 }
 
 /// Builds a graph over the dump's input(s) with `build`, taps every module path of
 /// the dump the graph computes, and compares them in PyTorch's order. On failure the
 /// panic message is a table of the first layer that diverges and its neighbours.
-/// Returns the worst relative error seen (for the tolerance comments).
+/// Returns the worst relative error and the worst ratio of error to PyTorch's own
+/// float32 noise (for the tolerance comments).
 pub fn check(
     dump: &Dump,
     tol: Tolerance,
     build: impl FnOnce(&mut Graph, &[pano_gpu::TensorId]),
-) -> f32 {
+) -> (f32, f32) {
     let mut g = Graph::new();
     let names: Vec<String> = dump.inputs.iter().map(|n| format!("input.{n}")).collect();
     let ids: Vec<_> = names
@@ -142,39 +163,59 @@ pub fn check(
             } else {
                 f32::INFINITY
             };
+            let noise = dump.noise.get(path).copied().unwrap_or(0.0);
             Row {
                 path: path.to_string(),
                 shape: want.shape.clone(),
                 max_abs,
                 max_rel: max_abs / max_ref.max(f32::MIN_POSITIVE),
-                ok: max_abs <= tol.atol + tol.rtol * max_ref,
+                noise,
+                ok: max_abs <= tol.atol + tol.rtol * max_ref + NOISE_FACTOR * noise,
             }
         })
         .collect();
     if let Some(bad) = rows.iter().position(|r| !r.ok) {
         let mut table = format!(
-            "{}: layer {} diverges from PyTorch (atol {:e}, rtol {:e})\n{:<36} {:<18} {:>12} {:>12}\n",
-            dump.name, rows[bad].path, tol.atol, tol.rtol, "module", "shape", "max abs", "max rel"
+            "{}: layer {} diverges from PyTorch (atol {:e}, rtol {:e}, {NOISE_FACTOR} x noise)\n\
+             {:<36} {:<18} {:>12} {:>12} {:>12}\n",
+            dump.name,
+            rows[bad].path,
+            tol.atol,
+            tol.rtol,
+            "module",
+            "shape",
+            "max abs",
+            "max rel",
+            "f32 noise"
         );
         for r in &rows[bad.saturating_sub(2)..(bad + 3).min(rows.len())] {
             table += &format!(
-                "{:<36} {:<18} {:>12.3e} {:>12.3e}{}\n",
+                "{:<36} {:<18} {:>12.3e} {:>12.3e} {:>12.3e}{}\n",
                 r.path,
                 format!("{:?}", r.shape),
                 r.max_abs,
                 r.max_rel,
+                r.noise,
                 if r.ok { "" } else { "  <-- fails" }
             );
         }
         panic!("{table}");
     }
-    rows.iter().map(|r| r.max_rel).fold(0.0, f32::max)
+    let worst_rel = rows.iter().map(|r| r.max_rel).fold(0.0, f32::max);
+    let worst_noise = rows
+        .iter()
+        .filter(|r| r.noise > 0.0)
+        .map(|r| r.max_abs / r.noise)
+        .fold(0.0, f32::max);
+    (worst_rel, worst_noise)
 }
 
 /// The errors of every case, printed when PANO_REPORT_ERRORS is set (to justify the
 /// tolerances from measured figures).
-pub fn report(case: &str, worst_rel: f32) {
+pub fn report(case: &str, (worst_rel, worst_noise): (f32, f32)) {
     if std::env::var_os("PANO_REPORT_ERRORS").is_some() {
-        eprintln!("{case}: worst max|a-b|/max|ref| = {worst_rel:.3e}");
+        eprintln!(
+            "{case}: worst max|a-b|/max|ref| = {worst_rel:.3e}, worst max|a-b|/noise = {worst_noise:.2}"
+        );
     }
 }

@@ -12,7 +12,8 @@ safetensors file holds:
 - the output of every named module, keyed by its module path;
 
 and, as metadata, the case's configuration (JSON), the module paths in the order they
-ran (``order``), the seed and the torch version. Every parameter and buffer is
+ran (``order``), PyTorch's own float32 rounding noise per output (``noise``: max
+|f32 - f64| against the same module run in float64), the seed and the torch version. Every parameter and buffer is
 randomised from the seed, batch-norm running statistics included.
 
 Usage:  python tests/reference/generate.py [--out DIR] [--seed N] [--only CASE ...]
@@ -20,6 +21,7 @@ Writes tests/reference/dumps/ops/*.safetensors by default.
 """
 
 import argparse
+import copy
 import json
 import math
 import os
@@ -171,12 +173,9 @@ def first_tensor(out):
     return out
 
 
-def run_case(module, inputs, gen):
-    """Runs `module` in eval mode on `inputs` (name -> tensor), recording the output of
-    every named submodule by its path, in the order they finish."""
-    randomise(module, gen)
-    calibrate_batch_norm(module, inputs, gen)
-    module.eval()
+def capture(module, inputs):
+    """Runs `module` on `inputs` (name -> tensor), recording the output of every named
+    submodule by its path, in the order they finish."""
     outputs, order = {}, []
 
     def hook(path):
@@ -198,11 +197,25 @@ def run_case(module, inputs, gen):
     return outputs, order
 
 
+def run_case(module, inputs, gen):
+    """Randomises `module`, runs it in eval mode and returns its outputs, their order,
+    and for each output the float32 noise of PyTorch itself: max |f32 - f64| against
+    the same module in float64. Deep randomised networks amplify rounding, and a
+    tolerance below PyTorch's own noise would be meaningless."""
+    randomise(module, gen)
+    calibrate_batch_norm(module, inputs, gen)
+    module.eval()
+    outputs, order = capture(module, inputs)
+    exact, _ = capture(copy.deepcopy(module).double(), {k: v.double() for k, v in inputs.items()})
+    noise = {k: float((v.double() - exact[k]).abs().max()) for k, v in outputs.items() if k in exact}
+    return outputs, order, noise
+
+
 def save_case(out_dir, name, module, inputs, config, seed, gen, max_activation=None):
     """`max_activation` (bytes) leaves out larger intermediate outputs (listed in the
     metadata as `skipped`) so that the committed tiny dumps stay small; the final
     output is always kept."""
-    outputs, order = run_case(module, inputs, gen)
+    outputs, order, noise = run_case(module, inputs, gen)
     tensors = {k: v.detach().contiguous().float() for k, v in module.state_dict().items()}
     for k, v in inputs.items():
         tensors[f"input.{k}"] = v.contiguous().float()
@@ -218,6 +231,7 @@ def save_case(out_dir, name, module, inputs, config, seed, gen, max_activation=N
         "order": json.dumps(order),
         "inputs": json.dumps(list(inputs)),
         "skipped": json.dumps(skipped),
+        "noise": json.dumps({k: v for k, v in noise.items() if k in tensors}),
         "seed": str(seed),
         "torch": torch.__version__,
     }
@@ -711,7 +725,7 @@ class Deep3DLayout(nn.Module):
     def forward(self, rgb):
         maps = self.slicing_module(self.feature_extractor(self.normalize(rgb[:, :3])))
         verts, faces = ico_sphere(self.level)
-        verts, feats = self.p2m.stages[0](verts, faces, maps, None)
+        verts, feats = self.p2m.stages[0](verts.to(rgb.dtype), faces, maps, None)
         verts, faces, feats = subdivide(verts, faces, feats)
         verts, _ = self.p2m.stages[1](verts, faces, maps, feats)
         return verts

@@ -257,3 +257,26 @@ fn full_size_dumps() {
     check_dpc(&dump);
     assert_eq!(parameter_count(&dump), 22_295_897, "dpc.md: 22.30 M");
 }
+
+/// Whole networks, layer by layer. Errors grow with depth (float sums in another order
+/// at every layer, batch norm folded, the LSTM's recurrence): see the measured figures
+/// at each tolerance.
+mod layer_by_layer {
+    use crate::compare::{Dump, Tolerance, check, report};
+
+    /// SliceNet tiny (ResNet-50 topology, 128 LSTM steps): the same per-layer bound as
+    /// single convolutions plus the noise term, which dominates in the deep layers.
+    const SLICENET: Tolerance = Tolerance {
+        atol: 1e-6,
+        rtol: 1e-5,
+    };
+
+    #[test]
+    fn slicenet_tiny() {
+        let dump = Dump::load_from("dumps/slicenet_tiny");
+        let worst = check(&dump, SLICENET, |g, ids| {
+            pano_gpu::models::slicenet::build(g, &dump.tensors, ids[0]).unwrap();
+        });
+        report("slicenet_tiny", worst);
+    }
+}

@@ -1,0 +1,207 @@
+//! torchvision ResNet encoders (conv1, bn1, relu, maxpool, layer1-4) as SliceNet and
+//! Deep3DLayout use them: every conv with W padding circularly padded along W (their
+//! keys carry the `.1` of the LR_PAD wrapper), batch norm folded, ReLU and the
+//! residual add fused into the convolutions.
+
+use crate::error::{Error, Result};
+use crate::graph::{BatchNorm, Conv2d, Graph, TensorId};
+use crate::kernels::{Activation, PadMode};
+use crate::weights::Weights;
+
+/// A 2-D convolution at `path` (weight `{path}.weight`), optional batch norm at `bn`.
+pub(crate) struct ConvSpec<'a> {
+    pub path: &'a str,
+    pub bn: Option<&'a str>,
+    pub stride: [usize; 2],
+    pub activation: Activation,
+    pub residual: Option<TensorId>,
+}
+
+/// Builds a conv (+ folded BN, activation, residual) from the weights, padding k/2 on
+/// both axes: zeros along H, circular along W (SliceNet's LR_PAD).
+pub(crate) fn conv(
+    g: &mut Graph,
+    w: &Weights,
+    label: &str,
+    x: TensorId,
+    spec: ConvSpec,
+) -> Result<TensorId> {
+    let weight = w.get(&format!("{}.weight", spec.path))?;
+    let &[cout, cin, kh, kw] = weight.shape.as_slice() else {
+        return Err(Error::Weights {
+            source_name: spec.path.to_string(),
+            message: format!("a conv weight must be 4-D, got {:?}", weight.shape),
+        });
+    };
+    let bias_key = format!("{}.bias", spec.path);
+    let bias = if w.contains(&bias_key) {
+        Some(w.get(&bias_key)?.data.as_slice())
+    } else {
+        None
+    };
+    let bn_tensors = match spec.bn {
+        Some(bn) => {
+            let get = |k: &str| {
+                w.get_shaped(&format!("{bn}.{k}"), &[cout])
+                    .map(|t| t.data.as_slice())
+            };
+            Some((
+                get("weight")?,
+                get("bias")?,
+                get("running_mean")?,
+                get("running_var")?,
+            ))
+        }
+        None => None,
+    };
+    let conv = Conv2d {
+        weight: &weight.data,
+        weight_shape: [cout, cin, kh, kw],
+        bias,
+        batch_norm: bn_tensors.map(|(weight, bias, running_mean, running_var)| BatchNorm {
+            weight,
+            bias,
+            running_mean,
+            running_var,
+            eps: 1e-5,
+        }),
+        stride: spec.stride,
+        padding: [kh / 2, kw / 2],
+        pad_mode: [PadMode::Zeros, PadMode::Circular],
+        groups: 1,
+        activation: spec.activation,
+        residual: spec.residual,
+    };
+    g.conv2d(label, x, &conv)
+}
+
+/// The four layer outputs of a ResNet at `prefix` (e.g. `feature_extractor.encoder`),
+/// Bottleneck (v1.5: stride on the 3x3) or BasicBlock as the weights say.
+pub fn encoder(g: &mut Graph, w: &Weights, prefix: &str, x: TensorId) -> Result<[TensorId; 4]> {
+    let stem = conv(
+        g,
+        w,
+        &format!("{prefix}.relu"),
+        x,
+        ConvSpec {
+            path: &format!("{prefix}.conv1.1"),
+            bn: Some(&format!("{prefix}.bn1")),
+            stride: [2, 2],
+            activation: Activation::Relu,
+            residual: None,
+        },
+    )?;
+    let mut h = g.max_pool2d(
+        &format!("{prefix}.maxpool"),
+        stem,
+        [3, 3],
+        [2, 2],
+        [1, 1],
+        [PadMode::Zeros; 2],
+    )?;
+    let bottleneck = w.contains(&format!("{prefix}.layer1.0.conv3.weight"));
+    let mut outputs = Vec::new();
+    for layer in 1..=4 {
+        let blocks = (0..)
+            .take_while(|b| w.contains(&format!("{prefix}.layer{layer}.{b}.bn1.weight")))
+            .count();
+        if blocks == 0 {
+            return Err(Error::Weights {
+                source_name: prefix.to_string(),
+                message: format!("no blocks in layer{layer}"),
+            });
+        }
+        for b in 0..blocks {
+            let stride = if layer > 1 && b == 0 { 2 } else { 1 };
+            let p = format!("{prefix}.layer{layer}.{b}");
+            h = if bottleneck {
+                bottleneck_block(g, w, &p, h, stride)?
+            } else {
+                basic_block(g, w, &p, h, stride)?
+            };
+        }
+        outputs.push(h);
+    }
+    Ok([outputs[0], outputs[1], outputs[2], outputs[3]])
+}
+
+/// The identity, or `{p}.downsample` (1x1 conv + BN) when the weights have one.
+fn shortcut(g: &mut Graph, w: &Weights, p: &str, x: TensorId, stride: usize) -> Result<TensorId> {
+    if !w.contains(&format!("{p}.downsample.0.weight")) {
+        return Ok(x);
+    }
+    let path = format!("{p}.downsample");
+    conv(
+        g,
+        w,
+        &path,
+        x,
+        ConvSpec {
+            path: &format!("{path}.0"),
+            bn: Some(&format!("{path}.1")),
+            stride: [stride; 2],
+            activation: Activation::Identity,
+            residual: None,
+        },
+    )
+}
+
+fn bottleneck_block(
+    g: &mut Graph,
+    w: &Weights,
+    p: &str,
+    x: TensorId,
+    stride: usize,
+) -> Result<TensorId> {
+    let identity = shortcut(g, w, p, x, stride)?;
+    let reduce = ConvSpec {
+        path: &format!("{p}.conv1"),
+        bn: Some(&format!("{p}.bn1")),
+        stride: [1, 1],
+        activation: Activation::Relu,
+        residual: None,
+    };
+    let h = conv(g, w, &format!("{p}:conv1"), x, reduce)?;
+    let spatial = ConvSpec {
+        path: &format!("{p}.conv2.1"),
+        bn: Some(&format!("{p}.bn2")),
+        stride: [stride; 2],
+        activation: Activation::Relu,
+        residual: None,
+    };
+    let h = conv(g, w, &format!("{p}:conv2"), h, spatial)?;
+    let expand = ConvSpec {
+        path: &format!("{p}.conv3"),
+        bn: Some(&format!("{p}.bn3")),
+        stride: [1, 1],
+        activation: Activation::Relu,
+        residual: Some(identity),
+    };
+    conv(g, w, p, h, expand)
+}
+
+fn basic_block(
+    g: &mut Graph,
+    w: &Weights,
+    p: &str,
+    x: TensorId,
+    stride: usize,
+) -> Result<TensorId> {
+    let identity = shortcut(g, w, p, x, stride)?;
+    let first = ConvSpec {
+        path: &format!("{p}.conv1.1"),
+        bn: Some(&format!("{p}.bn1")),
+        stride: [stride; 2],
+        activation: Activation::Relu,
+        residual: None,
+    };
+    let h = conv(g, w, &format!("{p}:conv1"), x, first)?;
+    let second = ConvSpec {
+        path: &format!("{p}.conv2.1"),
+        bn: Some(&format!("{p}.bn2")),
+        stride: [1, 1],
+        activation: Activation::Relu,
+        residual: Some(identity),
+    };
+    conv(g, w, p, h, second)
+}
