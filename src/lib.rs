@@ -7,8 +7,10 @@
 
 pub mod bench;
 pub mod error;
+pub mod geometry;
 pub mod gpu;
 pub mod graph;
+pub mod io;
 pub mod kernels;
 pub mod layers;
 pub mod models;

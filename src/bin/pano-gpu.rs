@@ -1,9 +1,13 @@
 //! The pano-gpu command line.
 
-use anyhow::{Context, Result};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 use pano_gpu::Gpu;
+use pano_gpu::io::{DepthMap, RgbImage};
+use pano_gpu::models::slicenet::SliceNet;
 
 #[derive(Parser)]
 #[command(
@@ -20,6 +24,37 @@ struct Cli {
 enum Command {
     /// Print the adapter, backend, driver and the limits and features pano-gpu uses.
     Info,
+    /// Dense depth (metres) from one equirectangular panorama with SliceNet.
+    Depth {
+        /// Equirectangular panorama: PNG (8 or 16 bits) or JPEG, 2:1.
+        image: PathBuf,
+        /// SliceNet weights (safetensors, the authors' key names).
+        #[arg(long)]
+        weights: PathBuf,
+        /// Output file(s), by extension: .exr (float, metres, channel Y), .png (16-bit,
+        /// see --unit), .ply (coloured point cloud, Z up). Repeat for several.
+        #[arg(short, long, required = true)]
+        output: Vec<PathBuf>,
+        /// Also write a colour-mapped preview PNG.
+        #[arg(long)]
+        preview: Option<PathBuf>,
+        /// Resize the depth back to the input image's size (bilinear).
+        #[arg(long)]
+        resize_back: bool,
+        /// Metres per step of a 16-bit PNG: mm (default), cm, m, or a number (0.00025
+        /// for Matterport's 1/4000 m).
+        #[arg(long, default_value = "mm")]
+        unit: String,
+        /// Accept an input that is not 2:1 (it is resized to the model's size anyway).
+        #[arg(long)]
+        any_aspect: bool,
+        /// Input size HxW, for weights made for another size than 256x512 or 512x1024.
+        #[arg(long)]
+        size: Option<String>,
+        /// Replace output files that exist.
+        #[arg(long)]
+        overwrite: bool,
+    },
     /// Benchmarks (figures, not tests).
     Bench {
         /// GFLOP/s of the convolution and matrix kernels on ResNet-like shapes.
@@ -41,6 +76,52 @@ fn main() -> Result<()> {
         Command::Info => {
             let gpu = Gpu::from_env()?;
             println!("{}", gpu.describe());
+        }
+        Command::Depth {
+            image,
+            weights,
+            output,
+            preview,
+            resize_back,
+            unit,
+            any_aspect,
+            size,
+            overwrite,
+        } => {
+            let outputs: Vec<PathBuf> = output.iter().chain(&preview).cloned().collect();
+            check_outputs(&image, &outputs, overwrite)?;
+            let unit = parse_unit(&unit)?;
+            let rgb = RgbImage::read(&image)?;
+            if !any_aspect {
+                rgb.check_equirectangular(&image)?;
+            }
+            let gpu = Gpu::from_env()?;
+            let net = match size {
+                Some(s) => {
+                    let w = pano_gpu::Weights::load(&weights)?;
+                    SliceNet::build_for(&gpu, &w, parse_size(&s)?)?
+                }
+                None => SliceNet::load(&gpu, &weights)?,
+            };
+            let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(net.size()))?);
+            let depth = if resize_back {
+                depth.resized([rgb.height, rgb.width])
+            } else {
+                depth
+            };
+            for path in &output {
+                match extension(path).as_str() {
+                    "exr" => depth.write_exr(path)?,
+                    "png" => depth.write_png16(path, unit)?,
+                    "ply" => depth.write_ply(path, &rgb)?,
+                    _ => unreachable!("checked by check_outputs"),
+                }
+                eprintln!("wrote {}", path.display());
+            }
+            if let Some(path) = &preview {
+                depth.write_preview(path)?;
+                eprintln!("wrote {}", path.display());
+            }
         }
         Command::Bench {
             kernels,
@@ -97,4 +178,61 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn extension(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_lowercase()
+}
+
+/// Refuses unknown output kinds, an output that is the input, and existing files
+/// unless `overwrite`: nothing a user gave is replaced by accident.
+fn check_outputs(input: &Path, outputs: &[PathBuf], overwrite: bool) -> Result<()> {
+    for path in outputs {
+        if !matches!(extension(path).as_str(), "exr" | "png" | "ply") {
+            bail!(
+                "{}: unknown output kind (use .exr, .png or .ply)",
+                path.display()
+            );
+        }
+        if path
+            .canonicalize()
+            .ok()
+            .is_some_and(|p| input.canonicalize().ok() == Some(p))
+        {
+            bail!("{}: the output would replace the input", path.display());
+        }
+        if path.exists() && !overwrite {
+            bail!("{} exists (pass --overwrite to replace it)", path.display());
+        }
+    }
+    Ok(())
+}
+
+fn parse_unit(unit: &str) -> Result<f32> {
+    let metres = match unit {
+        "mm" => 0.001,
+        "cm" => 0.01,
+        "m" => 1.0,
+        other => other
+            .parse::<f32>()
+            .ok()
+            .filter(|u| u.is_finite() && *u > 0.0)
+            .with_context(|| {
+                format!("--unit {other}: use mm, cm, m or a positive number of metres")
+            })?,
+    };
+    Ok(metres)
+}
+
+fn parse_size(s: &str) -> Result<[usize; 2]> {
+    let parsed = s
+        .split_once('x')
+        .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]));
+    match parsed {
+        Some([h, w]) if h > 0 && w > 0 => Ok([h, w]),
+        _ => bail!("--size {s}: expected HxW, e.g. 256x512"),
+    }
 }

@@ -1,4 +1,5 @@
 //! The networks, built as graphs from weights keyed by their PyTorch module paths.
 
+pub mod deep3dlayout;
 pub mod resnet;
 pub mod slicenet;

@@ -8,6 +8,16 @@ use crate::graph::{BatchNorm, Conv2d, Graph, TensorId};
 use crate::kernels::{Activation, PadMode};
 use crate::weights::Weights;
 
+const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
+const STD: [f32; 3] = [0.229, 0.224, 0.225];
+
+/// ImageNet normalisation of RGB in [0, 1] (node `normalize`).
+pub fn normalize(g: &mut Graph, rgb: TensorId) -> Result<TensorId> {
+    let scale: Vec<f32> = STD.iter().map(|s| 1.0 / s).collect();
+    let shift: Vec<f32> = MEAN.iter().zip(&STD).map(|(m, s)| -m / s).collect();
+    g.channel_affine("normalize", rgb, &scale, &shift)
+}
+
 /// A 2-D convolution at `path` (weight `{path}.weight`), optional batch norm at `bn`.
 pub(crate) struct ConvSpec<'a> {
     pub path: &'a str,

@@ -16,8 +16,6 @@ use crate::models::resnet::{self, ConvSpec};
 use crate::tensor::HostTensor;
 use crate::weights::Weights;
 
-const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
-const STD: [f32; 3] = [0.229, 0.224, 0.225];
 const ENCODER: &str = "feature_extractor.encoder";
 
 /// The published input sizes (`full_size` false / true).
@@ -95,9 +93,7 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<TensorId> {
             ));
         }
     };
-    let scale: Vec<f32> = STD.iter().map(|s| 1.0 / s).collect();
-    let shift: Vec<f32> = MEAN.iter().zip(&STD).map(|(m, s)| -m / s).collect();
-    let x = g.channel_affine("normalize", rgb, &scale, &shift)?;
+    let x = resnet::normalize(g, rgb)?;
     let levels = resnet::encoder(g, w, ENCODER, x)?;
     let channels = levels.map(|t| g.shape(t)[1]);
     let features = sequence_features(h, channels);

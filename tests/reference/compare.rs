@@ -131,11 +131,11 @@ pub fn check(
         .order
         .iter()
         .map(String::as_str)
-        .filter(|p| g.tensor(p).is_some())
+        .filter(|p| g.tensor(p).is_some() && dump.tensors.contains(p))
         .collect();
     assert!(
-        taps.contains(&"output"),
-        "{}: the graph must label its result \"output\"",
+        !taps.is_empty(),
+        "{}: the graph computes none of the dump's modules",
         dump.name
     );
     let exe = Executable::new(gpu(), g).unwrap_or_else(|e| panic!("{}: {e}", dump.name));

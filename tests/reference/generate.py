@@ -491,15 +491,23 @@ class ResNetEncoder(nn.Module):
         return [f1, f2, f3, self.layer4(f3)]
 
 
-def resnet_encoder(name):
-    """The published backbones, exactly torchvision's."""
-    import torchvision
+class TorchvisionEncoder(nn.Module):
+    """A published backbone, exactly torchvision's modules (fc and avgpool dropped)."""
 
-    net = getattr(torchvision.models, name)(weights=None)
-    del net.fc, net.avgpool
-    net.channels = [64, 128, 256, 512] if name in ("resnet18", "resnet34") else [256, 512, 1024, 2048]
-    net.forward = lambda x, n=net: [f for f in ResNetEncoder.forward.__get__(n)(x)]
-    return net
+    def __init__(self, name):
+        super().__init__()
+        import torchvision
+
+        net = getattr(torchvision.models, name)(weights=None)
+        for child in ("conv1", "bn1", "relu", "maxpool", "layer1", "layer2", "layer3", "layer4"):
+            setattr(self, child, getattr(net, child))
+        self.channels = [64, 128, 256, 512] if name in ("resnet18", "resnet34") else [256, 512, 1024, 2048]
+
+    forward = ResNetEncoder.forward
+
+
+def resnet_encoder(name):
+    return TorchvisionEncoder(name)
 
 
 class FeatureExtractor(nn.Module):

@@ -271,6 +271,29 @@ mod layer_by_layer {
         rtol: 1e-5,
     };
 
+    /// The parts of Deep3DLayout that run so far: ResNet-18 (basic blocks) and the GAF.
+    #[test]
+    fn deep3dlayout_tiny_image_features() {
+        let dump = Dump::load_from("dumps/deep3dlayout_tiny");
+        let worst = check(&dump, SLICENET, |g, ids| {
+            pano_gpu::models::deep3dlayout::image_features(g, &dump.tensors, ids[0]).unwrap();
+        });
+        report("deep3dlayout_tiny image features", worst);
+    }
+
+    /// The full-size networks, from `generate.py --full`.
+    #[test]
+    #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
+    fn slicenet_resnet50_full_sizes() {
+        for size in ["256x512", "512x1024"] {
+            let dump = Dump::load_from(&format!("full/slicenet_resnet50_{size}"));
+            let worst = check(&dump, SLICENET, |g, ids| {
+                pano_gpu::models::slicenet::build(g, &dump.tensors, ids[0]).unwrap();
+            });
+            report(&dump.name, worst);
+        }
+    }
+
     #[test]
     fn slicenet_tiny() {
         let dump = Dump::load_from("dumps/slicenet_tiny");

@@ -1,0 +1,252 @@
+//! Images in; depth maps (EXR, 16-bit PNG), previews and point clouds out.
+
+use std::path::Path;
+
+use image::imageops::FilterType;
+
+use crate::error::{Error, Result};
+use crate::geometry::pixel_ray;
+use crate::tensor::HostTensor;
+
+fn io_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Input {
+        name: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// An RGB image as floats in [0, 1], any bit depth the file has (8 or 16 bits).
+pub struct RgbImage {
+    pub width: usize,
+    pub height: usize,
+    /// Row-major RGB triples.
+    pixels: image::Rgb32FImage,
+}
+
+impl RgbImage {
+    /// Decodes a PNG or JPEG; a missing, unreadable or corrupt file is an error naming it.
+    pub fn read(path: &Path) -> Result<Self> {
+        let img = image::ImageReader::open(path)
+            .map_err(|e| io_error(path, e))?
+            .with_guessed_format()
+            .map_err(|e| io_error(path, e))?
+            .decode()
+            .map_err(|e| io_error(path, format!("cannot decode the image: {e}")))?;
+        let pixels = img.to_rgb32f();
+        Ok(Self {
+            width: pixels.width() as usize,
+            height: pixels.height() as usize,
+            pixels,
+        })
+    }
+
+    /// Checks the 2:1 aspect of an equirectangular panorama.
+    pub fn check_equirectangular(&self, path: &Path) -> Result<()> {
+        if self.width != 2 * self.height {
+            return Err(io_error(
+                path,
+                format!(
+                    "is {}x{}, not a 2:1 equirectangular panorama (pass --any-aspect to resize it anyway)",
+                    self.width, self.height
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Bicubic resize to `[h, w]` (as the authors' PIL bicubic) into `[1, 3, h, w]`.
+    pub fn to_tensor(&self, [h, w]: [usize; 2]) -> HostTensor {
+        let resized = if (self.height, self.width) == (h, w) {
+            self.pixels.clone()
+        } else {
+            image::imageops::resize(&self.pixels, w as u32, h as u32, FilterType::CatmullRom)
+        };
+        let mut data = vec![0.0; 3 * h * w];
+        for (i, p) in resized.pixels().enumerate() {
+            for c in 0..3 {
+                data[c * h * w + i] = p.0[c].clamp(0.0, 1.0);
+            }
+        }
+        HostTensor::new(&[1, 3, h, w], data)
+    }
+
+    /// The colour of pixel (x, y) of an image resized to `[h, w]` (for point clouds).
+    pub fn rgb8_at(&self, x: usize, y: usize, [h, w]: [usize; 2]) -> [u8; 3] {
+        let sx = (x * self.width / w).min(self.width - 1) as u32;
+        let sy = (y * self.height / h).min(self.height - 1) as u32;
+        self.pixels
+            .get_pixel(sx, sy)
+            .0
+            .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+    }
+}
+
+/// A depth map in metres, row-major `[height, width]`.
+pub struct DepthMap {
+    pub width: usize,
+    pub height: usize,
+    pub metres: Vec<f32>,
+}
+
+impl DepthMap {
+    pub fn from_tensor(t: &HostTensor) -> Self {
+        let [h, w] = [t.shape[t.shape.len() - 2], t.shape[t.shape.len() - 1]];
+        Self {
+            width: w,
+            height: h,
+            metres: t.data.clone(),
+        }
+    }
+
+    /// Bilinear resize (e.g. back to the input's size).
+    pub fn resized(&self, [h, w]: [usize; 2]) -> Self {
+        let img = image::ImageBuffer::<image::Luma<f32>, Vec<f32>>::from_raw(
+            self.width as u32,
+            self.height as u32,
+            self.metres.clone(),
+        )
+        .expect("sizes match");
+        let out = image::imageops::resize(&img, w as u32, h as u32, FilterType::Triangle);
+        Self {
+            width: w,
+            height: h,
+            metres: out.into_raw(),
+        }
+    }
+
+    /// Single-channel float EXR, channel "Y", metres.
+    pub fn write_exr(&self, path: &Path) -> Result<()> {
+        use exr::prelude::*;
+        let channel = AnyChannel::new("Y", FlatSamples::F32(self.metres.clone()));
+        let layer = Layer::new(
+            (self.width, self.height),
+            LayerAttributes::named("depth"),
+            Encoding::FAST_LOSSLESS,
+            AnyChannels::sort(SmallVec::from_vec(vec![channel])),
+        );
+        Image::from_layer(layer)
+            .write()
+            .to_file(path)
+            .map_err(|e| io_error(path, e))
+    }
+
+    /// Reads a float EXR depth map: the channel named Y, Z, depth or R (the names
+    /// datasets use), else the first one; samples in metres.
+    pub fn read_exr(path: &Path) -> Result<Self> {
+        let image =
+            exr::prelude::read_first_flat_layer_from_file(path).map_err(|e| io_error(path, e))?;
+        let layer = &image.layer_data;
+        let size = layer.size;
+        let channels = &layer.channel_data.list;
+        let pick = ["Y", "Z", "depth", "R"]
+            .iter()
+            .find_map(|name| channels.iter().find(|c| c.name.to_string() == *name))
+            .or_else(|| channels.first())
+            .ok_or_else(|| io_error(path, "has no channels"))?;
+        Ok(Self {
+            width: size.0,
+            height: size.1,
+            metres: pick.sample_data.values_as_f32().collect(),
+        })
+    }
+
+    /// 16-bit grey PNG, `unit` metres per step (e.g. 0.001 for millimetres); depths that
+    /// are not finite or not positive are written as 0 (no reading), larger ones clamp.
+    pub fn write_png16(&self, path: &Path, unit: f32) -> Result<()> {
+        let raw: Vec<u16> = self
+            .metres
+            .iter()
+            .map(|&d| {
+                if d.is_finite() && d > 0.0 {
+                    (d / unit).round().clamp(1.0, 65535.0) as u16
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
+            self.width as u32,
+            self.height as u32,
+            raw,
+        )
+        .expect("sizes match");
+        img.save(path).map_err(|e| io_error(path, e))
+    }
+
+    /// A colour-mapped 8-bit preview (near = warm, far = cool), scaled to the 2nd-98th
+    /// percentile of the finite depths.
+    pub fn write_preview(&self, path: &Path) -> Result<()> {
+        let mut finite: Vec<f32> = self
+            .metres
+            .iter()
+            .copied()
+            .filter(|d| d.is_finite())
+            .collect();
+        finite.sort_by(f32::total_cmp);
+        let pick = |q: f32| {
+            finite
+                .get(((finite.len() as f32 - 1.0) * q) as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
+        let (lo, hi) = (pick(0.02), pick(0.98).max(pick(0.02) + 1e-6));
+        let mut img = image::RgbImage::new(self.width as u32, self.height as u32);
+        for (p, &d) in img.pixels_mut().zip(&self.metres) {
+            let t = if d.is_finite() {
+                ((d - lo) / (hi - lo)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            *p = image::Rgb(colormap(t));
+        }
+        img.save(path).map_err(|e| io_error(path, e))
+    }
+
+    /// A binary PLY point cloud: each pixel unprojected along its ray (geometry module
+    /// convention), coloured from `colour`; pixels without a valid depth are left out.
+    pub fn write_ply(&self, path: &Path, colour: &RgbImage) -> Result<()> {
+        use std::io::Write;
+        let mut body = Vec::new();
+        let mut count = 0usize;
+        for y in 0..self.height {
+            for x in 0..self.width {
+                let d = self.metres[y * self.width + x];
+                if !(d.is_finite() && d > 0.0) {
+                    continue;
+                }
+                let p = pixel_ray(x, y, self.width, self.height) * d;
+                for v in [p.x, p.y, p.z] {
+                    body.extend_from_slice(&v.to_le_bytes());
+                }
+                body.extend_from_slice(&colour.rgb8_at(x, y, [self.height, self.width]));
+                count += 1;
+            }
+        }
+        let header = format!(
+            "ply\nformat binary_little_endian 1.0\ncomment pano-gpu depth, metres, Z up, image centre along -Y\n\
+             element vertex {count}\nproperty float x\nproperty float y\nproperty float z\n\
+             property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+        );
+        let mut f = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
+        f.write_all(header.as_bytes())
+            .and_then(|_| f.write_all(&body))
+            .map_err(|e| io_error(path, e))
+    }
+}
+
+/// A perceptually ordered blue-to-red ramp (piecewise linear through five colours).
+fn colormap(t: f32) -> [u8; 3] {
+    const STOPS: [[f32; 3]; 5] = [
+        [0.19, 0.07, 0.23],
+        [0.16, 0.47, 0.93],
+        [0.24, 0.87, 0.46],
+        [0.98, 0.73, 0.21],
+        [0.48, 0.02, 0.01],
+    ];
+    // Near (t = 0) is warm: run the ramp backwards.
+    let s = (1.0 - t) * (STOPS.len() - 1) as f32;
+    let i = (s as usize).min(STOPS.len() - 2);
+    let f = s - i as f32;
+    let c = |k: usize| ((STOPS[i][k] * (1.0 - f) + STOPS[i + 1][k] * f) * 255.0).round() as u8;
+    [c(0), c(1), c(2)]
+}
