@@ -1,15 +1,15 @@
 // Direct 2-D convolution with fused epilogue; also linear layers (a 1x1 convolution
 // over rows, output written with row strides). Each lane computes 8 consecutive
-// output pixels of one row (a "segment", two vec4s) for the 32 output channels of the
-// dispatch; the weights of those channels come from a 64 KiB uniform-buffer window
-// laid out [ci][tap][32] (see `group_weights` in src/kernels/conv2d.rs).
+// output pixels of one row (a "segment", two vec4s) for the 32 output channels of its
+// workgroup's channel group (z); their weights are laid out [group][ci][tap][32]
+// (see `group_weights` in src/kernels/conv2d.rs).
 //
 // Why this shape: on CPU drivers (llvmpipe) a storage-buffer load costs as much as
-// dozens of FMAs, whatever its width, and a uniform-buffer load is a cheap gather;
-// loops and branches cost mask bookkeeping per iteration. So each run of 8 input
-// pixels (2-3 vec4 loads) feeds 256 FMAs, the weights are uniform loads shared by the
-// 8 pixels, and each column path is one straight-line loop. On GPUs the weights are
-// a broadcast constant read.
+// dozens of FMAs, whatever its width, and loops and branches cost mask bookkeeping
+// per iteration. So each run of 8 input pixels (2-3 vec4 loads) feeds 256 FMAs, the
+// 32 weights of a step are loaded once per subgroup and broadcast (where subgroups
+// exist), and each column path is one straight-line loop. On GPUs the weights are
+// the same address for every lane: a broadcast read.
 //
 // Interior segments (border == 0) read whole runs of the input row, never crossing
 // the left or right edge. Border segments (border == 1) map every pixel through the
@@ -40,17 +40,19 @@ struct Params {
     seg_b: u32,
     end_b: u32,
     rows: u32,       // output rows
-    w_base: u32,     // vec4 offset of this pass's weights in `w`
+    w_base: u32,     // vec4 offset of this pass's first channel group's weights in `w`
     ch_base: u32,    // index of this dispatch's channel 0 in `channel`
     alpha_base: u32, // offset of the PReLU slopes in `channel` (0 without them)
     res_base: u32,   // element offset of the residual's first channel in `residual`
     flags: u32,
     act: u32,
     elu_alpha: f32,
-    co_first: u32,   // channels [co_first, cout) of the 32 are written
+    // Channels [co_first, cout) of the pass are written; channel c of the pass is lane
+    // c % 32 of the dispatch's channel group c / 32 (workgroup z).
+    co_first: u32,
     cout: u32,
     skip_b: u32,
-    _pad: u32,
+    w_group_stride: u32, // vec4s between the weights of consecutive channel groups
 }
 
 const ACCUMULATE: u32 = 1u;   // add what dst holds (split-K passes after the first)
@@ -59,7 +61,7 @@ const RESIDUAL: u32 = 4u;     // add `residual` before the activation (ResNet bl
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
-@group(0) @binding(2) var<uniform> w: array<vec4<f32>, 4096>;
+@group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> channel: array<f32>;
 @group(0) @binding(4) var<storage, read> residual: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;
@@ -196,12 +198,16 @@ fn store(co: u32, lo: vec4<f32>, hi: vec4<f32>, q: u32, live_from: u32, live: u3
 }
 
 // The body of the entry point, which the variant prelude declares (conv2d_subgroup.wgsl
-// or conv2d_uniform.wgsl). Every lane runs every loop iteration, even past the last
-// segment or on a padding row: subgroup broadcasts need the whole subgroup.
+// or conv2d_without_subgroups.wgsl). Lanes past the last segment leave only when
+// their whole subgroup does (`all_past_end`), and every lane runs every loop
+// iteration, padding rows included: subgroup broadcasts need the whole subgroup.
 fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
     let segs = p.seg_a + p.seg_b;
     let total = segs * p.rows;
     let g_raw = flat_workgroup(wg, nwg) * 64u + lane;
+    if (all_past_end(g_raw >= total)) {
+        return;
+    }
     let g = min(g_raw, total - 1u);
     let oy = g / segs;
     let s = g % segs;
@@ -225,7 +231,7 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
         // A zero-padding row reads row 0 and discards it.
         let row = iy >= 0;
         var e = p.in_base + u32(max(iy, 0)) * p.in_w;
-        var wi = p.w_base + 8u * ky * p.win.k_w;
+        var wi = p.w_base + wg.z * p.w_group_stride + 8u * ky * p.win.k_w;
         var kx = 0u;
         if (p.border == 0u && p.win.stride_w == 1u) {
             e += u32(ix_lo.x);
@@ -268,36 +274,37 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
         }
     }
     let q = oy * p.out_w + ox0;
-    store(0u, lo[0], hi[0], q, live_from, live);
-    store(1u, lo[1], hi[1], q, live_from, live);
-    store(2u, lo[2], hi[2], q, live_from, live);
-    store(3u, lo[3], hi[3], q, live_from, live);
-    store(4u, lo[4], hi[4], q, live_from, live);
-    store(5u, lo[5], hi[5], q, live_from, live);
-    store(6u, lo[6], hi[6], q, live_from, live);
-    store(7u, lo[7], hi[7], q, live_from, live);
-    store(8u, lo[8], hi[8], q, live_from, live);
-    store(9u, lo[9], hi[9], q, live_from, live);
-    store(10u, lo[10], hi[10], q, live_from, live);
-    store(11u, lo[11], hi[11], q, live_from, live);
-    store(12u, lo[12], hi[12], q, live_from, live);
-    store(13u, lo[13], hi[13], q, live_from, live);
-    store(14u, lo[14], hi[14], q, live_from, live);
-    store(15u, lo[15], hi[15], q, live_from, live);
-    store(16u, lo[16], hi[16], q, live_from, live);
-    store(17u, lo[17], hi[17], q, live_from, live);
-    store(18u, lo[18], hi[18], q, live_from, live);
-    store(19u, lo[19], hi[19], q, live_from, live);
-    store(20u, lo[20], hi[20], q, live_from, live);
-    store(21u, lo[21], hi[21], q, live_from, live);
-    store(22u, lo[22], hi[22], q, live_from, live);
-    store(23u, lo[23], hi[23], q, live_from, live);
-    store(24u, lo[24], hi[24], q, live_from, live);
-    store(25u, lo[25], hi[25], q, live_from, live);
-    store(26u, lo[26], hi[26], q, live_from, live);
-    store(27u, lo[27], hi[27], q, live_from, live);
-    store(28u, lo[28], hi[28], q, live_from, live);
-    store(29u, lo[29], hi[29], q, live_from, live);
-    store(30u, lo[30], hi[30], q, live_from, live);
-    store(31u, lo[31], hi[31], q, live_from, live);
+    let co_off = wg.z * 32u;
+    store(co_off + 0u, lo[0], hi[0], q, live_from, live);
+    store(co_off + 1u, lo[1], hi[1], q, live_from, live);
+    store(co_off + 2u, lo[2], hi[2], q, live_from, live);
+    store(co_off + 3u, lo[3], hi[3], q, live_from, live);
+    store(co_off + 4u, lo[4], hi[4], q, live_from, live);
+    store(co_off + 5u, lo[5], hi[5], q, live_from, live);
+    store(co_off + 6u, lo[6], hi[6], q, live_from, live);
+    store(co_off + 7u, lo[7], hi[7], q, live_from, live);
+    store(co_off + 8u, lo[8], hi[8], q, live_from, live);
+    store(co_off + 9u, lo[9], hi[9], q, live_from, live);
+    store(co_off + 10u, lo[10], hi[10], q, live_from, live);
+    store(co_off + 11u, lo[11], hi[11], q, live_from, live);
+    store(co_off + 12u, lo[12], hi[12], q, live_from, live);
+    store(co_off + 13u, lo[13], hi[13], q, live_from, live);
+    store(co_off + 14u, lo[14], hi[14], q, live_from, live);
+    store(co_off + 15u, lo[15], hi[15], q, live_from, live);
+    store(co_off + 16u, lo[16], hi[16], q, live_from, live);
+    store(co_off + 17u, lo[17], hi[17], q, live_from, live);
+    store(co_off + 18u, lo[18], hi[18], q, live_from, live);
+    store(co_off + 19u, lo[19], hi[19], q, live_from, live);
+    store(co_off + 20u, lo[20], hi[20], q, live_from, live);
+    store(co_off + 21u, lo[21], hi[21], q, live_from, live);
+    store(co_off + 22u, lo[22], hi[22], q, live_from, live);
+    store(co_off + 23u, lo[23], hi[23], q, live_from, live);
+    store(co_off + 24u, lo[24], hi[24], q, live_from, live);
+    store(co_off + 25u, lo[25], hi[25], q, live_from, live);
+    store(co_off + 26u, lo[26], hi[26], q, live_from, live);
+    store(co_off + 27u, lo[27], hi[27], q, live_from, live);
+    store(co_off + 28u, lo[28], hi[28], q, live_from, live);
+    store(co_off + 29u, lo[29], hi[29], q, live_from, live);
+    store(co_off + 30u, lo[30], hi[30], q, live_from, live);
+    store(co_off + 31u, lo[31], hi[31], q, live_from, live);
 }

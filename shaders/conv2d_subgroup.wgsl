@@ -1,7 +1,7 @@
 // conv2d.wgsl variant for devices with subgroups of at least 8 lanes: lane i of
 // each subgroup gathers the i-th of the eight weight vec4s of a step and
-// subgroupBroadcast shares them, eight times fewer uniform-buffer gathers than every
-// lane loading all eight (measured 2x on llvmpipe, whose subgroups are 8 wide).
+// subgroupBroadcast shares them, eight times fewer loads than every lane loading all
+// eight (measured 2x on llvmpipe, whose subgroups are 8 wide).
 
 fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
     let mine = w[wi + sid % 8u];
@@ -15,6 +15,11 @@ fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
         subgroupBroadcast(mine, 6u),
         subgroupBroadcast(mine, 7u),
     );
+}
+
+// True for the whole subgroup at once, so that no lane a broadcast reads from leaves.
+fn all_past_end(past: bool) -> bool {
+    return subgroupAll(past);
 }
 
 @compute @workgroup_size(64)

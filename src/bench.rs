@@ -171,3 +171,91 @@ fn time_graph(
         },
     })
 }
+
+/// One model benchmark: end-to-end GPU time and its split into parts.
+#[derive(Clone, Debug)]
+pub struct ModelBench {
+    pub name: String,
+    pub flops: u64,
+    /// Median of the runs: (part, seconds).
+    pub parts: Vec<(String, f64)>,
+    pub seconds: f64,
+    /// Wall-clock seconds of a whole run (upload, submission, read-back), median.
+    pub wall_seconds: f64,
+    pub peak_activation_bytes: u64,
+    pub weight_bytes: u64,
+    /// The nodes of the median run, slowest first.
+    pub slowest: Vec<crate::graph::NodeTime>,
+}
+
+/// SliceNet-ResNet50 at `size` with seeded random weights: `runs` timed runs after a
+/// warm-up, per part (encoder, slicing, LSTM, decoder) from the nodes' labels.
+pub fn slicenet(gpu: &Gpu, size: [usize; 2], runs: usize) -> Result<ModelBench> {
+    let weights = crate::models::slicenet::random_weights(size, 7);
+    let net = crate::models::slicenet::SliceNet::build_for(gpu, &weights, size)?;
+    let exe = net.executable();
+    let input = HostTensor::new(
+        &[1, 3, size[0], size[1]],
+        seeded_values(11, 3 * size[0] * size[1])
+            .iter()
+            .map(|v| v.abs())
+            .collect(),
+    );
+    let part = |label: &str| -> &'static str {
+        if label.starts_with("slicing_module") {
+            "slicing"
+        } else if label.starts_with("bi_rnn") {
+            "lstm"
+        } else if label.starts_with("decoder") || label == "output" {
+            "decoder"
+        } else {
+            "encoder"
+        }
+    };
+    let options = RunOptions {
+        taps: &[],
+        profile: gpu.has_timestamps(),
+    };
+    exe.run(&[("rgb", &input)], &options)?;
+    let mut samples: Vec<(f64, Vec<(String, f64)>, f64, Vec<crate::graph::NodeTime>)> = Vec::new();
+    for _ in 0..runs.max(1) {
+        let start = Instant::now();
+        let out = exe.run(&[("rgb", &input)], &options)?;
+        let wall = start.elapsed().as_secs_f64();
+        let mut parts: Vec<(String, f64)> = ["encoder", "slicing", "lstm", "decoder"]
+            .iter()
+            .map(|p| (p.to_string(), 0.0))
+            .collect();
+        for t in &out.node_times {
+            let p = part(&t.label);
+            parts
+                .iter_mut()
+                .find(|(n, _)| n == p)
+                .expect("known part")
+                .1 += t.seconds;
+        }
+        let total = if out.node_times.is_empty() {
+            wall
+        } else {
+            parts.iter().map(|p| p.1).sum()
+        };
+        let mut nodes = out.node_times;
+        nodes.sort_by(|a, b| b.seconds.total_cmp(&a.seconds));
+        samples.push((total, parts, wall, nodes));
+    }
+    samples.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mut walls: Vec<f64> = samples.iter().map(|s| s.2).collect();
+    walls.sort_by(f64::total_cmp);
+    let (seconds, parts, _, slowest) = samples[samples.len() / 2].clone();
+    let memory = exe.memory();
+    Ok(ModelBench {
+        name: format!("SliceNet-ResNet50 {}x{}", size[0], size[1]),
+        flops: exe.graph().flops(),
+        parts,
+        seconds,
+        wall_seconds: walls[walls.len() / 2],
+        peak_activation_bytes: memory.activation_bytes,
+        weight_bytes: memory.weight_bytes,
+        slowest,
+    })
+}

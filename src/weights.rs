@@ -66,6 +66,15 @@ impl Weights {
         })
     }
 
+    /// Weights made in memory (benchmarks, tests); `source` names them in errors.
+    pub fn from_tensors(source: &str, tensors: HashMap<String, HostTensor>) -> Self {
+        Self {
+            source: source.to_string(),
+            tensors,
+            metadata: HashMap::new(),
+        }
+    }
+
     /// The tensor stored under `key`, or an error naming the key and the file.
     pub fn get(&self, key: &str) -> Result<&HostTensor> {
         self.tensors.get(key).ok_or_else(|| Error::Weights {

@@ -60,6 +60,15 @@ enum Command {
         /// GFLOP/s of the convolution and matrix kernels on ResNet-like shapes.
         #[arg(long)]
         kernels: bool,
+        /// A whole network with seeded random weights (no files needed): slicenet.
+        #[arg(long)]
+        model: Option<String>,
+        /// Input size HxW for --model (default 256x512).
+        #[arg(long, default_value = "256x512")]
+        res: String,
+        /// With --model: also list the N slowest nodes.
+        #[arg(long, default_value_t = 0)]
+        nodes: usize,
         /// Timed runs per benchmark (the median is reported).
         #[arg(long, default_value_t = 5)]
         runs: usize,
@@ -125,11 +134,36 @@ fn main() -> Result<()> {
         }
         Command::Bench {
             kernels,
+            model,
+            res,
+            nodes,
             runs,
             json,
         } => {
-            anyhow::ensure!(kernels, "choose what to benchmark: --kernels");
             let gpu = Gpu::from_env()?;
+            if let Some(model) = model {
+                anyhow::ensure!(model == "slicenet", "--model {model}: available: slicenet");
+                let size = parse_size(&res)?;
+                eprintln!("benchmarking SliceNet-ResNet50 at {res} ({runs} runs) ...");
+                let b = pano_gpu::bench::slicenet(&gpu, size, runs)?;
+                print_model_bench(&b, &gpu, json);
+                if !json {
+                    for t in b.slowest.iter().take(nodes) {
+                        let rate = t.flops as f64 / t.seconds.max(1e-12) / 1e9;
+                        println!(
+                            "  {:>9.2} ms {:>7.2} GFLOP/s  {}",
+                            t.seconds * 1e3,
+                            rate,
+                            t.label
+                        );
+                    }
+                }
+                return Ok(());
+            }
+            anyhow::ensure!(
+                kernels,
+                "choose what to benchmark: --kernels or --model NAME"
+            );
             let results =
                 pano_gpu::bench::kernels(&gpu, runs, |name| eprintln!("benchmarking {name} ..."))
                     .context("kernel benchmark")?;
@@ -235,4 +269,42 @@ fn parse_size(s: &str) -> Result<[usize; 2]> {
         Some([h, w]) if h > 0 && w > 0 => Ok([h, w]),
         _ => bail!("--size {s}: expected HxW, e.g. 256x512"),
     }
+}
+
+fn print_model_bench(b: &pano_gpu::bench::ModelBench, gpu: &Gpu, json: bool) {
+    let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
+    if json {
+        let parts: Vec<String> = b
+            .parts
+            .iter()
+            .map(|(p, s)| format!("{p:?}: {s:.6}"))
+            .collect();
+        println!(
+            "{{\"adapter\": {adapter:?}, \"model\": {:?}, \"gflop\": {:.3}, \"gpu_s\": {:.6}, \"wall_s\": {:.6}, \"parts_s\": {{{}}}, \"peak_activation_bytes\": {}, \"weight_bytes\": {}}}",
+            b.name,
+            b.flops as f64 / 1e9,
+            b.seconds,
+            b.wall_seconds,
+            parts.join(", "),
+            b.peak_activation_bytes,
+            b.weight_bytes
+        );
+        return;
+    }
+    println!("adapter: {adapter}");
+    println!("{}: {:.1} GFLOP", b.name, b.flops as f64 / 1e9);
+    println!(
+        "  GPU time {:.3} s ({:.2} GFLOP/s), wall {:.3} s per run",
+        b.seconds,
+        b.flops as f64 / b.seconds / 1e9,
+        b.wall_seconds
+    );
+    for (part, s) in &b.parts {
+        println!("  {part:<8} {s:>8.3} s");
+    }
+    println!(
+        "  memory: activations {:.0} MiB (peak, shared buffers), weights {:.0} MiB",
+        b.peak_activation_bytes as f64 / (1 << 20) as f64,
+        b.weight_bytes as f64 / (1 << 20) as f64
+    );
 }

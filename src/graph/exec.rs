@@ -92,7 +92,6 @@ impl Executable {
         let limits = Limits {
             max_binding: gpu.max_binding(),
             alignment: gpu.binding_alignment().max(16),
-            uniform_alignment: u64::from(gpu.limits().min_uniform_buffer_offset_alignment).max(16),
         };
         let scope = ErrorScope::push(device);
         let (slot_of, slot_sizes) = plan_memory(&graph);

@@ -4,10 +4,10 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::{
-    Activation, Buf, DUMMY, Kernel, Limits, Pass, UNIFORM_WINDOW, Window2d, WindowParams, dispatch,
+    Activation, Buf, DUMMY, Kernel, Limits, Pass, Window2d, WindowParams, dispatch,
     items_per_window, plane_windows, spread, whole,
 };
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 /// Output channels per dispatch (`acc` in the shader); the weight layout's group size.
 pub(crate) const CO_GROUP: usize = 32;
@@ -49,7 +49,7 @@ pub(crate) struct Conv2dParams {
     co_first: u32,
     cout: u32,
     skip_b: u32,
-    _pad: u32,
+    w_group_stride: u32,
 }
 
 #[repr(C)]
@@ -122,8 +122,7 @@ pub(crate) struct ConvBuffers {
 /// Re-lays PyTorch weights `(Cout, Cin/groups, kH, kW)` as
 /// `[group][co_group][ci][tap][CO_GROUP]` (zero-filled past Cout): the channels of one
 /// dispatch are contiguous, and so is any range of input channels of them, which is
-/// what one uniform window holds. A window's worth of zeros follows (see
-/// [`Limits::uniform_window`]).
+/// what one pass's window holds.
 pub(crate) fn group_weights(
     w: &[f32],
     cout: usize,
@@ -134,7 +133,7 @@ pub(crate) fn group_weights(
     let cout_g = cout / groups;
     let co_groups = cout_g.div_ceil(CO_GROUP);
     let len = groups * co_groups * cin_g * taps * CO_GROUP;
-    let mut out = vec![0.0; len + UNIFORM_WINDOW as usize / 4];
+    let mut out = vec![0.0; len];
     for co in 0..cout {
         let (g, c) = (co / cout_g, co % cout_g);
         let (grp, lane) = (c / CO_GROUP, c % CO_GROUP);
@@ -167,37 +166,64 @@ fn interior_columns(g: &ConvGeometry) -> (usize, usize) {
     (first, end.max(first))
 }
 
-/// One dispatch's slice of the output: batch item, group, channel group of 32, and
-/// the channels `co0 .. co0 + n` of it that one output window can hold.
+/// One pass's slice of the output: batch item, group, the channel groups of 32
+/// `co_group .. co_group + groups` (one per workgroup z), and the channels
+/// `co0 .. co0 + n` of them written (counted from the first group's lane 0).
 struct OutputBlock {
     batch: u64,
     group: usize,
     co_group: usize,
+    groups: usize,
     co0: u64,
     n: u64,
 }
 
 impl ConvGeometry {
-    fn output_blocks(&self, co_step: u64) -> impl Iterator<Item = OutputBlock> + '_ {
+    /// Blocks of at most `step` channels: whole channel groups when `step >= 32`,
+    /// else slices of one group (output planes too large for 32 in one binding).
+    fn output_blocks(&self, step: u64) -> Vec<OutputBlock> {
         let cout_g = (self.cout / self.groups) as u64;
         let co_groups = cout_g.div_ceil(CO_GROUP as u64) as usize;
-        (0..self.batch as u64).flat_map(move |batch| {
-            (0..self.groups).flat_map(move |group| {
-                (0..co_groups).flat_map(move |co_group| {
-                    (0..CO_GROUP as u64)
-                        .step_by(co_step as usize)
-                        .map(move |co0| (co_group as u64 * CO_GROUP as u64 + co0, co0))
-                        .take_while(move |&(first, _)| first < cout_g)
-                        .map(move |(first, co0)| OutputBlock {
+        let mut blocks = Vec::new();
+        for batch in 0..self.batch as u64 {
+            for group in 0..self.groups {
+                if step >= CO_GROUP as u64 {
+                    let per_pass = (step / CO_GROUP as u64) as usize;
+                    for co_group in (0..co_groups).step_by(per_pass) {
+                        let groups = per_pass.min(co_groups - co_group);
+                        let first = (co_group * CO_GROUP) as u64;
+                        let n = (groups as u64 * CO_GROUP as u64).min(cout_g - first);
+                        blocks.push(OutputBlock {
                             batch,
                             group,
                             co_group,
-                            co0,
-                            n: co_step.min(cout_g - first),
-                        })
-                })
-            })
-        })
+                            groups,
+                            co0: 0,
+                            n,
+                        });
+                    }
+                } else {
+                    for co_group in 0..co_groups {
+                        let first = (co_group * CO_GROUP) as u64;
+                        for co0 in (0..CO_GROUP as u64)
+                            .step_by(step as usize)
+                            .take_while(|c| first + c < cout_g)
+                        {
+                            let n = step.min(cout_g - first - co0);
+                            blocks.push(OutputBlock {
+                                batch,
+                                group,
+                                co_group,
+                                groups: 1,
+                                co0,
+                                n,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        blocks
     }
 }
 
@@ -258,25 +284,24 @@ pub(crate) fn plan(
     let co_groups = cout_g.div_ceil(CO_GROUP);
     let (in_plane, out_plane) = ((g.h * g.w) as u64, (g.out_h * g.out_w) as u64);
     let per_ci_weights = (g.window.taps() * CO_GROUP) as u64;
-    if per_ci_weights > limits.uniform_window_elems() {
-        let [kh, kw] = g.window.kernel;
-        return Err(Error::shape(
-            node,
-            format!("a {kh}x{kw} kernel exceeds the weight window"),
-        ));
-    }
-    // Input windows are limited by the binding size and the uniform weight window
-    // (+12: a run of 8 may read 3 vec4s past its start).
+    let group_weights = cin_g as u64 * per_ci_weights;
+    // Input windows (+12: a run of 8 may read 3 vec4s past its start).
     let ci_max = items_per_window(
         limits,
         in_plane + 12,
         node,
         "one input channel plane must fit a binding",
-    )?
-    .min(limits.uniform_window_elems() / per_ci_weights);
+    )?;
     // Equal windows: a last window of a few channels would cost a whole pass.
     let ci_step = (cin_g as u64).div_ceil((cin_g as u64).div_ceil(ci_max));
-    // Output blocks share one window: planar blocks of planes, or all rows.
+    // Output channels per pass: as many planes as one binding holds (planar), or all
+    // rows (linear); whole channel groups as far as their weights fit one binding.
+    let weight_groups = items_per_window(
+        limits,
+        group_weights,
+        node,
+        "one channel group's weights must fit a binding",
+    )?;
     let (out_sc, out_sq, co_step) = match g.out_layout {
         OutLayout::Planar => {
             let step = items_per_window(
@@ -285,7 +310,7 @@ pub(crate) fn plan(
                 node,
                 "one output channel plane must fit a binding",
             )?;
-            (out_plane, 1, step.min(CO_GROUP as u64))
+            (out_plane, 1, step)
         }
         OutLayout::Rows => {
             let n = out_plane * g.cout as u64;
@@ -295,9 +320,10 @@ pub(crate) fn plan(
                 node,
                 "a linear layer's output must fit one binding",
             )?;
-            (1, g.cout as u64, CO_GROUP as u64)
+            (1, g.cout as u64, u64::MAX)
         }
     };
+    let co_step = co_step.min(weight_groups * CO_GROUP as u64);
     let slopes = !act.slopes(g.cout, node)?.is_empty();
     let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
     let geometry = Conv2dParams {
@@ -312,16 +338,19 @@ pub(crate) fn plan(
         alpha_base: if slopes { g.cout as u32 } else { 0 },
         act: act.code(),
         elu_alpha: act.elu_alpha(),
+        w_group_stride: (group_weights / 4) as u32,
         ..Default::default()
     };
     let sweeps = sweeps(g);
     let ci_windows: Vec<u64> = (0..cin_g as u64).step_by(ci_step as usize).collect();
     let mut passes = Vec::new();
     for blk in g.output_blocks(co_step) {
-        let co_global = (blk.group * cout_g + blk.co_group * CO_GROUP) as u64 + blk.co0;
+        // Global index of the pass's first channel group's lane 0.
+        let ch_base = (blk.group * cout_g + blk.co_group * CO_GROUP) as u64;
+        let first = ch_base + blk.co0;
         let (out_start, out_len) = match g.out_layout {
             OutLayout::Planar => (
-                (blk.batch * g.cout as u64 + co_global) * out_plane,
+                (blk.batch * g.cout as u64 + first) * out_plane,
                 blk.n * out_plane,
             ),
             OutLayout::Rows => (0, out_plane * g.cout as u64),
@@ -332,17 +361,18 @@ pub(crate) fn plan(
             .map_or((DUMMY, 0), |r| limits.window(r, out_start, out_len));
         if g.out_layout == OutLayout::Rows {
             // The block's first channel is an offset within each row.
-            out_base += co_global as u32;
-            res_base += co_global as u32;
+            out_base += first as u32;
+            res_base += first as u32;
         }
         for (i, &ci0) in ci_windows.iter().enumerate() {
             let nci = ci_step.min(cin_g as u64 - ci0);
             let in_start = (blk.batch * g.cin as u64 + (blk.group * cin_g) as u64 + ci0) * in_plane;
             let (in_bind, in_base) = limits.window(bufs.input, in_start, nci * in_plane + 12);
-            // The window starts at the channel group's lane 0; lanes below co0 are not stored.
+            // From the first group's window of input channels to the last group's.
             let w_start =
                 (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0) * per_ci_weights;
-            let (w_bind, w_base) = limits.uniform_window(bufs.weights, w_start);
+            let w_len = (blk.groups as u64 - 1) * group_weights + nci * per_ci_weights;
+            let (w_bind, w_base) = limits.window(bufs.weights, w_start, w_len);
             let mut flags = if i > 0 { ACCUMULATE } else { 0 };
             if i + 1 == ci_windows.len() {
                 flags |= EPILOGUE;
@@ -365,8 +395,8 @@ pub(crate) fn plan(
                     col_b: col_b as u32,
                     seg_b: seg_b as u32,
                     end_b: end_b as u32,
-                    w_base,
-                    ch_base: (co_global - blk.co0) as u32,
+                    w_base: w_base / 4,
+                    ch_base: ch_base as u32,
                     res_base,
                     flags,
                     co_first: blk.co0 as u32,
@@ -378,7 +408,7 @@ pub(crate) fn plan(
                     Kernel::Conv2d,
                     &params,
                     vec![in_bind, w_bind, channel, res_bind, out_bind],
-                    [wx, wy, 1],
+                    [wx, wy, blk.groups as u32],
                 ));
             }
         }
@@ -450,10 +480,7 @@ mod tests {
         let (cout, cin, taps) = (40, 3, 2);
         let w: Vec<f32> = (0..cout * cin * taps).map(|i| i as f32 + 1.0).collect();
         let b = group_weights(&w, cout, cin, taps, 1);
-        assert_eq!(
-            b.len(),
-            2 * cin * taps * CO_GROUP + UNIFORM_WINDOW as usize / 4
-        );
+        assert_eq!(b.len(), 2 * cin * taps * CO_GROUP);
         // co 33 (group 1, lane 1), ci 2, tap 1
         let want = w[(33 * cin + 2) * taps + 1];
         assert_eq!(b[((cin + 2) * taps + 1) * CO_GROUP + 1], want);
@@ -461,18 +488,14 @@ mod tests {
     }
 
     #[test]
-    fn windows_are_aligned_and_cover_the_range() {
+    fn window_is_aligned_and_covers_the_range() {
         let l = Limits {
             max_binding: 1 << 20,
             alignment: 256,
-            uniform_alignment: 256,
         };
         let (b, base) = l.window(Buf::Dummy, 1000, 77);
         assert_eq!(b.offset % 256, 0);
         assert_eq!(b.offset / 4 + u64::from(base), 1000);
         assert!(b.offset + b.size >= (1000 + 77) * 4);
-        let (u, vbase) = l.uniform_window(Buf::Dummy, 1000);
-        assert_eq!(u.offset % 256, 0);
-        assert_eq!(u.offset / 16 + u64::from(vbase), 250);
     }
 }

@@ -31,7 +31,7 @@ pub enum Kernel {
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
 const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
 const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl");
-const CONV2D_UNIFORM: &str = include_str!("../../shaders/conv2d_uniform.wgsl");
+const CONV2D_WITHOUT_SUBGROUPS: &str = include_str!("../../shaders/conv2d_without_subgroups.wgsl");
 
 impl Kernel {
     pub const ALL: [Kernel; 9] = [
@@ -79,7 +79,7 @@ impl Kernel {
     pub fn source(self, subgroups: bool) -> String {
         let preludes: &[&str] = match (self, subgroups) {
             (Kernel::Conv2d, true) => &[VEC4_LOADS, CONV2D_SUBGROUP],
-            (Kernel::Conv2d, false) => &[VEC4_LOADS, CONV2D_UNIFORM],
+            (Kernel::Conv2d, false) => &[VEC4_LOADS, CONV2D_WITHOUT_SUBGROUPS],
             _ => &[],
         };
         format!("{COMMON}\n{}\n{}", preludes.join("\n"), self.body())
@@ -265,11 +265,7 @@ pub(crate) enum Pass {
 pub(crate) struct Limits {
     pub max_binding: u64,
     pub alignment: u64,
-    pub uniform_alignment: u64,
 }
-
-/// Bytes of the uniform weight window of conv2d.wgsl (`array<vec4<f32>, 4096>`).
-pub(crate) const UNIFORM_WINDOW: u64 = 65536;
 
 impl Limits {
     /// Most f32 elements a window starting anywhere can hold after alignment.
@@ -286,29 +282,6 @@ impl Limits {
         (
             Binding { buf, offset, size },
             ((start_bytes - offset) / 4) as u32,
-        )
-    }
-}
-
-impl Limits {
-    /// Floats a uniform weight window holds wherever it starts.
-    pub fn uniform_window_elems(&self) -> u64 {
-        (UNIFORM_WINDOW - self.uniform_alignment) / 4
-    }
-
-    /// Binds the uniform window holding elements from `start` (a multiple of 4); returns
-    /// the binding and the vec4 index of `start` inside it. Buffers read this way carry
-    /// a window's worth of padding so that the window never runs past their end.
-    pub fn uniform_window(&self, buf: Buf, start: u64) -> (Binding, u32) {
-        let start_bytes = start * 4;
-        let offset = start_bytes / self.uniform_alignment * self.uniform_alignment;
-        (
-            Binding {
-                buf,
-                offset,
-                size: UNIFORM_WINDOW,
-            },
-            ((start_bytes - offset) / 16) as u32,
         )
     }
 }

@@ -6,6 +6,10 @@ fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
                                w[wi + 4u], w[wi + 5u], w[wi + 6u], w[wi + 7u]);
 }
 
+fn all_past_end(past: bool) -> bool {
+    return past;
+}
+
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lane: u32) {
