@@ -217,7 +217,13 @@ pub fn slicenet(gpu: &Gpu, size: [usize; 2], runs: usize) -> Result<ModelBench> 
         profile: gpu.has_timestamps(),
     };
     exe.run(&[("rgb", &input)], &options)?;
-    let mut samples: Vec<(f64, Vec<(String, f64)>, f64, Vec<crate::graph::NodeTime>)> = Vec::new();
+    struct Sample {
+        gpu: f64,
+        wall: f64,
+        parts: Vec<(String, f64)>,
+        nodes: Vec<crate::graph::NodeTime>,
+    }
+    let mut samples = Vec::new();
     for _ in 0..runs.max(1) {
         let start = Instant::now();
         let out = exe.run(&[("rgb", &input)], &options)?;
@@ -234,28 +240,33 @@ pub fn slicenet(gpu: &Gpu, size: [usize; 2], runs: usize) -> Result<ModelBench> 
                 .expect("known part")
                 .1 += t.seconds;
         }
-        let total = if out.node_times.is_empty() {
+        let gpu = if out.node_times.is_empty() {
             wall
         } else {
             parts.iter().map(|p| p.1).sum()
         };
         let mut nodes = out.node_times;
         nodes.sort_by(|a, b| b.seconds.total_cmp(&a.seconds));
-        samples.push((total, parts, wall, nodes));
+        samples.push(Sample {
+            gpu,
+            wall,
+            parts,
+            nodes,
+        });
     }
-    samples.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let mut walls: Vec<f64> = samples.iter().map(|s| s.2).collect();
+    let mut walls: Vec<f64> = samples.iter().map(|s| s.wall).collect();
     walls.sort_by(f64::total_cmp);
-    let (seconds, parts, _, slowest) = samples[samples.len() / 2].clone();
+    samples.sort_by(|a, b| a.gpu.total_cmp(&b.gpu));
+    let median = samples.swap_remove(samples.len() / 2);
     let memory = exe.memory();
     Ok(ModelBench {
         name: format!("SliceNet-ResNet50 {}x{}", size[0], size[1]),
         flops: exe.graph().flops(),
-        parts,
-        seconds,
+        parts: median.parts,
+        seconds: median.gpu,
         wall_seconds: walls[walls.len() / 2],
         peak_activation_bytes: memory.activation_bytes,
         weight_bytes: memory.weight_bytes,
-        slowest,
+        slowest: median.nodes,
     })
 }
