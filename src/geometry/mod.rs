@@ -7,6 +7,8 @@
 //! Deep3DLayout's vertex pooling (`u = atan2(x, -y) / pi`) returns its meshes.
 //! Depth is the distance along the pixel's ray (range), in metres.
 
+pub mod icosphere;
+
 use glam::Vec3;
 
 /// Unit ray of pixel (x, y) of a `width` x `height` equirectangular image.

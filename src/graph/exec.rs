@@ -130,7 +130,8 @@ impl Executable {
                 device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                     label: Some("weights"),
                     contents: &bytes,
-                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::UNIFORM,
+                    // COPY_SRC: constant tensors can be tapped.
+                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
                 })
             })
             .collect();
@@ -143,9 +144,17 @@ impl Executable {
             usage: wgpu::BufferUsages::STORAGE,
             mapped_at_creation: false,
         });
-        let buffer_of: Vec<Option<wgpu::Buffer>> = slot_of
+        let buffer_of: Vec<Option<wgpu::Buffer>> = graph
+            .tensors
             .iter()
-            .map(|s| s.map(|s| slots[s].clone()))
+            .zip(&slot_of)
+            .map(|(info, slot)| {
+                let root = info.alias_of.map_or(info, |r| &graph.tensors[r.0]);
+                match root.constant {
+                    Some(c) => Some(constants[c].clone()),
+                    None => slot.map(|s| slots[s].clone()),
+                }
+            })
             .collect();
         let scratch: Vec<Option<wgpu::Buffer>> = graph
             .nodes
@@ -281,7 +290,7 @@ impl Executable {
         let unshared_bytes = graph
             .tensors
             .iter()
-            .filter(|t| t.alias_of.is_none())
+            .filter(|t| t.alias_of.is_none() && t.constant.is_none())
             .map(|t| t.len() as u64 * 4)
             .sum();
         let memory = MemoryReport {
@@ -684,6 +693,20 @@ fn plan_node(
         Op::Rows { op, rows, len } => {
             kernels::reduce_rows::plan(limits, label, *op, x, y, *rows, *len)
         }
+        Op::GridSample { geometry, points } => {
+            kernels::mesh::plan_grid_sample(limits, label, geometry, (x, *points, y))
+        }
+        Op::GatherRows {
+            geometry,
+            base,
+            table,
+            weights,
+        } => kernels::mesh::plan_gather_rows(
+            limits,
+            label,
+            geometry,
+            (x, *base, *table, *weights, y),
+        ),
         Op::LstmRecurrence {
             steps,
             hidden,

@@ -16,6 +16,7 @@ use crate::kernels::conv2d::{self, ConvGeometry, OutLayout};
 use crate::kernels::copy::{Strided, contiguous_strides};
 use crate::kernels::elementwise::ElementwiseOp;
 use crate::kernels::matmul::MatmulGeometry;
+use crate::kernels::mesh::{GatherGeometry, GridSampleGeometry, SparseRows};
 use crate::kernels::pool::PoolGeometry;
 use crate::kernels::reduce_rows::RowOp;
 use crate::kernels::resize::ResizeGeometry;
@@ -34,6 +35,8 @@ pub(crate) struct TensorInfo {
     pub shape: Vec<usize>,
     /// A reshape shares the storage of the tensor it was made from.
     pub alias_of: Option<TensorId>,
+    /// A constant tensor lives in this constant's buffer (`Graph::constant`).
+    pub constant: Option<usize>,
 }
 
 impl TensorInfo {
@@ -62,6 +65,16 @@ pub(crate) enum Op {
     Matmul {
         geometry: MatmulGeometry,
         b: Buf,
+    },
+    GridSample {
+        geometry: GridSampleGeometry,
+        points: Buf,
+    },
+    GatherRows {
+        geometry: GatherGeometry,
+        base: Option<Buf>,
+        table: Buf,
+        weights: Buf,
     },
     /// The recurrence of a bidirectional LSTM layer over its input projections.
     LstmRecurrence {
@@ -202,6 +215,7 @@ impl Graph {
             name: name.to_string(),
             shape,
             alias_of,
+            constant: None,
         });
         self.names.insert(name.to_string(), id);
         Ok(id)
@@ -246,6 +260,22 @@ impl Graph {
     pub fn input(&mut self, name: &str, shape: &[usize]) -> Result<TensorId> {
         let id = self.add_tensor(name, shape.to_vec(), None)?;
         self.inputs.push(id);
+        Ok(id)
+    }
+
+    /// A tensor of fixed values (uploaded once, like weights), e.g. a position encoding.
+    pub fn constant(&mut self, name: &str, shape: &[usize], data: Vec<f32>) -> Result<TensorId> {
+        if data.len() != shape.iter().product::<usize>() {
+            return Err(Error::shape(
+                name,
+                format!("{} values do not fill shape {shape:?}", data.len()),
+            ));
+        }
+        let id = self.add_tensor(name, shape.to_vec(), None)?;
+        let Buf::Const(c) = self.add_const(data) else {
+            unreachable!("add_const gives a constant")
+        };
+        self.tensors[id.0].constant = Some(c);
         Ok(id)
     }
 
@@ -722,6 +752,96 @@ impl Graph {
         let out = self.add_node(label, op, vec![gates], vec![steps, 2 * h], flops)?;
         self.nodes.last_mut().expect("just added").scratch = crate::kernels::lstm::cell_elems(h);
         Ok(out)
+    }
+
+    /// `F.grid_sample` (bilinear, zeros padding, align_corners=True) of `map`
+    /// `[1, C, H, W]` at `points`: `[N, 2]` (u, v) in [-1, 1], or with `vertices`
+    /// `[N, 3]` vertices projected as Deep3DLayout's vertex pooling. Gives `[N, C]`.
+    pub fn grid_sample(
+        &mut self,
+        label: &str,
+        map: TensorId,
+        points: TensorId,
+        vertices: bool,
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, map)?;
+        let per_point = if vertices { 3 } else { 2 };
+        let count = match *self.shape(points) {
+            [count, k] if k == per_point => count,
+            ref s => {
+                return Err(Error::shape(
+                    label,
+                    format!("points must be [N, {per_point}], got {s:?}"),
+                ));
+            }
+        };
+        if n != 1 {
+            return Err(Error::shape(label, "grid_sample samples one map (batch 1)"));
+        }
+        let geometry = GridSampleGeometry {
+            channels: c,
+            h,
+            w,
+            points: count,
+            vertices,
+        };
+        let op = Op::GridSample {
+            geometry,
+            points: Buf::Tensor(points.0),
+        };
+        self.add_node(label, op, vec![map, points], vec![count, c], 0)
+    }
+
+    /// Sparse row sums `[rows, C]`: `base` (if any) plus, for each row, the weighted sum
+    /// of the `src` rows the table lists (graph-convolution neighbours, subdivision).
+    pub fn gather_rows(
+        &mut self,
+        label: &str,
+        src: TensorId,
+        base: Option<TensorId>,
+        rows: &SparseRows,
+    ) -> Result<TensorId> {
+        let [src_rows, cols] = match *self.shape(src) {
+            [r, c] => [r, c],
+            ref s => {
+                return Err(Error::shape(
+                    label,
+                    format!("gather_rows takes [rows, C], got {s:?}"),
+                ));
+            }
+        };
+        let n = rows.rows();
+        if rows.sources.iter().any(|&s| s as usize >= src_rows)
+            || rows.weights.len() != rows.sources.len()
+        {
+            return Err(Error::shape(
+                label,
+                format!("the table refers past the {src_rows} source rows"),
+            ));
+        }
+        if let Some(b) = base
+            && self.shape(b) != [n, cols]
+        {
+            return Err(Error::shape(label, format!("base must be [{n}, {cols}]")));
+        }
+        let geometry = GatherGeometry {
+            rows: n,
+            cols,
+            entries: rows.sources.len(),
+            src_rows,
+        };
+        let table = self.add_const(rows.table_bits());
+        let weights = self.add_const(rows.weights.clone());
+        let mut inputs = vec![src];
+        inputs.extend(base);
+        let op = Op::GatherRows {
+            geometry,
+            base: base.map(|b| Buf::Tensor(b.0)),
+            table,
+            weights,
+        };
+        let flops = 2 * (rows.sources.len() * cols) as u64;
+        self.add_node(label, op, inputs, vec![n, cols], flops)
     }
 
     /// A view with another shape of the same elements (no copy).

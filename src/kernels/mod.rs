@@ -8,6 +8,7 @@ pub(crate) mod copy;
 pub(crate) mod elementwise;
 pub(crate) mod lstm;
 pub(crate) mod matmul;
+pub mod mesh;
 pub(crate) mod pool;
 pub(crate) mod reduce_rows;
 pub(crate) mod resize;
@@ -26,6 +27,8 @@ pub enum Kernel {
     Copy,
     Matmul,
     LstmStep,
+    GridSample,
+    GatherRows,
 }
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
@@ -34,7 +37,7 @@ const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl")
 const CONV2D_WITHOUT_SUBGROUPS: &str = include_str!("../../shaders/conv2d_without_subgroups.wgsl");
 
 impl Kernel {
-    pub const ALL: [Kernel; 9] = [
+    pub const ALL: [Kernel; 11] = [
         Kernel::Conv2d,
         Kernel::DepthwiseConv2d,
         Kernel::MaxPool2d,
@@ -44,6 +47,8 @@ impl Kernel {
         Kernel::Copy,
         Kernel::Matmul,
         Kernel::LstmStep,
+        Kernel::GridSample,
+        Kernel::GatherRows,
     ];
 
     pub fn name(self) -> &'static str {
@@ -57,6 +62,8 @@ impl Kernel {
             Kernel::Copy => "copy",
             Kernel::Matmul => "matmul",
             Kernel::LstmStep => "lstm_step",
+            Kernel::GridSample => "grid_sample",
+            Kernel::GatherRows => "gather_rows",
         }
     }
 
@@ -71,6 +78,8 @@ impl Kernel {
             Kernel::Copy => include_str!("../../shaders/copy.wgsl"),
             Kernel::Matmul => include_str!("../../shaders/matmul.wgsl"),
             Kernel::LstmStep => include_str!("../../shaders/lstm_step.wgsl"),
+            Kernel::GridSample => include_str!("../../shaders/grid_sample.wgsl"),
+            Kernel::GatherRows => include_str!("../../shaders/gather_rows.wgsl"),
         }
     }
 

@@ -96,3 +96,24 @@ pub fn prenorm_encoder_layer(
     let f = linear(g, w, &format!("{prefix}.linear2"), r, Activation::Identity)?;
     g.add(prefix, x1, f)
 }
+
+/// The sinusoidal position encoding `[len, d]` of pytorch-semantics.md, computed with
+/// PyTorch's float32 operations in the same order (the arguments reach thousands of
+/// radians, where one rounding of the argument already moves sin by 1e-4).
+pub fn sinusoidal_encoding(len: usize, d: usize) -> Vec<f32> {
+    let scale = (-(10000f64).ln() / d as f64) as f32;
+    let div: Vec<f32> = (0..d.div_ceil(2))
+        .map(|i| f64::from((2 * i) as f32 * scale).exp() as f32)
+        .collect();
+    let mut pe = vec![0.0; len * d];
+    for pos in 0..len {
+        for (i, &dv) in div.iter().enumerate() {
+            let arg = f64::from(pos as f32 * dv);
+            pe[pos * d + 2 * i] = arg.sin() as f32;
+            if 2 * i + 1 < d {
+                pe[pos * d + 2 * i + 1] = arg.cos() as f32;
+            }
+        }
+    }
+    pe
+}

@@ -18,6 +18,19 @@ pub fn linear(
     x: TensorId,
     activation: Activation,
 ) -> Result<TensorId> {
+    linear_as(g, w, path, path, x, activation)
+}
+
+/// [`linear`] labelled `label`: where a fused activation makes the node's output
+/// differ from the module's.
+pub fn linear_as(
+    g: &mut Graph,
+    w: &Weights,
+    path: &str,
+    label: &str,
+    x: TensorId,
+    activation: Activation,
+) -> Result<TensorId> {
     let weight = w.get(&format!("{path}.weight"))?;
     let bias_key = format!("{path}.bias");
     let bias = if w.contains(&bias_key) {
@@ -25,7 +38,7 @@ pub fn linear(
     } else {
         None
     };
-    g.linear(path, x, &weight.data, bias, activation)
+    g.linear(label, x, &weight.data, bias, activation)
 }
 
 /// A `layers`-deep bidirectional `nn.LSTM` (batch 1, sequence first) at module path

@@ -1,13 +1,21 @@
-//! Deep3DLayout (Pintore et al., SIGGRAPH Asia 2021; ../shared/design/deep3dlayout.md).
-//! So far its image features: the ResNet-18 encoder and the gravity-aligned features
-//! (GAF) the mesh stages sample. The icosphere, vertex pooling, graph convolutions
-//! and the two refinement stages are its issue's remaining work.
+//! Deep3DLayout (Pintore et al., SIGGRAPH Asia 2021; ../shared/design/deep3dlayout.md):
+//! ResNet-18 and gravity-aligned features (GAF), then two refinement stages that deform
+//! an icosphere: vertex pooling of the GAF maps, a pre-norm transformer over the
+//! vertices, a bottleneck, six graph convolutions and a vertex offset; between the
+//! stages the mesh and its features are subdivided once. Built from weights with the
+//! authors' state-dict names.
 
 use crate::error::Result;
+use crate::geometry::icosphere::{Mesh, ico_sphere};
 use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
+use crate::layers::{self, attention};
 use crate::models::resnet::{self, ConvSpec};
 use crate::weights::Weights;
+
+/// The published icosphere level (642 vertices, then 2562).
+pub const LEVEL: usize = 3;
+const HEADS: usize = 4;
 
 /// Normalised RGB `[1, 3, H, W]` in [0, 1] to the four GAF maps G0..G3: per encoder
 /// level of c channels, three Conv2d 3x3 stride (2,1) + bias + ELU blocks,
@@ -34,4 +42,83 @@ pub fn image_features(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<[Tens
         maps.push(g.reshape(&format!("slicing_module.slc_lst.{i}"), y, &shape)?);
     }
     Ok([maps[0], maps[1], maps[2], maps[3]])
+}
+
+/// One refinement stage `p2m.stages.{s}` on vertices `verts` `[n, 3]` of `mesh`'s
+/// topology; returns the moved vertices (node `p2m.stages.{s}`) and the last features.
+fn stage(
+    g: &mut Graph,
+    w: &Weights,
+    s: usize,
+    maps: &[TensorId; 4],
+    (verts, mesh): (TensorId, &Mesh),
+    previous: Option<TensorId>,
+) -> Result<(TensorId, TensorId)> {
+    let p = format!("p2m.stages.{s}");
+    let n = mesh.verts.len();
+    let mut pooled = Vec::new();
+    for (i, &map) in maps.iter().enumerate() {
+        pooled.push(g.grid_sample(&format!("{p}:pool{i}"), map, verts, true)?);
+    }
+    let features = g.concat(&format!("{p}:pooled"), &pooled, 1)?;
+    let d = g.shape(features)[1];
+    let pe = g.constant(
+        &format!("{p}:position_encoding"),
+        &[n, d],
+        attention::sinusoidal_encoding(n, d),
+    )?;
+    let x = g.add(&format!("{p}:encoded"), features, pe)?;
+    let x = attention::prenorm_encoder_layer(
+        g,
+        w,
+        &format!("{p}.projection.mhsa.encoder.transen.layers.0"),
+        x,
+        HEADS,
+    )?;
+    // Fused with its ReLU, so not the bottleneck module's own output.
+    let b = layers::linear_as(
+        g,
+        w,
+        &format!("{p}.bottleneck"),
+        &format!("{p}:bottleneck_relu"),
+        x,
+        Activation::Relu,
+    )?;
+    let mut parts = vec![b, verts];
+    parts.extend(previous);
+    let mut h = g.concat(&format!("{p}:gconv_input0"), &parts, 1)?;
+    let neighbours = mesh.neighbours();
+    let mut f = h;
+    for k in 0..6 {
+        let c = format!("{p}.gconvs.{k}");
+        let own = layers::linear(g, w, &format!("{c}.w0"), h, Activation::Identity)?;
+        let sent = layers::linear(g, w, &format!("{c}.w1"), h, Activation::Identity)?;
+        let y = g.gather_rows(&c, sent, Some(own), &neighbours)?;
+        f = g.activation(&format!("{c}:relu"), y, Activation::Relu)?;
+        h = g.concat(&format!("{p}:gconv_input{}", k + 1), &[f, verts], 1)?;
+    }
+    let offset = layers::linear(g, w, &format!("{p}.vert_offset"), h, Activation::Identity)?;
+    let moved = g.add(&p, verts, offset)?;
+    Ok((moved, f))
+}
+
+/// Builds Deep3DLayout on `rgb` `[1, 3, H, W]`: returns the stage-1 vertices `[n, 3]`
+/// (node "output"; the stage-0 ones are node `p2m.stages.0`), camera at the origin,
+/// Z up, PyTorch3D order. `level` is the icosphere's (published: [`LEVEL`]).
+pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, level: usize) -> Result<TensorId> {
+    let maps = image_features(g, w, rgb)?;
+    let sphere = ico_sphere(level);
+    let coords: Vec<f32> = sphere.verts.iter().flat_map(|v| v.to_array()).collect();
+    let verts = g.constant("p2m:icosphere", &[sphere.verts.len(), 3], coords)?;
+    let (moved, features) = stage(g, w, 0, &maps, (verts, &sphere), None)?;
+    let (fine, table) = sphere.subdivide();
+    let verts1 = g.gather_rows("p2m:subdivided_vertices", moved, None, &table)?;
+    let features1 = g.gather_rows("p2m:subdivided_features", features, None, &table)?;
+    let out = stage(g, w, 1, &maps, (verts1, &fine), Some(features1))?.0;
+    g.reshape("output", out, &[fine.verts.len(), 3])
+}
+
+/// The faces of the output mesh (stage 1) for `level`.
+pub fn output_faces(level: usize) -> Vec<[u32; 3]> {
+    ico_sphere(level).subdivide().0.faces
 }

@@ -88,10 +88,10 @@ impl Dump {
 /// A layer passes when `max |a-b| <= atol + rtol * max |b| + NOISE_FACTOR * noise`,
 /// `noise` being PyTorch's own float32 error on that layer (max |f32 - f64|). Our
 /// result is off the exact one by a similar amount as PyTorch's, in other directions:
-/// the two differ by up to about twice the noise: measured at most 2.42 x noise over
-/// every case and layer (SliceNet tiny; `PANO_REPORT_ERRORS=1`), so 3. For op-level
-/// cases the noise is of the order of the rtol term; in deep randomised networks it
-/// dominates (SliceNet tiny: 2.5e-3 relative at the LSTM output).
+/// the two differ by up to about twice the noise: where the noise dominates the bound
+/// (deep randomised networks: SliceNet tiny, 2.5e-3 relative at the LSTM output) the
+/// measured errors reach 2.42 x noise (`PANO_REPORT_ERRORS=1`), so 3. Where the noise
+/// is tiny the family bound covers the error (Deep3DLayout tiny: 3.2e-5 relative).
 pub const NOISE_FACTOR: f32 = 3.0;
 
 /// Per-family bound on top of the noise term.

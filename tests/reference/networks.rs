@@ -271,14 +271,15 @@ mod layer_by_layer {
         rtol: 1e-5,
     };
 
-    /// The parts of Deep3DLayout that run so far: ResNet-18 (basic blocks) and the GAF.
+    /// Deep3DLayout tiny (ResNet-18 topology, level-2 icosphere): the same bounds.
     #[test]
-    fn deep3dlayout_tiny_image_features() {
+    fn deep3dlayout_tiny() {
         let dump = Dump::load_from("dumps/deep3dlayout_tiny");
+        let level = dump.config_usize("level");
         let worst = check(&dump, SLICENET, |g, ids| {
-            pano_gpu::models::deep3dlayout::image_features(g, &dump.tensors, ids[0]).unwrap();
+            pano_gpu::models::deep3dlayout::build(g, &dump.tensors, ids[0], level).unwrap();
         });
-        report("deep3dlayout_tiny image features", worst);
+        report("deep3dlayout_tiny", worst);
     }
 
     /// The full-size networks, from `generate.py --full`.
@@ -292,6 +293,22 @@ mod layer_by_layer {
             });
             report(&dump.name, worst);
         }
+    }
+
+    #[test]
+    #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
+    fn deep3dlayout_full_size() {
+        let dump = Dump::load_from("full/deep3dlayout_512x1024");
+        let worst = check(&dump, SLICENET, |g, ids| {
+            pano_gpu::models::deep3dlayout::build(
+                g,
+                &dump.tensors,
+                ids[0],
+                pano_gpu::models::deep3dlayout::LEVEL,
+            )
+            .unwrap();
+        });
+        report(&dump.name, worst);
     }
 
     #[test]

@@ -276,13 +276,20 @@ fn lstm_bidirectional_two_layers() {
     report("lstm_bidirectional_2_layers", worst);
 }
 
-/// grid_sample has no kernel yet (Deep3DLayout's issue): its dump stands alone.
 #[test]
-fn grid_sample_dump_is_well_formed() {
+fn grid_sample_zeros_padding_align_corners() {
     let dump = Dump::load("grid_sample_zeros_align");
-    assert_eq!(dump.get("input.x").shape, [1, 3, 5, 7]);
-    assert_eq!(dump.get("input.grid").shape, [1, 1, 23, 2]);
-    assert_eq!(dump.get("output").shape, [1, 3, 1, 23]);
+    let worst = check(&dump, INTERPOLATION, |g, ids| {
+        let n = dump.get("input.grid").shape[2];
+        let grid = g.reshape("input:points", ids[1], &[n, 2]).unwrap();
+        let sampled = g
+            .grid_sample("sample:points_major", ids[0], grid, false)
+            .unwrap();
+        let by_channel = g.permute("sample:by_channel", sampled, &[1, 0]).unwrap();
+        g.reshape("sample", by_channel, &dump.get("output").shape)
+            .unwrap();
+    });
+    report("grid_sample_zeros_align", worst);
 }
 
 /// The harness itself: a layer built wrongly (circular instead of zero padding) is
