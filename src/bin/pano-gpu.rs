@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 use pano_gpu::Gpu;
 use pano_gpu::io::{DepthMap, RgbImage};
+use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::slicenet::SliceNet;
 
 #[derive(Parser)]
@@ -55,6 +56,28 @@ enum Command {
         #[arg(long)]
         overwrite: bool,
     },
+    /// A closed 3D room mesh (metres) from one panorama with Deep3DLayout.
+    Layout {
+        /// Equirectangular panorama: PNG (8 or 16 bits) or JPEG, 2:1.
+        image: PathBuf,
+        /// Deep3DLayout weights (safetensors, the authors' key names).
+        #[arg(long)]
+        weights: PathBuf,
+        /// Output mesh(es), by extension: .obj or .ply; the network's own frame and
+        /// vertex order (camera at the origin, Z up).
+        #[arg(short, long, required = true)]
+        output: Vec<PathBuf>,
+        /// Accept an input that is not 2:1.
+        #[arg(long)]
+        any_aspect: bool,
+        /// Input size HxW and icosphere level, for weights made for another
+        /// configuration than 512x1024 on level 3 (e.g. 128x256:2).
+        #[arg(long)]
+        config: Option<String>,
+        /// Replace output files that exist.
+        #[arg(long)]
+        overwrite: bool,
+    },
     /// Benchmarks (figures, not tests).
     Bench {
         /// GFLOP/s of the convolution and matrix kernels on ResNet-like shapes.
@@ -98,7 +121,7 @@ fn main() -> Result<()> {
             overwrite,
         } => {
             let outputs: Vec<PathBuf> = output.iter().chain(&preview).cloned().collect();
-            check_outputs(&image, &outputs, overwrite)?;
+            check_outputs(&image, &outputs, overwrite, &["exr", "png", "ply"])?;
             let unit = parse_unit(&unit)?;
             let rgb = RgbImage::read(&image)?;
             if !any_aspect {
@@ -130,6 +153,51 @@ fn main() -> Result<()> {
             if let Some(path) = &preview {
                 depth.write_preview(path)?;
                 eprintln!("wrote {}", path.display());
+            }
+        }
+        Command::Layout {
+            image,
+            weights,
+            output,
+            any_aspect,
+            config,
+            overwrite,
+        } => {
+            check_outputs(&image, &output, overwrite, &["obj", "ply"])?;
+            let rgb = RgbImage::read(&image)?;
+            if !any_aspect {
+                rgb.check_equirectangular(&image)?;
+            }
+            let (size, level) = match config {
+                Some(c) => {
+                    let (size, level) = c
+                        .split_once(':')
+                        .context("--config HxW:LEVEL, e.g. 512x1024:3")?;
+                    (
+                        parse_size(size)?,
+                        level.parse().context("--config: the level is a number")?,
+                    )
+                }
+                None => (Deep3DLayout::SIZE, pano_gpu::models::deep3dlayout::LEVEL),
+            };
+            let gpu = Gpu::from_env()?;
+            let w = pano_gpu::Weights::load(&weights)?;
+            let net = Deep3DLayout::build_for(&gpu, &w, size, level)?;
+            let mesh = net.predict(&rgb.to_tensor(size))?;
+            if let Some(problem) = mesh.closedness_problem() {
+                bail!("the predicted mesh is not a closed surface: {problem}; nothing written");
+            }
+            for path in &output {
+                match extension(path).as_str() {
+                    "obj" => mesh.write_obj(path)?,
+                    _ => mesh.write_ply(path)?,
+                }
+                eprintln!(
+                    "wrote {} ({} vertices, {} faces)",
+                    path.display(),
+                    mesh.verts.len(),
+                    mesh.faces.len()
+                );
             }
         }
         Command::Bench {
@@ -223,12 +291,13 @@ fn extension(path: &Path) -> String {
 
 /// Refuses unknown output kinds, an output that is the input, and existing files
 /// unless `overwrite`: nothing a user gave is replaced by accident.
-fn check_outputs(input: &Path, outputs: &[PathBuf], overwrite: bool) -> Result<()> {
+fn check_outputs(input: &Path, outputs: &[PathBuf], overwrite: bool, kinds: &[&str]) -> Result<()> {
     for path in outputs {
-        if !matches!(extension(path).as_str(), "exr" | "png" | "ply") {
+        if !kinds.contains(&extension(path).as_str()) {
             bail!(
-                "{}: unknown output kind (use .exr, .png or .ply)",
-                path.display()
+                "{}: unknown output kind (use .{})",
+                path.display(),
+                kinds.join(", .")
             );
         }
         if path

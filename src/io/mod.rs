@@ -1,4 +1,6 @@
-//! Images in; depth maps (EXR, 16-bit PNG), previews and point clouds out.
+//! Images in; depth maps (EXR, 16-bit PNG), previews, point clouds and meshes out.
+
+pub mod mesh;
 
 use std::path::Path;
 

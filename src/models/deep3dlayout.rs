@@ -122,3 +122,58 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, level: usize) -> Result<
 pub fn output_faces(level: usize) -> Vec<[u32; 3]> {
     ico_sphere(level).subdivide().0.faces
 }
+
+/// Deep3DLayout compiled for one input size: load once, predict many.
+pub struct Deep3DLayout {
+    exe: crate::graph::Executable,
+    size: [usize; 2],
+    faces: Vec<[u32; 3]>,
+}
+
+impl Deep3DLayout {
+    /// The published input size.
+    pub const SIZE: [usize; 2] = [512, 1024];
+
+    /// Compiles the network from `w` for an input of `size` (H, W) on a level-`level`
+    /// icosphere ([`LEVEL`] for the published checkpoints).
+    pub fn build_for(
+        gpu: &crate::gpu::Gpu,
+        w: &Weights,
+        size: [usize; 2],
+        level: usize,
+    ) -> Result<Self> {
+        let mut g = Graph::new();
+        let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
+        let verts = build(&mut g, w, rgb, level)?;
+        g.output(verts);
+        Ok(Self {
+            exe: crate::graph::Executable::new(gpu, g)?,
+            size,
+            faces: output_faces(level),
+        })
+    }
+
+    pub fn size(&self) -> [usize; 2] {
+        self.size
+    }
+
+    /// The room mesh of `rgb` `[1, 3, H, W]` in [0, 1]: the stage-1 vertices (network
+    /// frame: camera at the origin, Z up) and the faces, PyTorch3D order.
+    pub fn predict(
+        &self,
+        rgb: &crate::tensor::HostTensor,
+    ) -> Result<crate::io::mesh::TriangleMesh> {
+        let mut out = self
+            .exe
+            .run(&[("rgb", rgb)], &crate::graph::RunOptions::default())?;
+        let v = out
+            .outputs
+            .remove("output")
+            .expect("the graph's output")
+            .data;
+        Ok(crate::io::mesh::TriangleMesh {
+            verts: v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(),
+            faces: self.faces.clone(),
+        })
+    }
+}

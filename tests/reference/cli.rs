@@ -176,3 +176,57 @@ fn depth_refuses_bad_input_and_keeps_existing_files() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn layout_writes_the_mesh_the_library_predicts() {
+    let dir = scratch_dir("layout");
+    let image = asset("pano3dlayout_apartment1.jpg");
+    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/reference/dumps/deep3dlayout_tiny.safetensors");
+    let (obj, ply) = (dir.join("room.obj"), dir.join("room.ply"));
+    let out = pano_gpu(&[
+        "layout",
+        image.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--config",
+        "128x256:2",
+        "-o",
+        obj.to_str().unwrap(),
+        "-o",
+        ply.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let net = pano_gpu::models::deep3dlayout::Deep3DLayout::build_for(
+        gpu(),
+        &Weights::load(&weights).unwrap(),
+        [128, 256],
+        2,
+    )
+    .unwrap();
+    let want = net
+        .predict(&RgbImage::read(&image).unwrap().to_tensor([128, 256]))
+        .unwrap();
+    assert_eq!(want.closedness_problem(), None);
+    let text = std::fs::read_to_string(&obj).unwrap();
+    let verts: Vec<[f32; 3]> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("v "))
+        .map(|l| {
+            let c: Vec<f32> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+            [c[0], c[1], c[2]]
+        })
+        .collect();
+    assert_eq!(
+        verts, want.verts,
+        "the OBJ holds the predicted vertices, in order"
+    );
+    assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), 1280);
+    let ply_text = std::fs::read(&ply).unwrap();
+    assert!(String::from_utf8_lossy(&ply_text[..200]).contains("element face 1280"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
