@@ -124,7 +124,7 @@ pub fn kernels(gpu: &Gpu, runs: usize, mut progress: impl FnMut(&str)) -> Result
     let input = HostTensor::new(&[1024, 1024], seeded_values(5, 1024 * 1024));
     results.push(time_graph(gpu, g, name, &input, runs)?);
 
-    let name = "matmul of activations 1024^3 (attention path)";
+    let name = "matmul of two activations 1024^3 (attention)";
     progress(name);
     let mut g = Graph::new();
     let x = g.input("x", &[1024, 1024])?;

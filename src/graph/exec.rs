@@ -670,6 +670,7 @@ fn plan_node(
         Op::Conv {
             geometry,
             weights,
+            weights_batch,
             channel,
             activation,
             residual,
@@ -677,6 +678,7 @@ fn plan_node(
             let bufs = kernels::conv2d::ConvBuffers {
                 input: x,
                 weights: *weights,
+                weights_batch: *weights_batch,
                 channel: *channel,
                 residual: *residual,
                 output: y,
@@ -717,7 +719,6 @@ fn plan_node(
             (*steps, *hidden),
             (x, *w_hh, Buf::Scratch(index), y),
         ),
-        Op::Matmul { geometry, b } => kernels::matmul::plan(limits, label, geometry, x, *b, y),
         Op::Copies(copies) => {
             let mut passes = Vec::new();
             for (shape, src, dst) in copies {

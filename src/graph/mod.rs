@@ -15,7 +15,6 @@ use crate::error::{Error, Result};
 use crate::kernels::conv2d::{self, ConvGeometry, OutLayout};
 use crate::kernels::copy::{Strided, contiguous_strides};
 use crate::kernels::elementwise::ElementwiseOp;
-use crate::kernels::matmul::MatmulGeometry;
 use crate::kernels::mesh::{GatherGeometry, GridSampleGeometry, SparseRows};
 use crate::kernels::pool::PoolGeometry;
 use crate::kernels::reduce_rows::RowOp;
@@ -50,6 +49,8 @@ pub(crate) enum Op {
     Conv {
         geometry: ConvGeometry,
         weights: Buf,
+        /// Elements between batch items' weights (runtime weights of a matmul), or 0.
+        weights_batch: u64,
         channel: Buf,
         activation: Activation,
         residual: Option<Buf>,
@@ -61,10 +62,6 @@ pub(crate) enum Op {
         op: RowOp,
         rows: usize,
         len: usize,
-    },
-    Matmul {
-        geometry: MatmulGeometry,
-        b: Buf,
     },
     GridSample {
         geometry: GridSampleGeometry,
@@ -366,6 +363,7 @@ impl Graph {
         let op = Op::Conv {
             geometry,
             weights,
+            weights_batch: 0,
             channel,
             activation: conv.activation.clone(),
             residual: conv.residual.map(|r| Buf::Tensor(r.0)),
@@ -431,6 +429,7 @@ impl Graph {
         let op = Op::Conv {
             geometry,
             weights,
+            weights_batch: 0,
             channel,
             activation,
             residual: None,
@@ -657,30 +656,91 @@ impl Graph {
                 ),
             ));
         }
-        let geometry = MatmulGeometry {
-            batch: ba,
-            m,
-            n,
-            k,
-            transpose_b,
-            alpha,
+        // On the convolution kernel, as a 1x1 conv over the rows of each batch item:
+        // A transposed to features-major, B laid out as per-item weights.
+        let a3 = self.reshape(&format!("{label}:a"), a, &[ba, m, k])?;
+        let a_t = self.permute(&format!("{label}:a_t"), a3, &[0, 2, 1])?;
+        let groups = n.div_ceil(conv2d::CO_GROUP);
+        let lanes = conv2d::CO_GROUP as u64;
+        let (nn, kk) = (n as u64, k as u64);
+        // b_groups[item][group][k][lane] = B[item][k][group * 32 + lane] (lanes past N
+        // read clamped garbage that is never stored).
+        let src_stride = if transpose_b {
+            [nn * kk, lanes * kk, 1, kk]
+        } else {
+            [kk * nn, lanes, nn, 1]
         };
-        let shape = if self.shape(a).len() == 2 {
+        let shape = [ba, groups, k, conv2d::CO_GROUP];
+        let per_item = (groups * k * conv2d::CO_GROUP) as u64;
+        let b_groups = TensorId(self.tensors.len());
+        let copy = (
+            shape,
+            Strided {
+                buf: Buf::Tensor(b.0),
+                offset: 0,
+                stride: src_stride,
+                len: self.tensors[b.0].len() as u64,
+            },
+            Strided {
+                buf: Buf::Tensor(b_groups.0),
+                offset: 0,
+                stride: contiguous_strides(shape),
+                len: ba as u64 * per_item,
+            },
+        );
+        self.add_node(
+            &format!("{label}:b_groups"),
+            Op::Copies(vec![copy]),
+            vec![b],
+            vec![ba as usize * per_item as usize],
+            0,
+        )?;
+        let geometry = ConvGeometry {
+            batch: ba,
+            cin: k,
+            h: 1,
+            w: m,
+            cout: n,
+            groups: 1,
+            window: Window2d {
+                kernel: [1, 1],
+                stride: [1, 1],
+                pad: [0, 0],
+                mode: [PadMode::Zeros; 2],
+            },
+            out_h: 1,
+            out_w: m,
+            out_layout: OutLayout::Rows,
+        };
+        let channel = self.add_const(vec![0.0; n]);
+        let op = Op::Conv {
+            geometry,
+            weights: Buf::Tensor(b_groups.0),
+            weights_batch: per_item,
+            channel,
+            activation: Activation::Identity,
+            residual: None,
+        };
+        let out_shape = if self.shape(a).len() == 2 {
             vec![m, n]
         } else {
             vec![ba, m, n]
         };
-        let flops = 2 * (ba * m * n * k) as u64;
-        self.add_node(
-            label,
-            Op::Matmul {
-                geometry,
-                b: Buf::Tensor(b.0),
-            },
-            vec![a, b],
-            shape,
-            flops,
-        )
+        let product = self.add_node(
+            &format!("{label}:product"),
+            op,
+            vec![a_t, b_groups],
+            out_shape.clone(),
+            geometry.flops(),
+        )?;
+        // alpha as a one-channel affine map over the result.
+        let view = self.reshape(
+            &format!("{label}:product_view"),
+            product,
+            &[1, 1, ba * m, n],
+        )?;
+        let scaled = self.channel_affine(&format!("{label}:scaled"), view, &[alpha], &[0.0])?;
+        self.reshape(label, scaled, &out_shape)
     }
 
     /// One bidirectional LSTM layer over the sequence `x` `[T, in]` (h0 = c0 = 0):

@@ -113,6 +113,9 @@ impl ConvGeometry {
 pub(crate) struct ConvBuffers {
     pub input: Buf,
     pub weights: Buf,
+    /// Elements between the weights of consecutive batch items: 0 for a layer's
+    /// weights, the per-item size for products of two activations.
+    pub weights_batch: u64,
     /// Bias of every output channel, then the PReLU slopes when the activation has them.
     pub channel: Buf,
     pub residual: Option<Buf>,
@@ -353,7 +356,10 @@ pub(crate) fn plan(
                 (blk.batch * g.cout as u64 + first) * out_plane,
                 blk.n * out_plane,
             ),
-            OutLayout::Rows => (0, out_plane * g.cout as u64),
+            OutLayout::Rows => (
+                blk.batch * out_plane * g.cout as u64,
+                out_plane * g.cout as u64,
+            ),
         };
         let (out_bind, mut out_base) = limits.window(bufs.output, out_start, out_len);
         let (res_bind, mut res_base) = bufs
@@ -369,8 +375,8 @@ pub(crate) fn plan(
             let in_start = (blk.batch * g.cin as u64 + (blk.group * cin_g) as u64 + ci0) * in_plane;
             let (in_bind, in_base) = limits.window(bufs.input, in_start, nci * in_plane + 12);
             // From the first group's window of input channels to the last group's.
-            let w_start =
-                (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0) * per_ci_weights;
+            let w_start = blk.batch * bufs.weights_batch
+                + (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0) * per_ci_weights;
             let w_len = (blk.groups as u64 - 1) * group_weights + nci * per_ci_weights;
             let (w_bind, w_base) = limits.window(bufs.weights, w_start, w_len);
             let mut flags = if i > 0 { ACCUMULATE } else { 0 };

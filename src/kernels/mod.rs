@@ -7,7 +7,6 @@ pub(crate) mod conv2d;
 pub(crate) mod copy;
 pub(crate) mod elementwise;
 pub(crate) mod lstm;
-pub(crate) mod matmul;
 pub mod mesh;
 pub(crate) mod pool;
 pub(crate) mod reduce_rows;
@@ -25,7 +24,6 @@ pub enum Kernel {
     Elementwise,
     ReduceRows,
     Copy,
-    Matmul,
     LstmStep,
     GridSample,
     GatherRows,
@@ -37,7 +35,7 @@ const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl")
 const CONV2D_WITHOUT_SUBGROUPS: &str = include_str!("../../shaders/conv2d_without_subgroups.wgsl");
 
 impl Kernel {
-    pub const ALL: [Kernel; 11] = [
+    pub const ALL: [Kernel; 10] = [
         Kernel::Conv2d,
         Kernel::DepthwiseConv2d,
         Kernel::MaxPool2d,
@@ -45,7 +43,6 @@ impl Kernel {
         Kernel::Elementwise,
         Kernel::ReduceRows,
         Kernel::Copy,
-        Kernel::Matmul,
         Kernel::LstmStep,
         Kernel::GridSample,
         Kernel::GatherRows,
@@ -60,7 +57,6 @@ impl Kernel {
             Kernel::Elementwise => "elementwise",
             Kernel::ReduceRows => "reduce_rows",
             Kernel::Copy => "copy",
-            Kernel::Matmul => "matmul",
             Kernel::LstmStep => "lstm_step",
             Kernel::GridSample => "grid_sample",
             Kernel::GatherRows => "gather_rows",
@@ -76,7 +72,6 @@ impl Kernel {
             Kernel::Elementwise => include_str!("../../shaders/elementwise.wgsl"),
             Kernel::ReduceRows => include_str!("../../shaders/reduce_rows.wgsl"),
             Kernel::Copy => include_str!("../../shaders/copy.wgsl"),
-            Kernel::Matmul => include_str!("../../shaders/matmul.wgsl"),
             Kernel::LstmStep => include_str!("../../shaders/lstm_step.wgsl"),
             Kernel::GridSample => include_str!("../../shaders/grid_sample.wgsl"),
             Kernel::GatherRows => include_str!("../../shaders/gather_rows.wgsl"),
