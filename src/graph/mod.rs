@@ -692,7 +692,7 @@ impl Graph {
             &format!("{label}:b_groups"),
             Op::Copies(vec![copy]),
             vec![b],
-            vec![ba as usize * per_item as usize],
+            vec![ba * per_item as usize],
             0,
         )?;
         let geometry = ConvGeometry {
