@@ -404,23 +404,7 @@ impl Graph {
         let rows = shape.iter().product::<usize>() / k;
         let flat = self.reshape(&format!("{label}:input_rows"), x, &[rows, k])?;
         let transposed = self.permute(&format!("{label}:input_t"), flat, &[1, 0])?;
-        let geometry = ConvGeometry {
-            batch: 1,
-            cin: k,
-            h: 1,
-            w: rows,
-            cout: out,
-            groups: 1,
-            window: Window2d {
-                kernel: [1, 1],
-                stride: [1, 1],
-                pad: [0, 0],
-                mode: [PadMode::Zeros; 2],
-            },
-            out_h: 1,
-            out_w: rows,
-            out_layout: OutLayout::Rows,
-        };
+        let geometry = ConvGeometry::rows(1, k, rows, out);
         let slopes = activation.slopes(out, label)?;
         let channel = self.add_const(conv2d::channel_values(bias, out, &slopes));
         let weights = self.add_const(conv2d::group_weights(weight, out, k, 1, 1));
@@ -695,23 +679,7 @@ impl Graph {
             vec![ba * per_item as usize],
             0,
         )?;
-        let geometry = ConvGeometry {
-            batch: ba,
-            cin: k,
-            h: 1,
-            w: m,
-            cout: n,
-            groups: 1,
-            window: Window2d {
-                kernel: [1, 1],
-                stride: [1, 1],
-                pad: [0, 0],
-                mode: [PadMode::Zeros; 2],
-            },
-            out_h: 1,
-            out_w: m,
-            out_layout: OutLayout::Rows,
-        };
+        let geometry = ConvGeometry::rows(ba, k, m, n);
         let channel = self.add_const(vec![0.0; n]);
         let op = Op::Conv {
             geometry,

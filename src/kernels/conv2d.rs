@@ -99,6 +99,28 @@ pub(crate) enum OutLayout {
 }
 
 impl ConvGeometry {
+    /// A 1x1 convolution over `rows` rows of `k` features per batch item, written
+    /// row-major: how linear layers and products of two activations run.
+    pub fn rows(batch: usize, k: usize, rows: usize, out: usize) -> Self {
+        Self {
+            batch,
+            cin: k,
+            h: 1,
+            w: rows,
+            cout: out,
+            groups: 1,
+            window: Window2d {
+                kernel: [1, 1],
+                stride: [1, 1],
+                pad: [0, 0],
+                mode: [super::PadMode::Zeros; 2],
+            },
+            out_h: 1,
+            out_w: rows,
+            out_layout: OutLayout::Rows,
+        }
+    }
+
     pub fn is_depthwise(&self) -> bool {
         self.groups > 1 && self.groups == self.cin && self.groups == self.cout
     }
