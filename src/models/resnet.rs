@@ -36,6 +36,40 @@ pub(crate) fn conv(
     x: TensorId,
     spec: ConvSpec,
 ) -> Result<TensorId> {
+    conv_with_modes(g, w, label, x, spec, [PadMode::Zeros, PadMode::Circular])
+}
+
+/// A conv at `path` (weight and bias) padding k/2 in `modes`, no batch norm; grouped
+/// (depthwise) when its weight takes fewer channels than `x` has.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn conv_padded(
+    g: &mut Graph,
+    w: &Weights,
+    label: &str,
+    x: TensorId,
+    path: &str,
+    stride: [usize; 2],
+    modes: [PadMode; 2],
+    activation: Activation,
+) -> Result<TensorId> {
+    let spec = ConvSpec {
+        path,
+        bn: None,
+        stride,
+        activation,
+        residual: None,
+    };
+    conv_with_modes(g, w, label, x, spec, modes)
+}
+
+fn conv_with_modes(
+    g: &mut Graph,
+    w: &Weights,
+    label: &str,
+    x: TensorId,
+    spec: ConvSpec,
+    modes: [PadMode; 2],
+) -> Result<TensorId> {
     let weight = w.get(&format!("{}.weight", spec.path))?;
     let &[cout, cin, kh, kw] = weight.shape.as_slice() else {
         return Err(Error::Weights {
@@ -77,8 +111,9 @@ pub(crate) fn conv(
         }),
         stride: spec.stride,
         padding: [kh / 2, kw / 2],
-        pad_mode: [PadMode::Zeros, PadMode::Circular],
-        groups: 1,
+        pad_mode: modes,
+        // Grouped (depthwise) when the weight takes fewer channels than x has.
+        groups: (g.shape(x)[1] / cin).max(1),
         activation: spec.activation,
         residual: spec.residual,
     };

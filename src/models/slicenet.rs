@@ -57,7 +57,7 @@ fn sequence_features(height: usize, channels: [usize; 4]) -> usize {
 
 /// Widening the HorizonNet way: circular pad of one column, bilinear resize of the
 /// width to `out_w + 2 * factor`, crop `factor` columns from each side.
-fn widen(g: &mut Graph, label: &str, x: TensorId, out_w: usize) -> Result<TensorId> {
+pub(crate) fn widen(g: &mut Graph, label: &str, x: TensorId, out_w: usize) -> Result<TensorId> {
     let [_, _, h, w] = [g.shape(x)[0], g.shape(x)[1], g.shape(x)[2], g.shape(x)[3]];
     if out_w % w != 0 {
         return Err(Error::shape(

@@ -311,6 +311,26 @@ mod layer_by_layer {
         report(&dump.name, worst);
     }
 
+    /// DPC tiny (8 base channels, 256x512): the same bounds.
+    #[test]
+    fn dpc_tiny() {
+        let dump = Dump::load_from("dumps/dpc_tiny");
+        let worst = check(&dump, SLICENET, |g, ids| {
+            pano_gpu::models::dpc::build(g, &dump.tensors, ids[0], ids[1]).unwrap();
+        });
+        report("dpc_tiny", worst);
+    }
+
+    #[test]
+    #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
+    fn dpc_full_size() {
+        let dump = Dump::load_from("full/dpc_512x1024");
+        let worst = check(&dump, SLICENET, |g, ids| {
+            pano_gpu::models::dpc::build(g, &dump.tensors, ids[0], ids[1]).unwrap();
+        });
+        report(&dump.name, worst);
+    }
+
     #[test]
     fn slicenet_tiny() {
         let dump = Dump::load_from("dumps/slicenet_tiny");

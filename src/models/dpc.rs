@@ -1,0 +1,159 @@
+//! DPC (Pintore, Almansa et al., Computational Visual Media 2023; our definition in
+//! ../shared/design/dpc.md): RGB plus optional sparse depth to dense depth. Gated
+//! convolutions with a lightweight depthwise gate, spherical padding (circular along
+//! W, reflect along H), a residual gated encoder, asymmetric compression widened to
+//! W/4 tokens, one pre-norm transformer layer and an upsampling decoder.
+
+use crate::error::{Error, Result};
+use crate::graph::{Graph, ResizeMode, TensorId};
+use crate::kernels::{Activation, PadMode};
+use crate::layers::attention;
+use crate::models::resnet;
+use crate::models::slicenet::widen;
+use crate::weights::Weights;
+
+const SPHERICAL: [PadMode; 2] = [PadMode::Reflect, PadMode::Circular];
+const ELU: Activation = Activation::Elu { alpha: 1.0 };
+
+/// A conv at `path` with bias, spherical padding of k/2, fused `activation`.
+fn conv(
+    g: &mut Graph,
+    w: &Weights,
+    path: &str,
+    label: &str,
+    x: TensorId,
+    stride: [usize; 2],
+    activation: Activation,
+) -> Result<TensorId> {
+    resnet::conv_padded(g, w, label, x, path, stride, SPHERICAL, activation)
+}
+
+/// `sigmoid(gate_pw(gate_dw(x))) * elu(feature(x))` at `path` (node `path`).
+fn gated(g: &mut Graph, w: &Weights, path: &str, x: TensorId, stride: usize) -> Result<TensorId> {
+    let s = [stride; 2];
+    let feature = conv(
+        g,
+        w,
+        &format!("{path}.feature"),
+        &format!("{path}:feature_elu"),
+        x,
+        s,
+        ELU,
+    )?;
+    let dw = conv(
+        g,
+        w,
+        &format!("{path}.gate_dw"),
+        &format!("{path}.gate_dw"),
+        x,
+        s,
+        Activation::Identity,
+    )?;
+    let gate = conv(
+        g,
+        w,
+        &format!("{path}.gate_pw"),
+        &format!("{path}:gate"),
+        dw,
+        [1, 1],
+        Activation::Sigmoid,
+    )?;
+    g.mul(path, gate, feature)
+}
+
+fn residual_block(
+    g: &mut Graph,
+    w: &Weights,
+    path: &str,
+    x: TensorId,
+    stride: usize,
+) -> Result<TensorId> {
+    let h = gated(g, w, &format!("{path}.conv1"), x, stride)?;
+    let h = gated(g, w, &format!("{path}.conv2"), h, 1)?;
+    let shortcut = if w.contains(&format!("{path}.shortcut.weight")) {
+        let p = format!("{path}.shortcut");
+        conv(g, w, &p, &p, x, [stride; 2], Activation::Identity)?
+    } else {
+        x
+    };
+    g.add(path, h, shortcut)
+}
+
+/// Builds DPC on `rgb` `[1, 3, H, W]` in [0, 1] and `sparse` `[1, 1, H, W]` in metres
+/// (0 = no sample); returns dense depth `[1, 1, H, W]` (node "output").
+pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, sparse: TensorId) -> Result<TensorId> {
+    let (h, width) = match *g.shape(rgb) {
+        [1, 3, h, w] if h % 32 == 0 && w == 2 * h => (h, w),
+        ref s => {
+            return Err(Error::shape(
+                "input",
+                format!("DPC takes [1, 3, H, 2H] RGB with H a multiple of 32, got {s:?}"),
+            ));
+        }
+    };
+    let x = resnet::normalize(g, rgb)?;
+    let x = g.concat("input:rgbd", &[x, sparse], 1)?;
+    let stem = gated(g, w, "encoder.stem", x, 2)?;
+    let mut f = g.max_pool2d("encoder.pool", stem, [3, 3], [2, 2], [1, 1], SPHERICAL)?;
+    let mut levels = Vec::new();
+    for (i, stride) in [1, 2, 2, 2].into_iter().enumerate() {
+        f = residual_block(g, w, &format!("encoder.layer{}", i + 1), f, stride)?;
+        levels.push(f);
+    }
+    let tokens = width / 4;
+    let mut flat = Vec::new();
+    for (i, level) in levels.into_iter().enumerate() {
+        let mut y = level;
+        for j in 0..3 {
+            let p = format!("compress.{i}.{j}");
+            let label = if j == 2 {
+                format!("compress.{i}")
+            } else {
+                format!("{p}:elu")
+            };
+            y = conv(g, w, &p, &label, y, [2, 1], ELU)?;
+        }
+        let y = widen(g, &format!("compress.{i}:widened"), y, tokens)?;
+        let s = g.shape(y).to_vec();
+        flat.push(g.reshape(&format!("compress.{i}:flat"), y, &[1, s[1] * s[2], tokens])?);
+    }
+    let seq = g.concat("compress:concat", &flat, 1)?;
+    let l = g.shape(seq)[1];
+    let seq = g.reshape("compress:features", seq, &[l, tokens])?;
+    let seq = g.permute("compress:tokens", seq, &[1, 0])?;
+    let pe = g.constant(
+        "attention:position_encoding",
+        &[tokens, l],
+        attention::sinusoidal_encoding(tokens, l),
+    )?;
+    let seq = g.add("attention:encoded", seq, pe)?;
+    let seq = attention::prenorm_encoder_layer(g, w, "attention", seq, 4)?;
+    let by_feature = g.permute("attention:by_feature", seq, &[1, 0])?;
+    let mut y = g.reshape("decoder:input", by_feature, &[1, l, 1, tokens])?;
+    let blocks = h.ilog2() as usize;
+    for j in 0..blocks {
+        let scale = if j + 2 >= blocks {
+            [2.0, 2.0]
+        } else {
+            [2.0, 1.0]
+        };
+        let up = g.resize(
+            &format!("decoder.{j}:upsample"),
+            y,
+            [0, 0],
+            Some(scale),
+            ResizeMode::Nearest,
+        )?;
+        y = conv(
+            g,
+            w,
+            &format!("decoder.{j}"),
+            &format!("decoder.{j}"),
+            up,
+            [1, 1],
+            ELU,
+        )?;
+    }
+    let depth = conv(g, w, "head", "head", y, [1, 1], Activation::Identity)?;
+    g.reshape("output", depth, &[1, 1, h, width])
+}
