@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 use pano_gpu::Gpu;
 use pano_gpu::io::{DepthMap, RgbImage};
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
+use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
 
 #[derive(Parser)]
@@ -50,6 +51,40 @@ enum Command {
         #[arg(long)]
         any_aspect: bool,
         /// Input size HxW, for weights made for another size than 256x512 or 512x1024.
+        #[arg(long)]
+        size: Option<String>,
+        /// Replace output files that exist.
+        #[arg(long)]
+        overwrite: bool,
+    },
+    /// Dense depth (metres) from RGB plus optional sparse depth with DPC.
+    Complete {
+        /// Equirectangular panorama: PNG (8 or 16 bits) or JPEG, 2:1.
+        image: PathBuf,
+        /// Sparse depth registered to the image, same size: float EXR in metres (channel
+        /// Y, Z, depth or R, else the first) or 16-bit PNG (see --sparse-unit); 0 = no
+        /// sample. Without it: pure prediction.
+        #[arg(long)]
+        sparse: Option<PathBuf>,
+        /// Metres per step of a 16-bit sparse PNG (mm, cm, m or a number).
+        #[arg(long, default_value = "mm")]
+        sparse_unit: String,
+        /// DPC weights (safetensors, dpc.md's key names).
+        #[arg(long)]
+        weights: PathBuf,
+        /// Output file(s), as for `depth`.
+        #[arg(short, long, required = true)]
+        output: Vec<PathBuf>,
+        /// Also write a colour-mapped preview PNG.
+        #[arg(long)]
+        preview: Option<PathBuf>,
+        /// Resize the depth back to the input image's size (bilinear).
+        #[arg(long)]
+        resize_back: bool,
+        /// Metres per step of a 16-bit output PNG.
+        #[arg(long, default_value = "mm")]
+        unit: String,
+        /// Input size HxW, for weights made for another size than dpc.md's l = 2H.
         #[arg(long)]
         size: Option<String>,
         /// Replace output files that exist.
@@ -136,24 +171,51 @@ fn main() -> Result<()> {
                 None => SliceNet::load(&gpu, &weights)?,
             };
             let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(net.size()))?);
-            let depth = if resize_back {
-                depth.resized([rgb.height, rgb.width])
-            } else {
-                depth
+            write_depth(depth, &rgb, resize_back, &output, preview.as_deref(), unit)?;
+        }
+        Command::Complete {
+            image,
+            sparse,
+            sparse_unit,
+            weights,
+            output,
+            preview,
+            resize_back,
+            unit,
+            size,
+            overwrite,
+        } => {
+            let outputs: Vec<PathBuf> = output.iter().chain(&preview).cloned().collect();
+            check_outputs(&image, &outputs, overwrite, &["exr", "png", "ply"])?;
+            let unit = parse_unit(&unit)?;
+            let rgb = RgbImage::read(&image)?;
+            rgb.check_equirectangular(&image)?;
+            let w = pano_gpu::Weights::load(&weights)?;
+            let size = match size {
+                Some(s) => parse_size(&s)?,
+                None => Dpc::size_of(&w)?,
             };
-            for path in &output {
-                match extension(path).as_str() {
-                    "exr" => depth.write_exr(path)?,
-                    "png" => depth.write_png16(path, unit)?,
-                    "ply" => depth.write_ply(path, &rgb)?,
-                    _ => unreachable!("checked by check_outputs"),
+            let sparse_tensor = match &sparse {
+                Some(path) => {
+                    let map = DepthMap::read(path, parse_unit(&sparse_unit)?)?;
+                    if (map.width, map.height) != (rgb.width, rgb.height) {
+                        bail!(
+                            "{}: the sparse depth is {}x{}, the image {}x{}: they must be registered at the same size",
+                            path.display(),
+                            map.width,
+                            map.height,
+                            rgb.width,
+                            rgb.height
+                        );
+                    }
+                    map.to_sparse_tensor(path, size)?
                 }
-                eprintln!("wrote {}", path.display());
-            }
-            if let Some(path) = &preview {
-                depth.write_preview(path)?;
-                eprintln!("wrote {}", path.display());
-            }
+                None => pano_gpu::HostTensor::zeros(&[1, 1, size[0], size[1]]),
+            };
+            let gpu = Gpu::from_env()?;
+            let net = Dpc::build_for(&gpu, &w, size)?;
+            let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?);
+            write_depth(depth, &rgb, resize_back, &output, preview.as_deref(), unit)?;
         }
         Command::Layout {
             image,
@@ -278,6 +340,36 @@ fn main() -> Result<()> {
                 }
             }
         }
+    }
+    Ok(())
+}
+
+/// Writes a depth map to every output, by extension, and the preview.
+fn write_depth(
+    depth: DepthMap,
+    rgb: &RgbImage,
+    resize_back: bool,
+    outputs: &[PathBuf],
+    preview: Option<&Path>,
+    unit: f32,
+) -> Result<()> {
+    let depth = if resize_back {
+        depth.resized([rgb.height, rgb.width])
+    } else {
+        depth
+    };
+    for path in outputs {
+        match extension(path).as_str() {
+            "exr" => depth.write_exr(path)?,
+            "png" => depth.write_png16(path, unit)?,
+            "ply" => depth.write_ply(path, rgb)?,
+            _ => unreachable!("checked by check_outputs"),
+        }
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(path) = preview {
+        depth.write_preview(path)?;
+        eprintln!("wrote {}", path.display());
     }
     Ok(())
 }

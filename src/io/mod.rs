@@ -116,6 +116,64 @@ impl DepthMap {
         }
     }
 
+    /// Reads a depth map by extension: float EXR in metres, or a 16-bit grey PNG of
+    /// `png_unit` metres per step (0 = no reading).
+    pub fn read(path: &Path, png_unit: f32) -> Result<Self> {
+        let is_exr = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("exr"));
+        if is_exr {
+            return Self::read_exr(path);
+        }
+        let img = image::ImageReader::open(path)
+            .map_err(|e| io_error(path, e))?
+            .with_guessed_format()
+            .map_err(|e| io_error(path, e))?
+            .decode()
+            .map_err(|e| io_error(path, format!("cannot decode the depth image: {e}")))?;
+        let grey = img.into_luma16();
+        Ok(Self {
+            width: grey.width() as usize,
+            height: grey.height() as usize,
+            metres: grey
+                .as_raw()
+                .iter()
+                .map(|&v| f32::from(v) * png_unit)
+                .collect(),
+        })
+    }
+
+    /// Sparse depth resized to `[h, w]` by nearest samples (so that samples stay
+    /// samples), as `[1, 1, h, w]`. Values that are not finite or negative are an error
+    /// naming how many there are and the first: a sparse map holds depths or 0.
+    pub fn to_sparse_tensor(&self, path: &Path, [h, w]: [usize; 2]) -> Result<HostTensor> {
+        if let Some(i) = self.metres.iter().position(|d| !d.is_finite() || *d < 0.0) {
+            let bad = self
+                .metres
+                .iter()
+                .filter(|d| !d.is_finite() || **d < 0.0)
+                .count();
+            return Err(io_error(
+                path,
+                format!(
+                    "has {bad} depths that are not finite or negative (first at x={}, y={}: {}); use 0 for no sample",
+                    i % self.width,
+                    i / self.width,
+                    self.metres[i]
+                ),
+            ));
+        }
+        let mut data = vec![0.0; h * w];
+        for y in 0..h {
+            for x in 0..w {
+                let (sx, sy) = (x * self.width / w, y * self.height / h);
+                data[y * w + x] = self.metres[sy * self.width + sx];
+            }
+        }
+        Ok(HostTensor::new(&[1, 1, h, w], data))
+    }
+
     /// Single-channel float EXR, channel "Y", metres.
     pub fn write_exr(&self, path: &Path) -> Result<()> {
         use exr::prelude::*;

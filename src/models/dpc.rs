@@ -157,3 +157,49 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, sparse: TensorId) -> Res
     let depth = conv(g, w, "head", "head", y, [1, 1], Activation::Identity)?;
     g.reshape("output", depth, &[1, 1, h, width])
 }
+
+/// DPC compiled for one input size: load once, predict many.
+pub struct Dpc {
+    exe: crate::graph::Executable,
+    size: [usize; 2],
+}
+
+impl Dpc {
+    /// The input size of weights made per dpc.md (`l = 2H` features per token).
+    pub fn size_of(w: &Weights) -> Result<[usize; 2]> {
+        let l = w.get("attention.norm1.weight")?.len();
+        Ok([l / 2, l])
+    }
+
+    /// Compiles DPC from `w` for an input of `size` (H, W).
+    pub fn build_for(gpu: &crate::gpu::Gpu, w: &Weights, size: [usize; 2]) -> Result<Self> {
+        let mut g = Graph::new();
+        let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
+        let sparse = g.input("sparse", &[1, 1, size[0], size[1]])?;
+        let depth = build(&mut g, w, rgb, sparse)?;
+        g.output(depth);
+        Ok(Self {
+            exe: crate::graph::Executable::new(gpu, g)?,
+            size,
+        })
+    }
+
+    pub fn size(&self) -> [usize; 2] {
+        self.size
+    }
+
+    /// Depth in metres `[H, W]` from `rgb` `[1, 3, H, W]` in [0, 1] and `sparse`
+    /// `[1, 1, H, W]` in metres (0 = no sample; all zeros = pure prediction).
+    pub fn predict(
+        &self,
+        rgb: &crate::tensor::HostTensor,
+        sparse: &crate::tensor::HostTensor,
+    ) -> Result<crate::tensor::HostTensor> {
+        let options = crate::graph::RunOptions::default();
+        let mut out = self
+            .exe
+            .run(&[("rgb", rgb), ("sparse", sparse)], &options)?;
+        let depth = out.outputs.remove("output").expect("the graph's output");
+        Ok(crate::tensor::HostTensor::new(&self.size, depth.data))
+    }
+}
