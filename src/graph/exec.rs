@@ -384,8 +384,10 @@ impl Executable {
             encoder.copy_buffer_to_buffer(src, 0, &staging, 0, size);
             readbacks.push((info.name.clone(), id, staging, is_tap));
         };
+        // Inputs and constants are there from the start; node outputs after their node.
         for &id in &tap_ids {
-            if self.graph.inputs.contains(&id) {
+            let root = self.root(id);
+            if self.graph.inputs.contains(&root) || self.graph.tensors[root.0].constant.is_some() {
                 read_back(&mut encoder, id, true);
             }
         }
