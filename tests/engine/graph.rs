@@ -57,23 +57,6 @@ fn taps_read_back_intermediate_tensors() {
     assert_eq!(out.taps["c"].data, cv);
     assert_eq!(out.taps["d"].data, dv);
     assert_eq!(out.taps["x"].data, x.data);
-    // Constant tensors can be tapped too.
-    let mut g = Graph::new();
-    let x = g.input("x", &[2, 3]).unwrap();
-    let c = g
-        .constant("pe", &[2, 3], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
-        .unwrap();
-    let y = g.add("y", x, c).unwrap();
-    g.output(y);
-    let exe2 = Executable::new(gpu(), g).unwrap();
-    let ones = HostTensor::new(&[2, 3], vec![1.0; 6]);
-    let options2 = RunOptions {
-        taps: &["pe"],
-        profile: false,
-    };
-    let out2 = exe2.run(&[("x", &ones)], &options2).unwrap();
-    assert_eq!(out2.taps["pe"].data, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
-    assert_eq!(out2.outputs["y"].data, [2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
     let bad = RunOptions {
         taps: &["no.such.module"],
         profile: false,
@@ -81,6 +64,28 @@ fn taps_read_back_intermediate_tensors() {
     assert!(
         matches!(exe.run(&[("x", &x)], &bad), Err(Error::UnknownTensor(n)) if n == "no.such.module")
     );
+}
+
+/// Constant tensors (position encodings, icospheres) are inputs to nodes and can be
+/// tapped like any other tensor.
+#[test]
+fn constant_tensors_feed_nodes_and_can_be_tapped() {
+    let mut g = Graph::new();
+    let input = g.input("x", &[2, 3]).unwrap();
+    let c = g
+        .constant("pe", &[2, 3], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+        .unwrap();
+    let y = g.add("y", input, c).unwrap();
+    g.output(y);
+    let exe = Executable::new(gpu(), g).unwrap();
+    let ones = HostTensor::new(&[2, 3], vec![1.0; 6]);
+    let options = RunOptions {
+        taps: &["pe"],
+        profile: false,
+    };
+    let out = exe.run(&[("x", &ones)], &options).unwrap();
+    assert_eq!(out.taps["pe"].data, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    assert_eq!(out.outputs["y"].data, [2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
 }
 
 #[test]
