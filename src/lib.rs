@@ -14,6 +14,7 @@ pub mod io;
 pub mod kernels;
 pub mod layers;
 pub mod models;
+pub mod sparse;
 pub mod tensor;
 pub mod weights;
 

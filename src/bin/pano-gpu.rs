@@ -91,6 +91,31 @@ enum Command {
         #[arg(long)]
         overwrite: bool,
     },
+    /// Sparse depth as a sensor would give it, from a dense depth map.
+    Simulate {
+        /// Dense depth: float EXR (metres) or 16-bit PNG (see --depth-unit).
+        depth: PathBuf,
+        /// Metres per step of a 16-bit input PNG: mm (default), cm, m, or a number
+        /// (0.00025 for Matterport's 1/4000 m).
+        #[arg(long, default_value = "mm")]
+        depth_unit: String,
+        /// Keep each valid pixel with this probability.
+        #[arg(long, conflicts_with = "lidar")]
+        bernoulli: Option<f64>,
+        /// A LiDAR head at the camera centre, e.g. beams=16,vfov=30,step=0.2,yaw=0,
+        /// pitch=0,roll=0,noise=0.01 (degrees, metres); repeat for several heads.
+        #[arg(long)]
+        lidar: Vec<String>,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output: .exr (metres) or .png (16-bit, see --unit).
+        #[arg(short, long)]
+        output: PathBuf,
+        #[arg(long, default_value = "mm")]
+        unit: String,
+        #[arg(long)]
+        overwrite: bool,
+    },
     /// A closed 3D room mesh (metres) from one panorama with Deep3DLayout.
     Layout {
         /// Equirectangular panorama: PNG (8 or 16 bits) or JPEG, 2:1.
@@ -216,6 +241,55 @@ fn main() -> Result<()> {
             let net = Dpc::build_for(&gpu, &w, size)?;
             let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?);
             write_depth(depth, &rgb, resize_back, &output, preview.as_deref(), unit)?;
+        }
+        Command::Simulate {
+            depth,
+            depth_unit,
+            bernoulli,
+            lidar,
+            seed,
+            output,
+            unit,
+            overwrite,
+        } => {
+            check_outputs(
+                &depth,
+                std::slice::from_ref(&output),
+                overwrite,
+                &["exr", "png"],
+            )?;
+            let dense = DepthMap::read(&depth, parse_unit(&depth_unit)?)?;
+            let sparse = match bernoulli {
+                Some(p) => {
+                    anyhow::ensure!(
+                        (0.0..=1.0).contains(&p),
+                        "--bernoulli {p}: a probability in [0, 1]"
+                    );
+                    pano_gpu::sparse::bernoulli(&dense, p, seed)
+                }
+                None => {
+                    anyhow::ensure!(
+                        !lidar.is_empty(),
+                        "choose a pattern: --bernoulli P or --lidar SPEC"
+                    );
+                    let heads = lidar
+                        .iter()
+                        .map(|s| parse_lidar(s))
+                        .collect::<Result<Vec<_>>>()?;
+                    pano_gpu::sparse::lidar(&dense, &heads, seed)
+                }
+            };
+            match extension(&output).as_str() {
+                "exr" => sparse.write_exr(&output)?,
+                _ => sparse.write_png16(&output, parse_unit(&unit)?)?,
+            }
+            println!(
+                "wrote {} ({}x{}, {:.2}% of pixels with a sample)",
+                output.display(),
+                sparse.width,
+                sparse.height,
+                100.0 * pano_gpu::sparse::coverage(&sparse)
+            );
         }
         Command::Layout {
             image,
@@ -420,6 +494,35 @@ fn parse_unit(unit: &str) -> Result<f32> {
             })?,
     };
     Ok(metres)
+}
+
+fn parse_lidar(spec: &str) -> Result<pano_gpu::sparse::LidarHead> {
+    let mut head = pano_gpu::sparse::LidarHead::default();
+    for item in spec.split(',').filter(|s| !s.is_empty()) {
+        let (key, value) = item
+            .split_once('=')
+            .with_context(|| format!("--lidar {spec}: {item} is not key=value"))?;
+        let v: f32 = value
+            .parse()
+            .with_context(|| format!("--lidar {spec}: {value} is not a number"))?;
+        match key {
+            "beams" => head.beams = v as usize,
+            "vfov" => head.vfov_deg = v,
+            "step" => head.azimuth_step_deg = v,
+            "yaw" => head.yaw_deg = v,
+            "pitch" => head.pitch_deg = v,
+            "roll" => head.roll_deg = v,
+            "noise" => head.noise_m = v,
+            other => bail!(
+                "--lidar {spec}: unknown key {other} (beams, vfov, step, yaw, pitch, roll, noise)"
+            ),
+        }
+    }
+    anyhow::ensure!(
+        head.azimuth_step_deg > 0.0,
+        "--lidar {spec}: step must be positive"
+    );
+    Ok(head)
 }
 
 fn parse_size(s: &str) -> Result<[usize; 2]> {

@@ -326,3 +326,41 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
     assert!(!dir.join("o1.exr").exists() && !dir.join("o2.exr").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn simulate_samples_a_real_depth_map() {
+    let dir = scratch_dir("simulate");
+    let depth = asset("matterport_001ad2ad_depth.png");
+    let out = dir.join("lidar.exr");
+    let run = pano_gpu(&[
+        "simulate",
+        depth.to_str().unwrap(),
+        "--depth-unit",
+        "0.00025",
+        "--lidar",
+        "beams=16,vfov=30",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let dense = DepthMap::read(&depth, 0.00025).unwrap();
+    let sparse = DepthMap::read_exr(&out).unwrap();
+    assert_eq!((sparse.width, sparse.height), (2048, 1024));
+    let samples = sparse.metres.iter().filter(|&&d| d > 0.0).count();
+    assert!(samples > 10_000, "{samples} samples");
+    assert!(
+        sparse
+            .metres
+            .iter()
+            .zip(&dense.metres)
+            .all(|(&s, &d)| s == 0.0 || s == d),
+        "returns are the map's depths"
+    );
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(stdout.contains("% of pixels with a sample"), "{stdout}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
