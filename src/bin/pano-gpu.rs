@@ -123,8 +123,8 @@ enum Command {
         /// Deep3DLayout weights (safetensors, the authors' key names).
         #[arg(long)]
         weights: PathBuf,
-        /// Output mesh(es), by extension: .obj or .ply; the network's own frame and
-        /// vertex order (camera at the origin, Z up).
+        /// Output mesh(es), by extension: .obj, .ply or .glb (binary glTF); the
+        /// network's own frame and vertex order (camera at the origin, Z up).
         #[arg(short, long, required = true)]
         output: Vec<PathBuf>,
         /// Accept an input that is not 2:1.
@@ -299,7 +299,7 @@ fn main() -> Result<()> {
             config,
             overwrite,
         } => {
-            check_outputs(&image, &output, overwrite, &["obj", "ply"])?;
+            check_outputs(&image, &output, overwrite, &["obj", "ply", "glb"])?;
             let rgb = RgbImage::read(&image)?;
             if !any_aspect {
                 rgb.check_equirectangular(&image)?;
@@ -326,6 +326,7 @@ fn main() -> Result<()> {
             for path in &output {
                 match extension(path).as_str() {
                     "obj" => mesh.write_obj(path)?,
+                    "glb" => mesh.write_glb(path)?,
                     _ => mesh.write_ply(path)?,
                 }
                 eprintln!(

@@ -91,6 +91,71 @@ impl TriangleMesh {
     }
 }
 
+impl TriangleMesh {
+    /// Binary glTF 2.0 (.glb): one mesh, float positions and u32 indices; glTF's +Y-up
+    /// frame is not applied, the vertices stay in the network's (Z up).
+    pub fn write_glb(&self, path: &Path) -> Result<()> {
+        let mut bin: Vec<u8> = Vec::new();
+        for v in &self.verts {
+            for c in v {
+                bin.extend_from_slice(&c.to_le_bytes());
+            }
+        }
+        let positions_len = bin.len();
+        for f in &self.faces {
+            for i in f {
+                bin.extend_from_slice(&i.to_le_bytes());
+            }
+        }
+        let indices_len = bin.len() - positions_len;
+        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for v in &self.verts {
+            for k in 0..3 {
+                lo[k] = lo[k].min(v[k]);
+                hi[k] = hi[k].max(v[k]);
+            }
+        }
+        let json = format!(
+            concat!(
+                r#"{{"asset":{{"version":"2.0","generator":"pano-gpu"}},"scene":0,"scenes":[{{"nodes":[0]}}],"#,
+                r#""nodes":[{{"mesh":0}}],"meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],"#,
+                r#""buffers":[{{"byteLength":{}}}],"#,
+                r#""bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{},"target":34962}},"#,
+                r#"{{"buffer":0,"byteOffset":{},"byteLength":{},"target":34963}}],"#,
+                r#""accessors":[{{"bufferView":0,"componentType":5126,"count":{},"type":"VEC3","min":[{},{},{}],"max":[{},{},{}]}},"#,
+                r#"{{"bufferView":1,"componentType":5125,"count":{},"type":"SCALAR"}}]}}"#
+            ),
+            bin.len(),
+            positions_len,
+            positions_len,
+            indices_len,
+            self.verts.len(),
+            lo[0],
+            lo[1],
+            lo[2],
+            hi[0],
+            hi[1],
+            hi[2],
+            3 * self.faces.len()
+        );
+        let mut json = json.into_bytes();
+        json.resize(json.len().next_multiple_of(4), b' ');
+        bin.resize(bin.len().next_multiple_of(4), 0);
+        let total = 12 + 8 + json.len() + 8 + bin.len();
+        let mut out = Vec::with_capacity(total);
+        out.extend_from_slice(b"glTF");
+        out.extend_from_slice(&2u32.to_le_bytes());
+        out.extend_from_slice(&(total as u32).to_le_bytes());
+        out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"JSON");
+        out.extend_from_slice(&json);
+        out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"BIN\0");
+        out.extend_from_slice(&bin);
+        std::fs::write(path, out).map_err(|e| io_error(path, e))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::TriangleMesh;
@@ -126,5 +191,28 @@ mod tests {
             None,
             "the icosphere is closed and consistently oriented"
         );
+    }
+
+    #[test]
+    fn glb_holds_the_mesh() {
+        let m = tetrahedron();
+        let path = std::env::temp_dir().join(format!("pano-gpu-{}.glb", std::process::id()));
+        m.write_glb(&path).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(&bytes[..4], b"glTF");
+        assert_eq!(
+            u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize,
+            bytes.len()
+        );
+        let json_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+        let json: serde_json::Value = serde_json::from_slice(&bytes[20..20 + json_len]).unwrap();
+        assert_eq!(json["accessors"][0]["count"], 4);
+        assert_eq!(json["accessors"][1]["count"], 12);
+        let bin = &bytes[20 + json_len + 8..];
+        let z3 = f32::from_le_bytes(bin[3 * 12 + 8..3 * 12 + 12].try_into().unwrap());
+        assert_eq!(z3, 1.0, "vertex 3 is (0, 0, 1)");
+        let last_index = u32::from_le_bytes(bin[48 + 44..48 + 48].try_into().unwrap());
+        assert_eq!(last_index, 2, "face 3 is (0, 3, 2)");
     }
 }
