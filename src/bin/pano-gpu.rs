@@ -22,6 +22,28 @@ struct Cli {
     command: Command,
 }
 
+/// Where `depth` and `complete` write their depth map.
+#[derive(clap::Args)]
+struct DepthOutputs {
+    /// Output file(s), by extension: .exr (float, metres, channel Y), .png (16-bit,
+    /// see --unit), .ply (coloured point cloud, Z up). Repeat for several.
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    /// Also write a colour-mapped preview PNG.
+    #[arg(long)]
+    preview: Option<PathBuf>,
+    /// Resize the depth back to the input image's size (bilinear).
+    #[arg(long)]
+    resize_back: bool,
+    /// Metres per step of a 16-bit PNG: mm (default), cm, m, or a number (0.00025
+    /// for Matterport's 1/4000 m).
+    #[arg(long, default_value = "mm")]
+    unit: String,
+    /// Replace output files that exist.
+    #[arg(long)]
+    overwrite: bool,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Print the adapter, backend, driver and the limits and features pano-gpu uses.
@@ -33,29 +55,14 @@ enum Command {
         /// SliceNet weights (safetensors, the authors' key names).
         #[arg(long)]
         weights: PathBuf,
-        /// Output file(s), by extension: .exr (float, metres, channel Y), .png (16-bit,
-        /// see --unit), .ply (coloured point cloud, Z up). Repeat for several.
-        #[arg(short, long, required = true)]
-        output: Vec<PathBuf>,
-        /// Also write a colour-mapped preview PNG.
-        #[arg(long)]
-        preview: Option<PathBuf>,
-        /// Resize the depth back to the input image's size (bilinear).
-        #[arg(long)]
-        resize_back: bool,
-        /// Metres per step of a 16-bit PNG: mm (default), cm, m, or a number (0.00025
-        /// for Matterport's 1/4000 m).
-        #[arg(long, default_value = "mm")]
-        unit: String,
+        #[command(flatten)]
+        out: DepthOutputs,
         /// Accept an input that is not 2:1 (it is resized to the model's size anyway).
         #[arg(long)]
         any_aspect: bool,
         /// Input size HxW, for weights made for another size than 256x512 or 512x1024.
         #[arg(long)]
         size: Option<String>,
-        /// Replace output files that exist.
-        #[arg(long)]
-        overwrite: bool,
     },
     /// Dense depth (metres) from RGB plus optional sparse depth with DPC.
     Complete {
@@ -72,24 +79,11 @@ enum Command {
         /// DPC weights (safetensors, dpc.md's key names).
         #[arg(long)]
         weights: PathBuf,
-        /// Output file(s), as for `depth`.
-        #[arg(short, long, required = true)]
-        output: Vec<PathBuf>,
-        /// Also write a colour-mapped preview PNG.
-        #[arg(long)]
-        preview: Option<PathBuf>,
-        /// Resize the depth back to the input image's size (bilinear).
-        #[arg(long)]
-        resize_back: bool,
-        /// Metres per step of a 16-bit output PNG.
-        #[arg(long, default_value = "mm")]
-        unit: String,
+        #[command(flatten)]
+        out: DepthOutputs,
         /// Input size HxW, for weights made for another size than dpc.md's l = 2H.
         #[arg(long)]
         size: Option<String>,
-        /// Replace output files that exist.
-        #[arg(long)]
-        overwrite: bool,
     },
     /// Sparse depth as a sensor would give it, from a dense depth map.
     Simulate {
@@ -172,17 +166,11 @@ fn main() -> Result<()> {
         Command::Depth {
             image,
             weights,
-            output,
-            preview,
-            resize_back,
-            unit,
+            out,
             any_aspect,
             size,
-            overwrite,
         } => {
-            let outputs: Vec<PathBuf> = output.iter().chain(&preview).cloned().collect();
-            check_outputs(&image, &outputs, overwrite, &["exr", "png", "ply"])?;
-            let unit = parse_unit(&unit)?;
+            out.check(&image)?;
             let rgb = RgbImage::read(&image)?;
             if !any_aspect {
                 rgb.check_equirectangular(&image)?;
@@ -195,24 +183,20 @@ fn main() -> Result<()> {
                 }
                 None => SliceNet::load(&gpu, &weights)?,
             };
-            let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(net.size()))?);
-            write_depth(depth, &rgb, resize_back, &output, preview.as_deref(), unit)?;
+            out.write(
+                DepthMap::from_tensor(&net.predict(&rgb.to_tensor(net.size()))?),
+                &rgb,
+            )?;
         }
         Command::Complete {
             image,
             sparse,
             sparse_unit,
             weights,
-            output,
-            preview,
-            resize_back,
-            unit,
+            out,
             size,
-            overwrite,
         } => {
-            let outputs: Vec<PathBuf> = output.iter().chain(&preview).cloned().collect();
-            check_outputs(&image, &outputs, overwrite, &["exr", "png", "ply"])?;
-            let unit = parse_unit(&unit)?;
+            out.check(&image)?;
             let rgb = RgbImage::read(&image)?;
             rgb.check_equirectangular(&image)?;
             let w = pano_gpu::Weights::load(&weights)?;
@@ -239,8 +223,10 @@ fn main() -> Result<()> {
             };
             let gpu = Gpu::from_env()?;
             let net = Dpc::build_for(&gpu, &w, size)?;
-            let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?);
-            write_depth(depth, &rgb, resize_back, &output, preview.as_deref(), unit)?;
+            out.write(
+                DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?),
+                &rgb,
+            )?;
         }
         Command::Simulate {
             depth,
@@ -419,34 +405,37 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-/// Writes a depth map to every output, by extension, and the preview.
-fn write_depth(
-    depth: DepthMap,
-    rgb: &RgbImage,
-    resize_back: bool,
-    outputs: &[PathBuf],
-    preview: Option<&Path>,
-    unit: f32,
-) -> Result<()> {
-    let depth = if resize_back {
-        depth.resized([rgb.height, rgb.width])
-    } else {
-        depth
-    };
-    for path in outputs {
-        match extension(path).as_str() {
-            "exr" => depth.write_exr(path)?,
-            "png" => depth.write_png16(path, unit)?,
-            "ply" => depth.write_ply(path, rgb)?,
-            _ => unreachable!("checked by check_outputs"),
+impl DepthOutputs {
+    /// Refuses the outputs before any work is done (see `check_outputs`) and the unit.
+    fn check(&self, input: &Path) -> Result<()> {
+        let all: Vec<PathBuf> = self.output.iter().chain(&self.preview).cloned().collect();
+        check_outputs(input, &all, self.overwrite, &["exr", "png", "ply"])?;
+        parse_unit(&self.unit).map(|_| ())
+    }
+
+    /// Writes the depth map to every output, by extension, and the preview.
+    fn write(&self, depth: DepthMap, rgb: &RgbImage) -> Result<()> {
+        let unit = parse_unit(&self.unit)?;
+        let depth = if self.resize_back {
+            depth.resized([rgb.height, rgb.width])
+        } else {
+            depth
+        };
+        for path in &self.output {
+            match extension(path).as_str() {
+                "exr" => depth.write_exr(path)?,
+                "png" => depth.write_png16(path, unit)?,
+                "ply" => depth.write_ply(path, rgb)?,
+                _ => unreachable!("checked by check_outputs"),
+            }
+            eprintln!("wrote {}", path.display());
         }
-        eprintln!("wrote {}", path.display());
+        if let Some(path) = &self.preview {
+            depth.write_preview(path)?;
+            eprintln!("wrote {}", path.display());
+        }
+        Ok(())
     }
-    if let Some(path) = preview {
-        depth.write_preview(path)?;
-        eprintln!("wrote {}", path.display());
-    }
-    Ok(())
 }
 
 fn extension(path: &Path) -> String {

@@ -170,24 +170,45 @@ pub fn encoder(g: &mut Graph, w: &Weights, prefix: &str, x: TensorId) -> Result<
     Ok([outputs[0], outputs[1], outputs[2], outputs[3]])
 }
 
+/// Conv `path` + folded batch norm `bn`, then ReLU unless `residual` comes first (it
+/// is added before the ReLU) or `relu` is false.
+fn conv_bn(
+    g: &mut Graph,
+    w: &Weights,
+    label: &str,
+    x: TensorId,
+    (path, bn): (&str, &str),
+    stride: usize,
+    (relu, residual): (bool, Option<TensorId>),
+) -> Result<TensorId> {
+    let spec = ConvSpec {
+        path,
+        bn: Some(bn),
+        stride: [stride; 2],
+        activation: if relu {
+            Activation::Relu
+        } else {
+            Activation::Identity
+        },
+        residual,
+    };
+    conv(g, w, label, x, spec)
+}
+
 /// The identity, or `{p}.downsample` (1x1 conv + BN) when the weights have one.
 fn shortcut(g: &mut Graph, w: &Weights, p: &str, x: TensorId, stride: usize) -> Result<TensorId> {
     if !w.contains(&format!("{p}.downsample.0.weight")) {
         return Ok(x);
     }
     let path = format!("{p}.downsample");
-    conv(
+    conv_bn(
         g,
         w,
         &path,
         x,
-        ConvSpec {
-            path: &format!("{path}.0"),
-            bn: Some(&format!("{path}.1")),
-            stride: [stride; 2],
-            activation: Activation::Identity,
-            residual: None,
-        },
+        (&format!("{path}.0"), &format!("{path}.1")),
+        stride,
+        (false, None),
     )
 }
 
@@ -199,30 +220,33 @@ fn bottleneck_block(
     stride: usize,
 ) -> Result<TensorId> {
     let identity = shortcut(g, w, p, x, stride)?;
-    let reduce = ConvSpec {
-        path: &format!("{p}.conv1"),
-        bn: Some(&format!("{p}.bn1")),
-        stride: [1, 1],
-        activation: Activation::Relu,
-        residual: None,
-    };
-    let h = conv(g, w, &format!("{p}:conv1"), x, reduce)?;
-    let spatial = ConvSpec {
-        path: &format!("{p}.conv2.1"),
-        bn: Some(&format!("{p}.bn2")),
-        stride: [stride; 2],
-        activation: Activation::Relu,
-        residual: None,
-    };
-    let h = conv(g, w, &format!("{p}:conv2"), h, spatial)?;
-    let expand = ConvSpec {
-        path: &format!("{p}.conv3"),
-        bn: Some(&format!("{p}.bn3")),
-        stride: [1, 1],
-        activation: Activation::Relu,
-        residual: Some(identity),
-    };
-    conv(g, w, p, h, expand)
+    let h = conv_bn(
+        g,
+        w,
+        &format!("{p}:conv1"),
+        x,
+        (&format!("{p}.conv1"), &format!("{p}.bn1")),
+        1,
+        (true, None),
+    )?;
+    let h = conv_bn(
+        g,
+        w,
+        &format!("{p}:conv2"),
+        h,
+        (&format!("{p}.conv2.1"), &format!("{p}.bn2")),
+        stride,
+        (true, None),
+    )?;
+    conv_bn(
+        g,
+        w,
+        p,
+        h,
+        (&format!("{p}.conv3"), &format!("{p}.bn3")),
+        1,
+        (true, Some(identity)),
+    )
 }
 
 fn basic_block(
@@ -233,20 +257,22 @@ fn basic_block(
     stride: usize,
 ) -> Result<TensorId> {
     let identity = shortcut(g, w, p, x, stride)?;
-    let first = ConvSpec {
-        path: &format!("{p}.conv1.1"),
-        bn: Some(&format!("{p}.bn1")),
-        stride: [stride; 2],
-        activation: Activation::Relu,
-        residual: None,
-    };
-    let h = conv(g, w, &format!("{p}:conv1"), x, first)?;
-    let second = ConvSpec {
-        path: &format!("{p}.conv2.1"),
-        bn: Some(&format!("{p}.bn2")),
-        stride: [1, 1],
-        activation: Activation::Relu,
-        residual: Some(identity),
-    };
-    conv(g, w, p, h, second)
+    let h = conv_bn(
+        g,
+        w,
+        &format!("{p}:conv1"),
+        x,
+        (&format!("{p}.conv1.1"), &format!("{p}.bn1")),
+        stride,
+        (true, None),
+    )?;
+    conv_bn(
+        g,
+        w,
+        p,
+        h,
+        (&format!("{p}.conv2.1"), &format!("{p}.bn2")),
+        1,
+        (true, Some(identity)),
+    )
 }
