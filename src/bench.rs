@@ -172,78 +172,198 @@ fn time_graph(
     })
 }
 
+/// The networks `pano-gpu bench --model` runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Model {
+    SliceNet,
+    Dpc,
+    Layout,
+}
+
+impl Model {
+    pub const ALL: [Model; 3] = [Model::SliceNet, Model::Dpc, Model::Layout];
+
+    /// `slicenet`, `dpc` or `layout`.
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.key() == name)
+    }
+
+    pub fn key(self) -> &'static str {
+        match self {
+            Model::SliceNet => "slicenet",
+            Model::Dpc => "dpc",
+            Model::Layout => "layout",
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Model::SliceNet => "SliceNet-ResNet50",
+            Model::Dpc => "DPC",
+            Model::Layout => "Deep3DLayout",
+        }
+    }
+
+    /// The parts a run is split into, in graph order.
+    pub fn parts(self) -> &'static [&'static str] {
+        match self {
+            Model::SliceNet => &["encoder", "slicing", "lstm", "decoder"],
+            Model::Dpc => &["encoder", "compress", "attention", "decoder"],
+            Model::Layout => &["encoder", "gaf", "stage0", "stage1"],
+        }
+    }
+
+    /// The part of a node, from its label (a module path or `{path}:{step}`).
+    fn part_of(self, label: &str) -> &'static str {
+        let p = self.parts();
+        let starts = |prefixes: &[&str]| prefixes.iter().any(|x| label.starts_with(x));
+        match self {
+            Model::SliceNet if starts(&["slicing_module"]) => p[1],
+            Model::SliceNet if starts(&["bi_rnn"]) => p[2],
+            Model::SliceNet if starts(&["decoder", "output"]) => p[3],
+            Model::Dpc if starts(&["compress"]) => p[1],
+            Model::Dpc if starts(&["attention"]) => p[2],
+            Model::Dpc if starts(&["decoder", "head", "output"]) => p[3],
+            Model::Layout if starts(&["slicing_module"]) => p[1],
+            Model::Layout if starts(&["p2m.stages.0", "p2m:icosphere"]) => p[2],
+            Model::Layout if starts(&["p2m", "output"]) => p[3],
+            _ => p[0],
+        }
+    }
+
+    /// The graph at `size` with seeded random weights of the right shapes, and its
+    /// inputs (the speed does not depend on the values).
+    fn graph(self, size: [usize; 2]) -> Result<(Graph, Vec<(&'static str, HostTensor)>)> {
+        let [h, w] = size;
+        let mut g = Graph::new();
+        let rgb = g.input("rgb", &[1, 3, h, w])?;
+        let pixels: Vec<f32> = seeded_values(11, 3 * h * w)
+            .iter()
+            .map(|v| v.abs())
+            .collect();
+        let mut inputs = vec![("rgb", HostTensor::new(&[1, 3, h, w], pixels))];
+        let out = match self {
+            Model::SliceNet => {
+                let weights = crate::models::slicenet::random_weights(size, 7);
+                crate::models::slicenet::build(&mut g, &weights, rgb)?
+            }
+            Model::Dpc => {
+                let weights = crate::models::dpc::random_weights(size, 7);
+                let sparse = g.input("sparse", &[1, 1, h, w])?;
+                // About 2% of the pixels with a sample.
+                let depth = seeded_values(12, h * w)
+                    .iter()
+                    .map(|v| {
+                        if v.abs() < 0.02 {
+                            1.0 + 4.0 * v.abs()
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect();
+                inputs.push(("sparse", HostTensor::new(&[1, 1, h, w], depth)));
+                crate::models::dpc::build(&mut g, &weights, rgb, sparse)?
+            }
+            Model::Layout => {
+                let weights = crate::models::deep3dlayout::random_weights(7);
+                let level = crate::models::deep3dlayout::LEVEL;
+                crate::models::deep3dlayout::build(&mut g, &weights, rgb, level)?
+            }
+        };
+        g.output(out);
+        Ok((g, inputs))
+    }
+}
+
+/// GPU time and work of one part of a model.
+#[derive(Clone, Debug)]
+pub struct PartTime {
+    pub name: String,
+    pub seconds: f64,
+    pub flops: u64,
+}
+
 /// One model benchmark: end-to-end GPU time and its split into parts.
 #[derive(Clone, Debug)]
 pub struct ModelBench {
     pub name: String,
+    pub size: [usize; 2],
     pub flops: u64,
-    /// Median of the runs: (part, seconds).
-    pub parts: Vec<(String, f64)>,
+    /// The parts of the median run, in graph order.
+    pub parts: Vec<PartTime>,
     pub seconds: f64,
     /// Wall-clock seconds of a whole run (upload, submission, read-back), median.
     pub wall_seconds: f64,
+    /// Seconds to build the graph and upload the weights.
+    pub build_seconds: f64,
     pub peak_activation_bytes: u64,
     pub weight_bytes: u64,
+    pub scratch_bytes: u64,
     /// The nodes of the median run, slowest first.
     pub slowest: Vec<crate::graph::NodeTime>,
 }
 
-/// SliceNet-ResNet50 at `size` with seeded random weights: `runs` timed runs after a
-/// warm-up, per part (encoder, slicing, LSTM, decoder) from the nodes' labels.
-pub fn slicenet(gpu: &Gpu, size: [usize; 2], runs: usize) -> Result<ModelBench> {
-    let weights = crate::models::slicenet::random_weights(size, 7);
-    let net = crate::models::slicenet::SliceNet::build_for(gpu, &weights, size)?;
-    let exe = net.executable();
-    let input = HostTensor::new(
-        &[1, 3, size[0], size[1]],
-        seeded_values(11, 3 * size[0] * size[1])
-            .iter()
-            .map(|v| v.abs())
-            .collect(),
-    );
-    let part = |label: &str| -> &'static str {
-        if label.starts_with("slicing_module") {
-            "slicing"
-        } else if label.starts_with("bi_rnn") {
-            "lstm"
-        } else if label.starts_with("decoder") || label == "output" {
-            "decoder"
-        } else {
-            "encoder"
-        }
-    };
+impl ModelBench {
+    /// Activations, weights and scratch: the GPU memory the model holds.
+    pub fn peak_bytes(&self) -> u64 {
+        self.peak_activation_bytes + self.weight_bytes + self.scratch_bytes
+    }
+}
+
+/// `model` at `size` with seeded random weights: `runs` timed runs after a warm-up,
+/// split into the model's parts by the nodes' labels. A size the model cannot take is
+/// an error naming the reason. `progress` hears of each stage.
+pub fn model(
+    gpu: &Gpu,
+    model: Model,
+    size: [usize; 2],
+    runs: usize,
+    mut progress: impl FnMut(&str),
+) -> Result<ModelBench> {
+    let start = Instant::now();
+    progress("building with random weights");
+    let (graph, inputs) = model.graph(size)?;
+    let exe = Executable::new(gpu, graph)?;
+    let build_seconds = start.elapsed().as_secs_f64();
+    let inputs: Vec<(&str, &HostTensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
     let options = RunOptions {
         taps: &[],
         profile: gpu.has_timestamps(),
     };
-    exe.run(&[("rgb", &input)], &options)?;
+    progress("warm-up run");
+    exe.run(&inputs, &options)?;
     struct Sample {
         gpu: f64,
         wall: f64,
-        parts: Vec<(String, f64)>,
+        parts: Vec<PartTime>,
         nodes: Vec<crate::graph::NodeTime>,
     }
     let mut samples = Vec::new();
-    for _ in 0..runs.max(1) {
+    let runs = runs.max(1);
+    for i in 0..runs {
+        progress(&format!("run {}/{runs}", i + 1));
         let start = Instant::now();
-        let out = exe.run(&[("rgb", &input)], &options)?;
+        let out = exe.run(&inputs, &options)?;
         let wall = start.elapsed().as_secs_f64();
-        let mut parts: Vec<(String, f64)> = ["encoder", "slicing", "lstm", "decoder"]
+        let mut parts: Vec<PartTime> = model
+            .parts()
             .iter()
-            .map(|p| (p.to_string(), 0.0))
+            .map(|p| PartTime {
+                name: p.to_string(),
+                seconds: 0.0,
+                flops: 0,
+            })
             .collect();
         for t in &out.node_times {
-            let p = part(&t.label);
-            parts
-                .iter_mut()
-                .find(|(n, _)| n == p)
-                .expect("known part")
-                .1 += t.seconds;
+            let p = model.part_of(&t.label);
+            let part = parts.iter_mut().find(|x| x.name == p).expect("known part");
+            part.seconds += t.seconds;
+            part.flops += t.flops;
         }
         let gpu = if out.node_times.is_empty() {
             wall
         } else {
-            parts.iter().map(|p| p.1).sum()
+            parts.iter().map(|p| p.seconds).sum()
         };
         let mut nodes = out.node_times;
         nodes.sort_by(|a, b| b.seconds.total_cmp(&a.seconds));
@@ -260,13 +380,16 @@ pub fn slicenet(gpu: &Gpu, size: [usize; 2], runs: usize) -> Result<ModelBench> 
     let median = samples.swap_remove(samples.len() / 2);
     let memory = exe.memory();
     Ok(ModelBench {
-        name: format!("SliceNet-ResNet50 {}x{}", size[0], size[1]),
+        name: model.name().to_string(),
+        size,
         flops: exe.graph().flops(),
         parts: median.parts,
         seconds: median.gpu,
         wall_seconds: walls[walls.len() / 2],
+        build_seconds,
         peak_activation_bytes: memory.activation_bytes,
         weight_bytes: memory.weight_bytes,
+        scratch_bytes: memory.scratch_bytes,
         slowest: median.nodes,
     })
 }

@@ -137,11 +137,12 @@ enum Command {
         /// GFLOP/s of the convolution and matrix kernels on ResNet-like shapes.
         #[arg(long)]
         kernels: bool,
-        /// A whole network with seeded random weights (no files needed): slicenet.
+        /// The networks to run with seeded random weights (no files needed):
+        /// slicenet, dpc, layout or all (the default without --kernels).
         #[arg(long)]
         model: Option<String>,
-        /// Input size HxW for --model (default 256x512).
-        #[arg(long, default_value = "256x512")]
+        /// Input size HxW of the networks.
+        #[arg(long, default_value = "512x1024")]
         res: String,
         /// With --model: also list the N slowest nodes.
         #[arg(long, default_value_t = 0)]
@@ -332,29 +333,19 @@ fn main() -> Result<()> {
             json,
         } => {
             let gpu = Gpu::from_env()?;
-            if let Some(model) = model {
-                anyhow::ensure!(model == "slicenet", "--model {model}: available: slicenet");
+            if !kernels || model.is_some() {
+                let models = match model.as_deref().unwrap_or("all") {
+                    "all" => pano_gpu::bench::Model::ALL.to_vec(),
+                    name => vec![pano_gpu::bench::Model::parse(name).with_context(|| {
+                        format!("--model {name}: available: slicenet, dpc, layout, all")
+                    })?],
+                };
                 let size = parse_size(&res)?;
-                eprintln!("benchmarking SliceNet-ResNet50 at {res} ({runs} runs) ...");
-                let b = pano_gpu::bench::slicenet(&gpu, size, runs)?;
-                print_model_bench(&b, &gpu, json);
-                if !json {
-                    for t in b.slowest.iter().take(nodes) {
-                        let rate = t.flops as f64 / t.seconds.max(1e-12) / 1e9;
-                        println!(
-                            "  {:>9.2} ms {:>7.2} GFLOP/s  {}",
-                            t.seconds * 1e3,
-                            rate,
-                            t.label
-                        );
-                    }
+                bench_models(&gpu, &models, size, runs, nodes, json);
+                if !kernels {
+                    return Ok(());
                 }
-                return Ok(());
             }
-            anyhow::ensure!(
-                kernels,
-                "choose what to benchmark: --kernels or --model NAME"
-            );
             let results =
                 pano_gpu::bench::kernels(&gpu, runs, |name| eprintln!("benchmarking {name} ..."))
                     .context("kernel benchmark")?;
@@ -521,44 +512,118 @@ fn parse_size(s: &str) -> Result<[usize; 2]> {
         .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]));
     match parsed {
         Some([h, w]) if h > 0 && w > 0 => Ok([h, w]),
-        _ => bail!("--size {s}: expected HxW, e.g. 256x512"),
+        _ => bail!("size {s:?}: expected HxW, e.g. 256x512"),
     }
 }
 
-fn print_model_bench(b: &pano_gpu::bench::ModelBench, gpu: &Gpu, json: bool) {
+/// Runs each model's benchmark and prints it; a model that cannot run at `size` is
+/// reported with the reason and the others still run.
+fn bench_models(
+    gpu: &Gpu,
+    models: &[pano_gpu::bench::Model],
+    size: [usize; 2],
+    runs: usize,
+    nodes: usize,
+    json: bool,
+) {
     let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
+    let mut rows = Vec::new();
+    if !json {
+        println!("adapter: {adapter}");
+    }
+    for &m in models {
+        let [h, w] = size;
+        let result = pano_gpu::bench::model(gpu, m, size, runs, |stage| {
+            eprintln!("{} {h}x{w}: {stage} ...", m.name())
+        });
+        match result {
+            Ok(b) if json => rows.push(model_bench_json(&b)),
+            Ok(b) => print_model_bench(&b, nodes),
+            Err(e) if json => rows.push(format!(
+                "{{\"model\": {:?}, \"res\": \"{h}x{w}\", \"error\": {:?}}}",
+                m.name(),
+                e.to_string()
+            )),
+            Err(e) => println!("{} cannot run at {h}x{w}: {e}", m.name()),
+        }
+    }
     if json {
-        let parts: Vec<String> = b
-            .parts
-            .iter()
-            .map(|(p, s)| format!("{p:?}: {s:.6}"))
-            .collect();
         println!(
-            "{{\"adapter\": {adapter:?}, \"model\": {:?}, \"gflop\": {:.3}, \"gpu_s\": {:.6}, \"wall_s\": {:.6}, \"parts_s\": {{{}}}, \"peak_activation_bytes\": {}, \"weight_bytes\": {}}}",
-            b.name,
-            b.flops as f64 / 1e9,
-            b.seconds,
-            b.wall_seconds,
-            parts.join(", "),
-            b.peak_activation_bytes,
-            b.weight_bytes
+            "{{\"adapter\": {adapter:?}, \"models\": [\n  {}\n]}}",
+            rows.join(",\n  ")
         );
-        return;
     }
-    println!("adapter: {adapter}");
-    println!("{}: {:.1} GFLOP", b.name, b.flops as f64 / 1e9);
-    println!(
-        "  GPU time {:.3} s ({:.2} GFLOP/s), wall {:.3} s per run",
+}
+
+fn model_bench_json(b: &pano_gpu::bench::ModelBench) -> String {
+    let parts: Vec<String> = b
+        .parts
+        .iter()
+        .map(|p| {
+            format!(
+                "{{\"part\": {:?}, \"gpu_s\": {:.6}, \"gflop\": {:.3}}}",
+                p.name,
+                p.seconds,
+                p.flops as f64 / 1e9
+            )
+        })
+        .collect();
+    format!(
+        "{{\"model\": {:?}, \"res\": \"{}x{}\", \"gflop\": {:.3}, \"gpu_s\": {:.6}, \"wall_s\": {:.6}, \"build_s\": {:.3}, \"parts\": [{}], \"peak_gpu_bytes\": {}, \"activation_bytes\": {}, \"weight_bytes\": {}, \"scratch_bytes\": {}}}",
+        b.name,
+        b.size[0],
+        b.size[1],
+        b.flops as f64 / 1e9,
         b.seconds,
-        b.flops as f64 / b.seconds / 1e9,
-        b.wall_seconds
+        b.wall_seconds,
+        b.build_seconds,
+        parts.join(", "),
+        b.peak_bytes(),
+        b.peak_activation_bytes,
+        b.weight_bytes,
+        b.scratch_bytes
+    )
+}
+
+fn print_model_bench(b: &pano_gpu::bench::ModelBench, nodes: usize) {
+    let mib = |bytes: u64| bytes as f64 / (1 << 20) as f64;
+    let rate = |flops: u64, s: f64| flops as f64 / s.max(1e-12) / 1e9;
+    println!(
+        "{} {}x{}: {:.1} GFLOP",
+        b.name,
+        b.size[0],
+        b.size[1],
+        b.flops as f64 / 1e9
     );
-    for (part, s) in &b.parts {
-        println!("  {part:<8} {s:>8.3} s");
+    println!(
+        "  GPU time {:.3} s ({:.2} GFLOP/s), wall {:.3} s per run, build {:.1} s",
+        b.seconds,
+        rate(b.flops, b.seconds),
+        b.wall_seconds,
+        b.build_seconds
+    );
+    for p in &b.parts {
+        println!(
+            "  {:<10} {:>8.3} s {:>8.1} GFLOP {:>7.2} GFLOP/s",
+            p.name,
+            p.seconds,
+            p.flops as f64 / 1e9,
+            rate(p.flops, p.seconds)
+        );
     }
     println!(
-        "  memory: activations {:.0} MiB (peak, shared buffers), weights {:.0} MiB",
-        b.peak_activation_bytes as f64 / (1 << 20) as f64,
-        b.weight_bytes as f64 / (1 << 20) as f64
+        "  GPU memory {:.0} MiB: activations {:.0} (peak, shared buffers), weights {:.0}, scratch {:.0}",
+        mib(b.peak_bytes()),
+        mib(b.peak_activation_bytes),
+        mib(b.weight_bytes),
+        mib(b.scratch_bytes)
     );
+    for t in b.slowest.iter().take(nodes) {
+        println!(
+            "  {:>9.2} ms {:>7.2} GFLOP/s  {}",
+            t.seconds * 1e3,
+            rate(t.flops, t.seconds),
+            t.label
+        );
+    }
 }

@@ -10,6 +10,7 @@ use crate::geometry::icosphere::{Mesh, ico_sphere};
 use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
 use crate::layers::{self, attention};
+use crate::models::random::RandomWeights;
 use crate::models::resnet::{self, ConvSpec};
 use crate::weights::Weights;
 
@@ -176,4 +177,46 @@ impl Deep3DLayout {
             faces: self.faces.clone(),
         })
     }
+}
+
+/// Seeded random weights of Deep3DLayout (deep3dlayout.md's shapes; any input size).
+pub fn random_weights(seed: u64) -> Weights {
+    let mut r = RandomWeights::new(seed);
+    r.resnet("feature_extractor.encoder", [2, 2, 2, 2], false);
+    let mut d = 0;
+    for (i, c) in [64, 128, 256, 512].into_iter().enumerate() {
+        for (j, (a, b)) in [(c, c / 2), (c / 2, c / 4), (c / 4, c)]
+            .into_iter()
+            .enumerate()
+        {
+            r.conv_bias(
+                &format!("slicing_module.slc_lst.{i}.layer.{j}.layers.0.1"),
+                b,
+                a,
+                3,
+            );
+        }
+        d += c;
+    }
+    const HIDDEN: usize = 128;
+    for s in 0..2 {
+        let p = format!("p2m.stages.{s}");
+        r.transformer_layer(
+            &format!("{p}.projection.mhsa.encoder.transen.layers.0"),
+            d,
+            2048,
+        );
+        r.linear(&format!("{p}.bottleneck"), HIDDEN, d);
+        for k in 0..6 {
+            let ci = if k == 0 && s == 1 {
+                2 * HIDDEN + 3
+            } else {
+                HIDDEN + 3
+            };
+            r.linear(&format!("{p}.gconvs.{k}.w0"), HIDDEN, ci);
+            r.linear(&format!("{p}.gconvs.{k}.w1"), HIDDEN, ci);
+        }
+        r.linear(&format!("{p}.vert_offset"), 3, HIDDEN + 3);
+    }
+    r.into_weights("random Deep3DLayout")
 }

@@ -8,6 +8,7 @@ use crate::error::{Error, Result};
 use crate::graph::{Graph, ResizeMode, TensorId};
 use crate::kernels::{Activation, PadMode};
 use crate::layers::attention;
+use crate::models::random::RandomWeights;
 use crate::models::resnet;
 use crate::models::slicenet::widen;
 use crate::weights::Weights;
@@ -202,4 +203,42 @@ impl Dpc {
         let depth = out.outputs.remove("output").expect("the graph's output");
         Ok(crate::tensor::HostTensor::new(&self.size, depth.data))
     }
+}
+
+/// Seeded random weights of DPC for an input of `[h, 2h]` (dpc.md's shapes).
+pub fn random_weights([h, _]: [usize; 2], seed: u64) -> Weights {
+    let mut r = RandomWeights::new(seed);
+    let gated = |r: &mut RandomWeights, path: &str, ci: usize, co: usize, k: usize| {
+        r.conv_bias(&format!("{path}.feature"), co, ci, k);
+        r.add(format!("{path}.gate_dw.weight"), &[ci, 1, k, k], k * k);
+        r.add(format!("{path}.gate_dw.bias"), &[ci], k * k);
+        r.conv_bias(&format!("{path}.gate_pw"), co, ci, 1);
+    };
+    gated(&mut r, "encoder.stem", 4, 64, 7);
+    let mut ci = 64;
+    for (i, co) in [64, 128, 256, 512].into_iter().enumerate() {
+        let p = format!("encoder.layer{}", i + 1);
+        gated(&mut r, &format!("{p}.conv1"), ci, co, 3);
+        gated(&mut r, &format!("{p}.conv2"), co, co, 3);
+        if i > 0 {
+            r.conv_bias(&format!("{p}.shortcut"), co, ci, 1);
+        }
+        for (j, (a, b)) in [(co, co / 2), (co / 2, co / 4), (co / 4, co / 4)]
+            .into_iter()
+            .enumerate()
+        {
+            r.conv_bias(&format!("compress.{i}.{j}"), b, a, 3);
+        }
+        ci = co;
+    }
+    let l = 2 * h;
+    r.transformer_layer("attention", l, 2048);
+    let mut c = l;
+    for j in 0..h.ilog2() {
+        let co = (c / 2).max(8);
+        r.conv_bias(&format!("decoder.{j}"), co, c, 3);
+        c = co;
+    }
+    r.conv_bias("head", 1, c, 3);
+    r.into_weights("random DPC")
 }

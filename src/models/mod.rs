@@ -2,5 +2,6 @@
 
 pub mod deep3dlayout;
 pub mod dpc;
+pub mod random;
 pub mod resnet;
 pub mod slicenet;

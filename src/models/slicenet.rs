@@ -12,6 +12,7 @@ use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, ResizeMode, RunOptions, TensorId};
 use crate::kernels::Activation;
 use crate::layers;
+use crate::models::random::RandomWeights;
 use crate::models::resnet::{self, ConvSpec};
 use crate::tensor::HostTensor;
 use crate::weights::Weights;
@@ -224,82 +225,23 @@ fn resnet_channels(w: &Weights) -> Result<[usize; 4]> {
     Ok(c)
 }
 
-/// Seeded random tensors by name, for [`random_weights`].
-struct RandomWeights {
-    tensors: std::collections::HashMap<String, HostTensor>,
-    seed: u64,
-}
-
-impl RandomWeights {
-    /// U(-1, 1) * sqrt(3 / fan_in).
-    fn add(&mut self, key: String, shape: &[usize], fan_in: usize) {
-        self.seed += 1;
-        let scale = (3.0 / fan_in.max(1) as f32).sqrt();
-        let values = crate::bench::seeded_values(self.seed, shape.iter().product());
-        self.tensors.insert(
-            key,
-            HostTensor::new(shape, values.into_iter().map(|v| v * scale).collect()),
-        );
-    }
-
-    fn conv(&mut self, key: String, co: usize, ci: usize, k: usize) {
-        self.add(key, &[co, ci, k, k], ci * k * k);
-    }
-
-    fn batch_norm(&mut self, path: &str, c: usize) {
-        for k in ["weight", "bias", "running_mean"] {
-            self.add(format!("{path}.{k}"), &[c], 3);
-        }
-        self.tensors.insert(
-            format!("{path}.running_var"),
-            HostTensor::new(&[c], vec![1.0; c]),
-        );
-    }
-
-    /// Conv 3x3 + bias, BN, PReLU under `{path}.layers`.
-    fn conv_block(&mut self, path: &str, ci: usize, co: usize) {
-        self.conv(format!("{path}.layers.0.1.weight"), co, ci, 3);
-        self.add(format!("{path}.layers.0.1.bias"), &[co], 3);
-        self.batch_norm(&format!("{path}.layers.1"), co);
-        self.add(format!("{path}.layers.2.weight"), &[co], 3);
-    }
-}
-
 /// Seeded random weights of SliceNet-ResNet50 for an input of `[h, w]` (benchmarks:
 /// the speed does not depend on the values; no file is needed).
 pub fn random_weights([h, _]: [usize; 2], seed: u64) -> Weights {
-    let mut r = RandomWeights {
-        tensors: std::collections::HashMap::new(),
-        seed,
-    };
-    let e = ENCODER;
-    r.conv(format!("{e}.conv1.1.weight"), 64, 3, 7);
-    r.batch_norm(&format!("{e}.bn1"), 64);
-    let mut inplanes = 64;
-    for (layer, blocks) in [3, 4, 6, 3].into_iter().enumerate() {
-        let planes = 64 << layer;
-        for b in 0..blocks {
-            let p = format!("{e}.layer{}.{b}", layer + 1);
-            r.conv(format!("{p}.conv1.weight"), planes, inplanes, 1);
-            r.batch_norm(&format!("{p}.bn1"), planes);
-            r.conv(format!("{p}.conv2.1.weight"), planes, planes, 3);
-            r.batch_norm(&format!("{p}.bn2"), planes);
-            r.conv(format!("{p}.conv3.weight"), 4 * planes, planes, 1);
-            r.batch_norm(&format!("{p}.bn3"), 4 * planes);
-            if b == 0 {
-                r.conv(format!("{p}.downsample.0.weight"), 4 * planes, inplanes, 1);
-                r.batch_norm(&format!("{p}.downsample.1"), 4 * planes);
-            }
-            inplanes = 4 * planes;
-        }
-    }
+    let mut r = RandomWeights::new(seed);
+    r.resnet(ENCODER, [3, 4, 6, 3], true);
     let channels = [256, 512, 1024, 2048];
     for (i, c) in channels.into_iter().enumerate() {
         for (j, (ci, co)) in [(c, c / 2), (c / 2, c / 4), (c / 4, c / 8)]
             .into_iter()
             .enumerate()
         {
-            r.conv_block(&format!("slicing_module.slc_lst.{i}.layer.{j}"), ci, co);
+            random_conv_block(
+                &mut r,
+                &format!("slicing_module.slc_lst.{i}.layer.{j}"),
+                ci,
+                co,
+            );
         }
     }
     let hidden = 512;
@@ -328,8 +270,15 @@ pub fn random_weights([h, _]: [usize; 2], seed: u64) -> Weights {
     let mut c = 2 * hidden;
     for j in 0..blocks {
         let co = if j + 1 == blocks { 1 } else { c / 2 };
-        r.conv_block(&format!("decoder.{j}"), c, co);
+        random_conv_block(&mut r, &format!("decoder.{j}"), c, co);
         c = co;
     }
-    Weights::from_tensors("random SliceNet-ResNet50", r.tensors)
+    r.into_weights("random SliceNet-ResNet50")
+}
+
+/// Conv 3x3 + bias, BN, PReLU under `{path}.layers`.
+fn random_conv_block(r: &mut RandomWeights, path: &str, ci: usize, co: usize) {
+    r.conv_bias(&format!("{path}.layers.0.1"), co, ci, 3);
+    r.batch_norm(&format!("{path}.layers.1"), co);
+    r.add(format!("{path}.layers.2.weight"), &[co], 3);
 }
