@@ -8,6 +8,7 @@
 //! Depth is the distance along the pixel's ray (range), in metres.
 
 pub mod icosphere;
+pub mod raycast;
 
 use glam::Vec3;
 

@@ -1,5 +1,6 @@
-//! Triangle meshes out: OBJ and binary PLY, and the closedness check run before
-//! writing (every edge shared by exactly two faces, in opposite directions).
+//! Triangle meshes: OBJ in (tobj), OBJ, binary PLY and binary glTF out, and the
+//! closedness check run before writing (every edge shared by exactly two faces, in
+//! opposite directions).
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -21,6 +22,66 @@ fn io_error(path: &Path, e: impl std::fmt::Display) -> Error {
 }
 
 impl TriangleMesh {
+    /// Reads the triangles of every object in a Wavefront OBJ file (polygons are
+    /// triangulated, materials ignored; vertices renumbered in the order the faces
+    /// use them); a file without faces is an error.
+    pub fn read_obj(path: &Path) -> Result<Self> {
+        let options = tobj::LoadOptions {
+            triangulate: true,
+            single_index: true,
+            ..Default::default()
+        };
+        let (models, _) = tobj::load_obj(path, &options).map_err(|e| io_error(path, e))?;
+        let mut mesh = TriangleMesh {
+            verts: Vec::new(),
+            faces: Vec::new(),
+        };
+        for m in models {
+            let base = mesh.verts.len() as u32;
+            mesh.verts
+                .extend(m.mesh.positions.chunks(3).map(|p| [p[0], p[1], p[2]]));
+            mesh.faces.extend(
+                m.mesh
+                    .indices
+                    .chunks(3)
+                    .map(|f| [base + f[0], base + f[1], base + f[2]]),
+            );
+        }
+        if mesh.faces.is_empty() {
+            return Err(io_error(path, "has no faces"));
+        }
+        Ok(mesh)
+    }
+
+    /// A closed axis-aligned box from `lo` to `hi` (8 vertices, 12 faces, outward
+    /// winding): the simplest room.
+    pub fn cuboid(lo: [f32; 3], hi: [f32; 3]) -> Self {
+        let verts = (0..8)
+            .map(|i| {
+                std::array::from_fn(|axis| {
+                    if i >> axis & 1 == 0 {
+                        lo[axis]
+                    } else {
+                        hi[axis]
+                    }
+                })
+            })
+            .collect();
+        let quads = [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
+        let faces = quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+            .collect();
+        TriangleMesh { verts, faces }
+    }
+
     /// Why the mesh is not a closed, consistently oriented surface, if it is not:
     /// an edge used by other than two faces, or twice in the same direction (a
     /// flipped face), or a vertex that is not finite.
@@ -190,6 +251,45 @@ mod tests {
             mesh.closedness_problem(),
             None,
             "the icosphere is closed and consistently oriented"
+        );
+    }
+
+    #[test]
+    fn a_cuboid_is_closed_outward_and_reads_back_from_obj() {
+        let m = TriangleMesh::cuboid([-1.0, -2.0, -0.5], [3.0, 1.0, 2.0]);
+        assert_eq!(m.closedness_problem(), None);
+        // Divergence theorem: the signed volume of an outward surface is its volume.
+        let volume: f32 = m
+            .faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| glam::Vec3::from_array(m.verts[i as usize]));
+                a.dot(b.cross(c)) / 6.0
+            })
+            .sum();
+        assert!((volume - 4.0 * 3.0 * 2.5).abs() < 1e-4, "volume {volume}");
+        let path = std::env::temp_dir().join(format!("pano-gpu-{}.obj", std::process::id()));
+        m.write_obj(&path).unwrap();
+        let back = TriangleMesh::read_obj(&path);
+        std::fs::write(&path, "v 0 0 0\n").unwrap();
+        let empty = TriangleMesh::read_obj(&path);
+        let _ = std::fs::remove_file(&path);
+        // The same triangles (tobj renumbers the vertices in the order faces use them).
+        let triangles = |m: &TriangleMesh| -> Vec<[[f32; 3]; 3]> {
+            m.faces
+                .iter()
+                .map(|f| f.map(|i| m.verts[i as usize]))
+                .collect()
+        };
+        assert_eq!(triangles(&back.unwrap()), triangles(&m));
+        assert!(empty.err().unwrap().to_string().contains("no faces"));
+        let missing = TriangleMesh::read_obj(std::path::Path::new("/nonexistent/room.obj"));
+        assert!(
+            missing
+                .err()
+                .unwrap()
+                .to_string()
+                .contains("/nonexistent/room.obj")
         );
     }
 

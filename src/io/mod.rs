@@ -34,12 +34,16 @@ impl RgbImage {
             .map_err(|e| io_error(path, e))?
             .decode()
             .map_err(|e| io_error(path, format!("cannot decode the image: {e}")))?;
-        let pixels = img.to_rgb32f();
-        Ok(Self {
+        Ok(Self::from_pixels(img.to_rgb32f()))
+    }
+
+    /// An image from decoded pixels.
+    pub fn from_pixels(pixels: image::Rgb32FImage) -> Self {
+        Self {
             width: pixels.width() as usize,
             height: pixels.height() as usize,
             pixels,
-        })
+        }
     }
 
     /// Checks the 2:1 aspect of an equirectangular panorama.
@@ -70,6 +74,14 @@ impl RgbImage {
             }
         }
         HostTensor::new(&[1, 3, h, w], data)
+    }
+
+    /// Luma (Rec. 601 weights) in [0, 1], row-major.
+    pub fn luminance(&self) -> Vec<f32> {
+        self.pixels
+            .pixels()
+            .map(|p| (0.299 * p.0[0] + 0.587 * p.0[1] + 0.114 * p.0[2]).clamp(0.0, 1.0))
+            .collect()
     }
 
     /// The colour of pixel (x, y) of an image resized to `[h, w]` (for point clouds).
