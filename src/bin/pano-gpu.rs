@@ -6,6 +6,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 use pano_gpu::Gpu;
+use pano_gpu::geometry::Axes;
 use pano_gpu::io::{DepthMap, RgbImage};
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
@@ -26,7 +27,7 @@ struct Cli {
 #[derive(clap::Args)]
 struct DepthOutputs {
     /// Output file(s), by extension: .exr (float, metres, channel Y), .png (16-bit,
-    /// see --unit), .ply (coloured point cloud, Z up). Repeat for several.
+    /// see --unit), .ply (coloured point cloud, see --axes). Repeat for several.
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
     /// Also write a colour-mapped preview PNG.
@@ -39,6 +40,10 @@ struct DepthOutputs {
     /// for Matterport's 1/4000 m).
     #[arg(long, default_value = "mm")]
     unit: String,
+    /// Frame of the point cloud: network (Z up, image centre along -Y), y-up (OpenGL
+    /// and glTF viewers) or z-up-x-forward (ROS).
+    #[arg(long, default_value = "network", value_parser = parse_axes)]
+    axes: Axes,
     /// Replace output files that exist.
     #[arg(long)]
     overwrite: bool,
@@ -134,10 +139,18 @@ enum Command {
         /// Deep3DLayout weights (safetensors, the authors' key names).
         #[arg(long)]
         weights: PathBuf,
-        /// Output mesh(es), by extension: .obj, .ply or .glb (binary glTF); the
-        /// network's own frame and vertex order (camera at the origin, Z up).
+        /// Output file(s), by extension: a mesh in .obj, .ply or .glb (binary glTF),
+        /// PyTorch3D vertex order, in the frame of --axes; or the mesh's depth map seen
+        /// from the camera at the image's size, .exr (metres) or .png (16-bit, --unit).
         #[arg(short, long, required = true)]
         output: Vec<PathBuf>,
+        /// Frame of the mesh: network (the network's own: camera at the origin, Z up,
+        /// image centre along -Y), y-up (OpenGL and glTF viewers) or z-up-x-forward (ROS).
+        #[arg(long, default_value = "network", value_parser = parse_axes)]
+        axes: Axes,
+        /// Metres per step of a 16-bit depth PNG: mm (default), cm, m, or a number.
+        #[arg(long, default_value = "mm")]
+        unit: String,
         /// Accept an input that is not 2:1.
         #[arg(long)]
         any_aspect: bool,
@@ -334,11 +347,19 @@ fn main() -> Result<()> {
             image,
             weights,
             output,
+            axes,
+            unit,
             any_aspect,
             config,
             overwrite,
         } => {
-            check_outputs(&image, &output, overwrite, &["obj", "ply", "glb"])?;
+            check_outputs(
+                &image,
+                &output,
+                overwrite,
+                &["obj", "ply", "glb", "exr", "png"],
+            )?;
+            let unit = parse_unit(&unit)?;
             let rgb = RgbImage::read(&image)?;
             if !any_aspect {
                 rgb.check_equirectangular(&image)?;
@@ -362,18 +383,39 @@ fn main() -> Result<()> {
             if let Some(problem) = mesh.closedness_problem() {
                 bail!("the predicted mesh is not a closed surface: {problem}; nothing written");
             }
+            let mut depth = None;
             for path in &output {
                 match extension(path).as_str() {
-                    "obj" => mesh.write_obj(path)?,
-                    "glb" => mesh.write_glb(path)?,
-                    _ => mesh.write_ply(path)?,
+                    kind @ ("exr" | "png") => {
+                        let depth = match &depth {
+                            Some(d) => d,
+                            None => depth.insert(
+                                pano_gpu::geometry::raycast::Scene::from_mesh(&mesh)?
+                                    .depth_map(rgb.width, rgb.height),
+                            ),
+                        };
+                        if kind == "exr" {
+                            depth.write_exr(path)?;
+                        } else {
+                            depth.write_png16(path, unit)?;
+                        }
+                        eprintln!(
+                            "wrote {} (the mesh's depth, {}x{})",
+                            path.display(),
+                            depth.width,
+                            depth.height
+                        );
+                    }
+                    _ => {
+                        mesh.write(path, axes)?;
+                        eprintln!(
+                            "wrote {} ({} vertices, {} faces)",
+                            path.display(),
+                            mesh.verts.len(),
+                            mesh.faces.len()
+                        );
+                    }
                 }
-                eprintln!(
-                    "wrote {} ({} vertices, {} faces)",
-                    path.display(),
-                    mesh.verts.len(),
-                    mesh.faces.len()
-                );
             }
         }
         Command::Bench {
@@ -468,7 +510,7 @@ impl DepthOutputs {
             match extension(path).as_str() {
                 "exr" => depth.write_exr(path)?,
                 "png" => depth.write_png16(path, unit)?,
-                "ply" => depth.write_ply(path, rgb)?,
+                "ply" => depth.write_ply(path, rgb, self.axes)?,
                 _ => unreachable!("checked by check_outputs"),
             }
             eprintln!("wrote {}", path.display());
@@ -559,6 +601,10 @@ fn parse_lidar(spec: &str) -> Result<pano_gpu::sparse::LidarHead> {
         "--lidar {spec}: step must be positive"
     );
     Ok(head)
+}
+
+fn parse_axes(name: &str) -> Result<Axes, String> {
+    Axes::parse(name).ok_or_else(|| format!("{name}: use network, y-up or z-up-x-forward"))
 }
 
 fn parse_size(s: &str) -> Result<[usize; 2]> {

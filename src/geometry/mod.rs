@@ -19,9 +19,95 @@ pub fn pixel_ray(x: usize, y: usize, width: usize, height: usize) -> Vec3 {
     Vec3::new(lat.cos() * lon.sin(), -lat.cos() * lon.cos(), lat.sin())
 }
 
+/// The frames meshes and point clouds can be written in. The network's own frame is a
+/// mirror image of a camera's view (the image's right lies along +X while the centre
+/// looks along -Y, Z up), so the two viewer frames below reflect it, and mesh faces
+/// are reversed with them to keep their outward winding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Axes {
+    /// As the networks return it: Z up, image centre along -Y, longitude +90° (the
+    /// image's right quarter) along +X.
+    Network,
+    /// OpenGL / glTF viewers: Y up, image centre along -Z, the image's right along +X
+    /// (what a viewer at the origin looking down -Z sees is the panorama).
+    YUp,
+    /// Robotics (ROS REP 103): Z up, image centre along +X, the image's right along -Y.
+    ZUpXForward,
+}
+
+impl Axes {
+    /// `network`, `y-up` or `z-up-x-forward`.
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "network" => Some(Axes::Network),
+            "y-up" => Some(Axes::YUp),
+            "z-up-x-forward" => Some(Axes::ZUpXForward),
+            _ => None,
+        }
+    }
+
+    /// A point of the network frame in this frame.
+    pub fn apply(self, [x, y, z]: [f32; 3]) -> [f32; 3] {
+        match self {
+            Axes::Network => [x, y, z],
+            Axes::YUp => [x, z, y],
+            Axes::ZUpXForward => [-y, -x, z],
+        }
+    }
+
+    /// Whether the change of frame is a reflection (determinant -1).
+    pub fn mirrors(self) -> bool {
+        self != Axes::Network
+    }
+
+    /// One line for file headers.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Axes::Network => "Z up, image centre along -Y, image right along +X",
+            Axes::YUp => "Y up, image centre along -Z, image right along +X",
+            Axes::ZUpXForward => "Z up, image centre along +X, image right along -Y",
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use super::pixel_ray;
+    use super::{Axes, pixel_ray};
+
+    #[test]
+    fn axes_put_the_image_centre_and_right_where_they_say() {
+        let (w, h) = (1024, 512);
+        let centre = pixel_ray(w / 2, h / 2, w, h).to_array();
+        let right = pixel_ray(3 * w / 4, h / 2, w, h).to_array();
+        let up = pixel_ray(w / 2, 0, w, h).to_array();
+        let near = |a: [f32; 3], b: [f32; 3]| a.iter().zip(&b).all(|(p, q)| (p - q).abs() < 0.01);
+        for (axes, c, r, u) in [
+            (
+                Axes::YUp,
+                [0.0, 0.0, -1.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+            ),
+            (
+                Axes::ZUpXForward,
+                [1.0, 0.0, 0.0],
+                [0.0, -1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ),
+        ] {
+            assert!(near(axes.apply(centre), c), "{axes:?} centre");
+            assert!(near(axes.apply(right), r), "{axes:?} right");
+            assert!(near(axes.apply(up), u), "{axes:?} up");
+            // Right-handed views: right x up = backwards (towards the viewer).
+            let back = glam::Vec3::from(r).cross(glam::Vec3::from(u));
+            assert!(
+                near(back.to_array(), (-glam::Vec3::from(c)).to_array()),
+                "{axes:?}"
+            );
+            assert!(axes.mirrors());
+        }
+        assert_eq!(Axes::Network.apply(centre), centre);
+    }
 
     #[test]
     fn rays_follow_the_convention() {

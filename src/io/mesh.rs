@@ -53,6 +53,18 @@ impl TriangleMesh {
         Ok(mesh)
     }
 
+    /// The mesh in another frame; reflections reverse the faces, so outward stays out.
+    pub fn in_axes(&self, axes: crate::geometry::Axes) -> Self {
+        TriangleMesh {
+            verts: self.verts.iter().map(|&v| axes.apply(v)).collect(),
+            faces: self
+                .faces
+                .iter()
+                .map(|&[a, b, c]| if axes.mirrors() { [a, c, b] } else { [a, b, c] })
+                .collect(),
+        }
+    }
+
     /// A closed axis-aligned box from `lo` to `hi` (8 vertices, 12 faces, outward
     /// winding): the simplest room.
     pub fn cuboid(lo: [f32; 3], hi: [f32; 3]) -> Self {
@@ -114,8 +126,32 @@ impl TriangleMesh {
         None
     }
 
-    pub fn write_obj(&self, path: &Path) -> Result<()> {
-        let mut text = String::from("# pano-gpu room layout, metres, camera at the origin, Z up\n");
+    /// Writes the mesh in `axes` by the extension of `path`: .obj, .ply (binary) or
+    /// .glb (binary glTF), metres, the camera at the origin; the file says the frame.
+    pub fn write(&self, path: &Path, axes: crate::geometry::Axes) -> Result<()> {
+        let mesh = self.in_axes(axes);
+        let frame = format!(
+            "pano-gpu room layout, metres, camera at the origin, {}",
+            axes.describe()
+        );
+        match path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_lowercase)
+            .as_deref()
+        {
+            Some("obj") => mesh.write_obj(path, &frame),
+            Some("ply") => mesh.write_ply(path, &frame),
+            Some("glb") => mesh.write_glb(path, &frame),
+            _ => Err(io_error(
+                path,
+                "unknown mesh format (use .obj, .ply or .glb)",
+            )),
+        }
+    }
+
+    fn write_obj(&self, path: &Path, frame: &str) -> Result<()> {
+        let mut text = format!("# {frame}\n");
         for v in &self.verts {
             text += &format!("v {} {} {}\n", v[0], v[1], v[2]);
         }
@@ -125,9 +161,9 @@ impl TriangleMesh {
         std::fs::write(path, text).map_err(|e| io_error(path, e))
     }
 
-    pub fn write_ply(&self, path: &Path) -> Result<()> {
+    fn write_ply(&self, path: &Path, frame: &str) -> Result<()> {
         let header = format!(
-            "ply\nformat binary_little_endian 1.0\ncomment pano-gpu room layout, metres, Z up\n\
+            "ply\nformat binary_little_endian 1.0\ncomment {frame}\n\
              element vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
              element face {}\nproperty list uchar uint vertex_indices\nend_header\n",
             self.verts.len(),
@@ -153,9 +189,9 @@ impl TriangleMesh {
 }
 
 impl TriangleMesh {
-    /// Binary glTF 2.0 (.glb): one mesh, float positions and u32 indices; glTF's +Y-up
-    /// frame is not applied, the vertices stay in the network's (Z up).
-    pub fn write_glb(&self, path: &Path) -> Result<()> {
+    /// Binary glTF 2.0 (.glb): one mesh, float positions and u32 indices, `frame` in
+    /// the asset's `extras` (glTF viewers expect [`crate::geometry::Axes::YUp`]).
+    fn write_glb(&self, path: &Path, frame: &str) -> Result<()> {
         let mut bin: Vec<u8> = Vec::new();
         for v in &self.verts {
             for c in v {
@@ -178,7 +214,7 @@ impl TriangleMesh {
         }
         let json = format!(
             concat!(
-                r#"{{"asset":{{"version":"2.0","generator":"pano-gpu"}},"scene":0,"scenes":[{{"nodes":[0]}}],"#,
+                r#"{{"asset":{{"version":"2.0","generator":"pano-gpu","extras":{{"frame":{:?}}}}},"scene":0,"scenes":[{{"nodes":[0]}}],"#,
                 r#""nodes":[{{"mesh":0}}],"meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],"#,
                 r#""buffers":[{{"byteLength":{}}}],"#,
                 r#""bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{},"target":34962}},"#,
@@ -186,6 +222,7 @@ impl TriangleMesh {
                 r#""accessors":[{{"bufferView":0,"componentType":5126,"count":{},"type":"VEC3","min":[{},{},{}],"max":[{},{},{}]}},"#,
                 r#"{{"bufferView":1,"componentType":5125,"count":{},"type":"SCALAR"}}]}}"#
             ),
+            frame,
             bin.len(),
             positions_len,
             positions_len,
@@ -269,7 +306,7 @@ mod tests {
             .sum();
         assert!((volume - 4.0 * 3.0 * 2.5).abs() < 1e-4, "volume {volume}");
         let path = std::env::temp_dir().join(format!("pano-gpu-{}.obj", std::process::id()));
-        m.write_obj(&path).unwrap();
+        m.write(&path, crate::geometry::Axes::Network).unwrap();
         let back = TriangleMesh::read_obj(&path);
         std::fs::write(&path, "v 0 0 0\n").unwrap();
         let empty = TriangleMesh::read_obj(&path);
@@ -297,7 +334,7 @@ mod tests {
     fn glb_holds_the_mesh() {
         let m = tetrahedron();
         let path = std::env::temp_dir().join(format!("pano-gpu-{}.glb", std::process::id()));
-        m.write_glb(&path).unwrap();
+        m.write(&path, crate::geometry::Axes::Network).unwrap();
         let bytes = std::fs::read(&path).unwrap();
         let _ = std::fs::remove_file(&path);
         assert_eq!(&bytes[..4], b"glTF");

@@ -7,7 +7,7 @@ use std::path::Path;
 use image::imageops::FilterType;
 
 use crate::error::{Error, Result};
-use crate::geometry::pixel_ray;
+use crate::geometry::{Axes, pixel_ray};
 use crate::tensor::HostTensor;
 
 fn io_error(path: &Path, e: impl std::fmt::Display) -> Error {
@@ -276,7 +276,9 @@ impl DepthMap {
 
     /// A binary PLY point cloud: each pixel unprojected along its ray (geometry module
     /// convention), coloured from `colour`; pixels without a valid depth are left out.
-    pub fn write_ply(&self, path: &Path, colour: &RgbImage) -> Result<()> {
+    /// The coloured point cloud of the depth (every valid pixel unprojected along its
+    /// ray), binary PLY in `axes`.
+    pub fn write_ply(&self, path: &Path, colour: &RgbImage, axes: Axes) -> Result<()> {
         use std::io::Write;
         let mut body = Vec::new();
         let mut count = 0usize;
@@ -286,8 +288,8 @@ impl DepthMap {
                 if !(d.is_finite() && d > 0.0) {
                     continue;
                 }
-                let p = pixel_ray(x, y, self.width, self.height) * d;
-                for v in [p.x, p.y, p.z] {
+                let p = axes.apply((pixel_ray(x, y, self.width, self.height) * d).to_array());
+                for v in p {
                     body.extend_from_slice(&v.to_le_bytes());
                 }
                 body.extend_from_slice(&colour.rgb8_at(x, y, [self.height, self.width]));
@@ -295,9 +297,10 @@ impl DepthMap {
             }
         }
         let header = format!(
-            "ply\nformat binary_little_endian 1.0\ncomment pano-gpu depth, metres, Z up, image centre along -Y\n\
+            "ply\nformat binary_little_endian 1.0\ncomment pano-gpu depth, metres, {}\n\
              element vertex {count}\nproperty float x\nproperty float y\nproperty float z\n\
-             property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+             property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
+            axes.describe()
         );
         let mut f = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
         f.write_all(header.as_bytes())

@@ -227,7 +227,56 @@ fn layout_writes_the_mesh_the_library_predicts() {
     );
     assert_eq!(text.lines().filter(|l| l.starts_with("f ")).count(), 1280);
     let ply_text = std::fs::read(&ply).unwrap();
-    assert!(String::from_utf8_lossy(&ply_text[..200]).contains("element face 1280"));
+    assert!(String::from_utf8_lossy(&ply_text[..300]).contains("element face 1280"));
+
+    // Another frame, and the mesh's depth map seen from the camera.
+    let (yup, depth) = (dir.join("room_yup.obj"), dir.join("room_depth.exr"));
+    let out = pano_gpu(&[
+        "layout",
+        image.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--config",
+        "128x256:2",
+        "--axes",
+        "y-up",
+        "-o",
+        yup.to_str().unwrap(),
+        "-o",
+        depth.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&yup).unwrap();
+    assert!(text.starts_with("# pano-gpu room layout, metres, camera at the origin, Y up"));
+    let first_v: Vec<f32> = text
+        .lines()
+        .find_map(|l| l.strip_prefix("v "))
+        .unwrap()
+        .split(' ')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    let [x, y, z] = want.verts[0];
+    assert_eq!(first_v, [x, z, y], "y-up swaps Y and Z");
+    let first_f = text.lines().find(|l| l.starts_with("f ")).unwrap();
+    let f = want.faces[0];
+    assert_eq!(
+        first_f,
+        format!("f {} {} {}", f[0] + 1, f[2] + 1, f[1] + 1),
+        "the reflection reverses the winding"
+    );
+    let seen = DepthMap::read_exr(&depth).unwrap();
+    let rgb = RgbImage::read(&image).unwrap();
+    assert_eq!((seen.width, seen.height), (rgb.width, rgb.height));
+    let expected = pano_gpu::geometry::raycast::Scene::from_mesh(&want)
+        .unwrap()
+        .depth_map(rgb.width, rgb.height);
+    assert_eq!(seen.metres, expected.metres);
+    // (The random tiny weights' mesh need not surround the camera: no coverage test.)
+    assert!(seen.metres.iter().any(|&d| d > 0.0));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -370,7 +419,7 @@ fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
     let dir = scratch_dir("simulate-mesh");
     let room = dir.join("room.obj");
     pano_gpu::io::mesh::TriangleMesh::cuboid([-3.0, -4.0, -1.6], [5.0, 2.0, 1.2])
-        .write_obj(&room)
+        .write(&room, pano_gpu::geometry::Axes::Network)
         .unwrap();
     let lidar = dir.join("lidar.exr");
     let run = pano_gpu(&[
