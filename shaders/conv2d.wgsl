@@ -58,6 +58,7 @@ struct Params {
 const ACCUMULATE: u32 = 1u;   // add what dst holds (split-K passes after the first)
 const EPILOGUE: u32 = 2u;     // bias, residual, activation (last pass only)
 const RESIDUAL: u32 = 4u;     // add `residual` before the activation (ResNet blocks)
+const GATE: u32 = 8u;         // multiply by `residual` after the activation (gated convs)
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
@@ -147,29 +148,6 @@ fn zero_unless(v: vec4<f32>, keep: bool) -> vec4<f32> {
     return select(vec4<f32>(0.0), v, keep);
 }
 
-// The four padded columns `ix` of a row; invalid ones read as zero.
-fn border_run(row_base: u32, ix: vec4<i32>, valid: vec4<bool>) -> vec4<f32> {
-    var v = vec4<f32>(0.0);
-    if (!any(valid)) {
-        return v;
-    }
-    if (valid.x) { v.x = load_one(row_base + u32(ix.x)); }
-    if (valid.y) { v.y = load_one(row_base + u32(ix.y)); }
-    if (valid.z) { v.z = load_one(row_base + u32(ix.z)); }
-    if (valid.w) { v.w = load_one(row_base + u32(ix.w)); }
-    return v;
-}
-
-fn pad_columns(raw: vec4<i32>) -> vec4<i32> {
-    let n = i32(p.in_w);
-    return vec4<i32>(
-        pad_index(raw.x, n, p.win.mode_w),
-        pad_index(raw.y, n, p.win.mode_w),
-        pad_index(raw.z, n, p.win.mode_w),
-        pad_index(raw.w, n, p.win.mode_w),
-    );
-}
-
 fn store_one(co: u32, c: u32, alpha: f32, y_in: f32, q: u32) {
     let o = p.out_base + (co - p.co_first) * p.out_sc + q * p.out_sq;
     var y = y_in;
@@ -178,10 +156,14 @@ fn store_one(co: u32, c: u32, alpha: f32, y_in: f32, q: u32) {
     }
     if ((p.flags & EPILOGUE) != 0u) {
         y += channel[c];
+        let other = p.res_base + (co - p.co_first) * p.out_sc + q * p.out_sq;
         if ((p.flags & RESIDUAL) != 0u) {
-            y += residual[p.res_base + (co - p.co_first) * p.out_sc + q * p.out_sq];
+            y += residual[other];
         }
         y = activate(y, p.act, alpha);
+        if ((p.flags & GATE) != 0u) {
+            y *= residual[other];
+        }
     }
     dst[o] = y;
 }

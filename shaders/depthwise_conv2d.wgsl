@@ -1,28 +1,42 @@
-// Depthwise 2-D convolution (groups == Cin == Cout). One lane per output pixel, one
-// channel per workgroup row (z), weights read as uniform scalars.
+// Depthwise 2-D convolution (groups == Cin == Cout) with fused epilogue. Each lane
+// computes 8 consecutive output pixels of one row of one channel (workgroup z), the
+// segments of conv2d.wgsl: per tap, one run of 8 input pixels (2-3 vec4 loads) and
+// one weight feed 8 FMAs, where one lane per pixel paid a padded scalar load per FMA
+// (llvmpipe: 0.23 GFLOP/s). Interior segments read whole runs of the input row;
+// border segments (a few columns per row, their own dispatch) map each pixel through
+// the padding. Rows are padded by index arithmetic in both.
 
 struct Params {
     win: Window,
-    in_base: u32,
+    in_base: u32,    // element offset of the window's first channel in `src`
     in_h: u32,
     in_w: u32,
     in_plane: u32,
     out_base: u32,
     out_w: u32,
-    npix: u32,
     out_plane: u32,
+    rows: u32,       // output rows
+    border: u32,     // 0: interior segments, 1: border segments
+    // Columns covered, as in conv2d.wgsl: seg_a segments of 8 from col_a, then seg_b
+    // from col_b; pixels at or past end_a / end_b and the first skip_b of range b
+    // are not written.
+    col_a: u32,
+    seg_a: u32,
+    end_a: u32,
+    col_b: u32,
+    seg_b: u32,
+    end_b: u32,
+    skip_b: u32,
     ch_base: u32,    // first channel of this pass (weights, bias, slopes)
     alpha_base: u32,
     act: u32,
     elu_alpha: f32,
     res_base: u32,
-    flags: u32,      // 4 = residual before the activation
-    groups: u32,     // workgroups along pixels
-    _pad: u32,
+    flags: u32,      // 4: add `residual` before the activation; 8: multiply by it after
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> src: array<f32>;
+@group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> weights: array<f32>;
 @group(0) @binding(3) var<storage, read> channel: array<f32>;
 @group(0) @binding(4) var<storage, read> residual: array<f32>;
@@ -31,31 +45,74 @@ struct Params {
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lane: u32) {
-    let q = flat_workgroup(wg, nwg) * 64u + lane;
-    if (q >= p.npix) {
+    let segs = p.seg_a + p.seg_b;
+    let g = flat_workgroup(wg, nwg) * 64u + lane;
+    if (g >= segs * p.rows) {
         return;
     }
     let c = wg.z;
-    let oy = i32(q / p.out_w) * i32(p.win.stride_h) - p.win.pad_h;
-    let ox = i32(q % p.out_w) * i32(p.win.stride_w) - p.win.pad_w;
+    let oy = g / segs;
+    let s = g % segs;
+    let in_a = s < p.seg_a;
+    let ox0 = select(p.col_b + (s - p.seg_a) * 8u, p.col_a + s * 8u, in_a);
+    let live_from = select(p.skip_b, 0u, in_a);
+    let live = min(select(p.end_b, p.end_a, in_a) - ox0, 8u);
+    let ox_lo = vec4<u32>(ox0) + vec4<u32>(0u, 1u, 2u, 3u);
+    let ix_lo = vec4<i32>(ox_lo * p.win.stride_w) - vec4<i32>(p.win.pad_w);
+    let ix_hi = ix_lo + vec4<i32>(4 * i32(p.win.stride_w));
+    let live_lo = vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(live);
+    let live_hi = vec4<u32>(4u, 5u, 6u, 7u) < vec4<u32>(live);
     let plane = p.in_base + c * p.in_plane;
     var wi = (p.ch_base + c) * p.win.k_h * p.win.k_w;
-    var acc = 0.0;
+    var lo = vec4<f32>(0.0);
+    var hi = vec4<f32>(0.0);
     for (var ky = 0u; ky < p.win.k_h; ky++) {
-        let iy = pad_index(oy + i32(ky), i32(p.in_h), p.win.mode_h);
-        for (var kx = 0u; kx < p.win.k_w; kx++) {
-            let ix = pad_index(ox + i32(kx), i32(p.in_w), p.win.mode_w);
-            if (iy >= 0 && ix >= 0) {
-                acc = fma(src[plane + u32(iy) * p.in_w + u32(ix)], weights[wi], acc);
+        let iy = pad_index(i32(oy * p.win.stride_h + ky) - p.win.pad_h, i32(p.in_h), p.win.mode_h);
+        if (iy < 0) {
+            wi += p.win.k_w;
+            continue;
+        }
+        let row = plane + u32(iy) * p.in_w;
+        if (p.border == 0u && p.win.stride_w == 1u) {
+            let e = row + u32(ix_lo.x);
+            for (var kx = 0u; kx < p.win.k_w; kx++) {
+                let run = load_run8(e + kx);
+                let w = vec4<f32>(weights[wi]);
+                lo = fma(run[0], w, lo);
+                hi = fma(run[1], w, hi);
+                wi += 1u;
             }
-            wi += 1u;
+        } else if (p.border == 0u) {
+            let e = row + u32(ix_lo.x);
+            for (var kx = 0u; kx < p.win.k_w; kx++) {
+                let w = vec4<f32>(weights[wi]);
+                lo = fma(load_run_stride2(e + kx), w, lo);
+                hi = fma(load_run_stride2(e + kx + 8u), w, hi);
+                wi += 1u;
+            }
+        } else {
+            for (var kx = 0u; kx < p.win.k_w; kx++) {
+                let a = pad_columns(ix_lo + vec4<i32>(i32(kx)));
+                let b = pad_columns(ix_hi + vec4<i32>(i32(kx)));
+                let w = vec4<f32>(weights[wi]);
+                lo = fma(border_run(row, a, (a >= vec4<i32>(0)) & live_lo), w, lo);
+                hi = fma(border_run(row, b, (b >= vec4<i32>(0)) & live_hi), w, hi);
+                wi += 1u;
+            }
         }
     }
-    let o = c * p.out_plane + q;
-    var v = acc + channel[p.ch_base + c];
-    if ((p.flags & 4u) != 0u) {
-        v += residual[p.res_base + o];
-    }
+    let bias = channel[p.ch_base + c];
     let alpha = select(p.elu_alpha, channel[p.alpha_base + p.ch_base + c], p.act == ACT_PRELU);
-    dst[p.out_base + o] = activate(v, p.act, alpha);
+    let o = c * p.out_plane + oy * p.out_w + ox0;
+    for (var i = live_from; i < live; i++) {
+        var v = select(lo[i % 4u], hi[i % 4u], i >= 4u) + bias;
+        if ((p.flags & 4u) != 0u) {
+            v += residual[p.res_base + o + i];
+        }
+        v = activate(v, p.act, alpha);
+        if ((p.flags & 8u) != 0u) {
+            v *= residual[p.res_base + o + i];
+        }
+        dst[p.out_base + o + i] = v;
+    }
 }

@@ -58,3 +58,27 @@ fn load_one(e: u32) -> f32 {
         default: { return v.w; }
     }
 }
+
+// Border columns (needs `p.in_w` and `p.win` in the kernel's Params).
+// The four padded columns `ix` of a row; invalid ones read as zero.
+fn border_run(row_base: u32, ix: vec4<i32>, valid: vec4<bool>) -> vec4<f32> {
+    var v = vec4<f32>(0.0);
+    if (!any(valid)) {
+        return v;
+    }
+    if (valid.x) { v.x = load_one(row_base + u32(ix.x)); }
+    if (valid.y) { v.y = load_one(row_base + u32(ix.y)); }
+    if (valid.z) { v.z = load_one(row_base + u32(ix.z)); }
+    if (valid.w) { v.w = load_one(row_base + u32(ix.w)); }
+    return v;
+}
+
+fn pad_columns(raw: vec4<i32>) -> vec4<i32> {
+    let n = i32(p.in_w);
+    return vec4<i32>(
+        pad_index(raw.x, n, p.win.mode_w),
+        pad_index(raw.y, n, p.win.mode_w),
+        pad_index(raw.z, n, p.win.mode_w),
+        pad_index(raw.w, n, p.win.mode_w),
+    );
+}

@@ -675,14 +675,14 @@ fn plan_node(
             weights_batch,
             channel,
             activation,
-            residual,
+            combine,
         } => {
             let bufs = kernels::conv2d::ConvBuffers {
                 input: x,
                 weights: *weights,
                 weights_batch: *weights_batch,
                 channel: *channel,
-                residual: *residual,
+                combine: *combine,
                 output: y,
             };
             if geometry.is_depthwise() {

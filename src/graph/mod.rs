@@ -12,7 +12,7 @@ pub use exec::{Executable, MemoryReport, NodeTime, RunOptions, RunOutput};
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
-use crate::kernels::conv2d::{self, ConvGeometry, OutLayout};
+use crate::kernels::conv2d::{self, Combine, ConvGeometry, OutLayout};
 use crate::kernels::copy::{Strided, contiguous_strides};
 use crate::kernels::elementwise::ElementwiseOp;
 use crate::kernels::mesh::{GatherGeometry, GridSampleGeometry, SparseRows};
@@ -53,7 +53,7 @@ pub(crate) enum Op {
         weights_batch: u64,
         channel: Buf,
         activation: Activation,
-        residual: Option<Buf>,
+        combine: Option<Combine>,
     },
     MaxPool(PoolGeometry),
     Resize(ResizeGeometry),
@@ -133,6 +133,9 @@ pub struct Conv2d<'a> {
     pub activation: Activation,
     /// Added after bias and batch norm, before the activation (ResNet's identity).
     pub residual: Option<TensorId>,
+    /// Multiplies the activated output (gated convolutions: `act(conv(x)) * gate`),
+    /// in the same pass; not together with `residual`.
+    pub gate: Option<TensorId>,
 }
 
 /// A static computation graph; see the module docs.
@@ -333,14 +336,29 @@ impl Graph {
             out_layout: OutLayout::Planar,
         };
         let out_shape = vec![n, cout, out_h, out_w];
-        if let Some(r) = conv.residual
-            && self.shape(r) != out_shape.as_slice()
+        let combine = match (conv.residual, conv.gate) {
+            (Some(_), Some(_)) => {
+                return Err(Error::shape(
+                    label,
+                    "a conv takes a residual or a gate, not both",
+                ));
+            }
+            (Some(r), None) => Some((r, Combine::Residual(Buf::Tensor(r.0)))),
+            (None, Some(g)) => Some((g, Combine::Gate(Buf::Tensor(g.0)))),
+            (None, None) => None,
+        };
+        if let Some((t, combine)) = combine
+            && self.shape(t) != out_shape.as_slice()
         {
+            let what = match combine {
+                Combine::Residual(_) => "residual",
+                Combine::Gate(_) => "gate",
+            };
             return Err(Error::shape(
                 label,
                 format!(
-                    "residual {:?} does not match the output {out_shape:?}",
-                    self.shape(r)
+                    "{what} {:?} does not match the output {out_shape:?}",
+                    self.shape(t)
                 ),
             ));
         }
@@ -359,14 +377,14 @@ impl Graph {
             self.add_const(conv2d::group_weights(&weight, cout, cin_g, kh * kw, groups))
         };
         let mut inputs = vec![x];
-        inputs.extend(conv.residual);
+        inputs.extend(combine.map(|c| c.0));
         let op = Op::Conv {
             geometry,
             weights,
             weights_batch: 0,
             channel,
             activation: conv.activation.clone(),
-            residual: conv.residual.map(|r| Buf::Tensor(r.0)),
+            combine: combine.map(|c| c.1),
         };
         self.add_node(label, op, inputs, out_shape, geometry.flops())
     }
@@ -416,7 +434,7 @@ impl Graph {
             weights_batch: 0,
             channel,
             activation,
-            residual: None,
+            combine: None,
         };
         self.add_node(label, op, vec![transposed], out_shape, geometry.flops())
     }
@@ -687,7 +705,7 @@ impl Graph {
             weights_batch: per_item,
             channel,
             activation: Activation::Identity,
-            residual: None,
+            combine: None,
         };
         let out_shape = if self.shape(a).len() == 2 {
             vec![m, n]

@@ -17,6 +17,7 @@ const SEGMENT: usize = 8;
 const ACCUMULATE: u32 = 1;
 const EPILOGUE: u32 = 2;
 const RESIDUAL: u32 = 4;
+const GATE: u32 = 8;
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -62,16 +63,22 @@ pub(crate) struct DepthwiseConv2dParams {
     in_plane: u32,
     out_base: u32,
     out_w: u32,
-    npix: u32,
     out_plane: u32,
+    rows: u32,
+    border: u32,
+    col_a: u32,
+    seg_a: u32,
+    end_a: u32,
+    col_b: u32,
+    seg_b: u32,
+    end_b: u32,
+    skip_b: u32,
     ch_base: u32,
     alpha_base: u32,
     act: u32,
     elu_alpha: f32,
     res_base: u32,
     flags: u32,
-    groups: u32,
-    _pad: u32,
 }
 
 /// Geometry of one convolution over a batch of NCHW tensors.
@@ -140,8 +147,34 @@ pub(crate) struct ConvBuffers {
     pub weights_batch: u64,
     /// Bias of every output channel, then the PReLU slopes when the activation has them.
     pub channel: Buf,
-    pub residual: Option<Buf>,
+    pub combine: Option<Combine>,
     pub output: Buf,
+}
+
+/// A tensor shaped like the output that the epilogue combines with it.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Combine {
+    /// Added before the activation (ResNet's identity).
+    Residual(Buf),
+    /// Multiplied after the activation (gated convolutions: `act(conv(x)) * gate`).
+    Gate(Buf),
+}
+
+impl Combine {
+    pub fn buf(self) -> Buf {
+        match self {
+            Combine::Residual(b) | Combine::Gate(b) => b,
+        }
+    }
+
+    /// The kernels' epilogue flag.
+    fn flag(combine: Option<Combine>) -> u32 {
+        match combine {
+            None => 0,
+            Some(Combine::Residual(_)) => RESIDUAL,
+            Some(Combine::Gate(_)) => GATE,
+        }
+    }
 }
 
 /// Re-lays PyTorch weights `(Cout, Cin/groups, kH, kW)` as
@@ -385,7 +418,8 @@ pub(crate) fn plan(
         };
         let (out_bind, mut out_base) = limits.window(bufs.output, out_start, out_len);
         let (res_bind, mut res_base) = bufs
-            .residual
+            .combine
+            .map(Combine::buf)
             .map_or((DUMMY, 0), |r| limits.window(r, out_start, out_len));
         if g.out_layout == OutLayout::Rows {
             // The block's first channel is an offset within each row.
@@ -404,9 +438,7 @@ pub(crate) fn plan(
             let mut flags = if i > 0 { ACCUMULATE } else { 0 };
             if i + 1 == ci_windows.len() {
                 flags |= EPILOGUE;
-                if bufs.residual.is_some() {
-                    flags |= RESIDUAL;
-                }
+                flags |= Combine::flag(bufs.combine);
             }
             for sweep in &sweeps {
                 let ([col_a, seg_a, end_a], [col_b, seg_b, end_b]) = (sweep.a, sweep.b);
@@ -456,12 +488,10 @@ pub(crate) fn plan_depthwise(
     let slopes = !act.slopes(g.cout, node)?.is_empty();
     let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
     let weights = whole(bufs.weights, g.cout * g.window.taps());
-    let groups = out_plane.div_ceil(64);
-    let [wx, wy] = spread(groups, node)?;
     let windows = plane_windows(
         limits,
         node,
-        (bufs.input, bufs.output, bufs.residual),
+        (bufs.input, bufs.output, bufs.combine.map(Combine::buf)),
         g.batch,
         g.cin,
         g.h * g.w,
@@ -470,31 +500,42 @@ pub(crate) fn plan_depthwise(
     let mut passes = Vec::new();
     for win in windows {
         let (res_bind, res_base) = win.like_output.unwrap_or((DUMMY, 0));
-        let params = DepthwiseConv2dParams {
-            in_base: win.in_base,
-            in_h: g.h as u32,
-            in_w: g.w as u32,
-            in_plane: (g.h * g.w) as u32,
-            out_base: win.out_base,
-            out_w: g.out_w as u32,
-            npix: out_plane as u32,
-            out_plane: out_plane as u32,
-            win: g.window.params(),
-            ch_base: win.first as u32,
-            alpha_base: if slopes { g.cout as u32 } else { 0 },
-            act: act.code(),
-            elu_alpha: act.elu_alpha(),
-            res_base,
-            flags: if bufs.residual.is_some() { RESIDUAL } else { 0 },
-            groups: groups as u32,
-            _pad: 0,
-        };
-        passes.push(dispatch(
-            Kernel::DepthwiseConv2d,
-            &params,
-            vec![win.input, weights, channel, res_bind, win.output],
-            [wx, wy, win.channels as u32],
-        ));
+        for sweep in sweeps(g) {
+            let ([col_a, seg_a, end_a], [col_b, seg_b, end_b]) = (sweep.a, sweep.b);
+            let lanes = (g.out_h * (seg_a + seg_b)) as u64;
+            let [wx, wy] = spread(lanes.div_ceil(64), node)?;
+            let params = DepthwiseConv2dParams {
+                win: g.window.params(),
+                in_base: win.in_base,
+                in_h: g.h as u32,
+                in_w: g.w as u32,
+                in_plane: (g.h * g.w) as u32,
+                out_base: win.out_base,
+                out_w: g.out_w as u32,
+                out_plane: out_plane as u32,
+                rows: g.out_h as u32,
+                border: sweep.border,
+                col_a: col_a as u32,
+                seg_a: seg_a as u32,
+                end_a: end_a as u32,
+                col_b: col_b as u32,
+                seg_b: seg_b as u32,
+                end_b: end_b as u32,
+                skip_b: sweep.skip_b as u32,
+                ch_base: win.first as u32,
+                alpha_base: if slopes { g.cout as u32 } else { 0 },
+                act: act.code(),
+                elu_alpha: act.elu_alpha(),
+                res_base,
+                flags: Combine::flag(bufs.combine),
+            };
+            passes.push(dispatch(
+                Kernel::DepthwiseConv2d,
+                &params,
+                vec![win.input, weights, channel, res_bind, win.output],
+                [wx, wy, win.channels as u32],
+            ));
+        }
     }
     Ok(passes)
 }

@@ -84,6 +84,7 @@ impl Kernel {
         let preludes: &[&str] = match (self, subgroups) {
             (Kernel::Conv2d, true) => &[VEC4_LOADS, CONV2D_SUBGROUP],
             (Kernel::Conv2d, false) => &[VEC4_LOADS, CONV2D_WITHOUT_SUBGROUPS],
+            (Kernel::DepthwiseConv2d, _) => &[VEC4_LOADS],
             _ => &[],
         };
         format!("{COMMON}\n{}\n{}", preludes.join("\n"), self.body())

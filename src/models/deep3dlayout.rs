@@ -35,6 +35,7 @@ pub fn image_features(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<[Tens
                 stride: [2, 1],
                 activation: Activation::Elu { alpha: 1.0 },
                 residual: None,
+                gate: None,
             };
             y = resnet::conv(g, w, &path, y, spec)?;
         }

@@ -50,16 +50,16 @@ fn gated(g: &mut Graph, w: &Weights, path: &str, x: TensorId, stride: usize) -> 
         s,
         Activation::Identity,
     )?;
-    let gate = conv(
-        g,
-        w,
-        &format!("{path}.gate_pw"),
-        &format!("{path}:gate"),
-        dw,
-        [1, 1],
-        Activation::Sigmoid,
-    )?;
-    g.mul(path, gate, feature)
+    // The product is the gate conv's epilogue: no separate pass over the features.
+    let spec = resnet::ConvSpec {
+        path: &format!("{path}.gate_pw"),
+        bn: None,
+        stride: [1, 1],
+        activation: Activation::Sigmoid,
+        residual: None,
+        gate: Some(feature),
+    };
+    resnet::conv_with_modes(g, w, path, dw, spec, SPHERICAL)
 }
 
 fn residual_block(

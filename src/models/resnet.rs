@@ -25,6 +25,8 @@ pub(crate) struct ConvSpec<'a> {
     pub stride: [usize; 2],
     pub activation: Activation,
     pub residual: Option<TensorId>,
+    /// Multiplies the activated output (gated convolutions).
+    pub gate: Option<TensorId>,
 }
 
 /// Builds a conv (+ folded BN, activation, residual) from the weights, padding k/2 on
@@ -58,11 +60,12 @@ pub(crate) fn conv_padded(
         stride,
         activation,
         residual: None,
+        gate: None,
     };
     conv_with_modes(g, w, label, x, spec, modes)
 }
 
-fn conv_with_modes(
+pub(crate) fn conv_with_modes(
     g: &mut Graph,
     w: &Weights,
     label: &str,
@@ -116,6 +119,7 @@ fn conv_with_modes(
         groups: (g.shape(x)[1] / cin).max(1),
         activation: spec.activation,
         residual: spec.residual,
+        gate: spec.gate,
     };
     g.conv2d(label, x, &conv)
 }
@@ -134,6 +138,7 @@ pub fn encoder(g: &mut Graph, w: &Weights, prefix: &str, x: TensorId) -> Result<
             stride: [2, 2],
             activation: Activation::Relu,
             residual: None,
+            gate: None,
         },
     )?;
     let mut h = g.max_pool2d(
@@ -191,6 +196,7 @@ fn conv_bn(
             Activation::Identity
         },
         residual,
+        gate: None,
     };
     conv(g, w, label, x, spec)
 }

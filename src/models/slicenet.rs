@@ -37,6 +37,7 @@ fn conv_block(
         stride,
         activation: Activation::Prelu(slopes),
         residual: None,
+        gate: None,
     };
     resnet::conv(g, w, path, x, spec)
 }

@@ -60,6 +60,8 @@ struct ConvCase {
     groups: usize,
     activation: Activation,
     residual: bool,
+    /// Multiply the activated output by a tensor (gated convolutions).
+    gate: bool,
     bias: bool,
 }
 
@@ -75,18 +77,19 @@ impl Default for ConvCase {
             groups: 1,
             activation: Activation::Identity,
             residual: false,
+            gate: false,
             bias: true,
         }
     }
 }
 
-/// PyTorch's conv2d (+ residual, activation) on the CPU, in f64.
+/// PyTorch's conv2d (+ residual, activation, gate) on the CPU, in f64.
 fn conv_cpu(
     c: &ConvCase,
     x: &[f32],
     w: &[f32],
     b: Option<&[f32]>,
-    res: Option<&[f32]>,
+    (res, gate): (Option<&[f32]>, Option<&[f32]>),
 ) -> (Vec<f32>, [usize; 4]) {
     let [n, cin, h, wd] = c.shape;
     let [kh, kw] = c.kernel;
@@ -121,7 +124,8 @@ fn conv_cpu(
                     if let Some(r) = res {
                         acc += f64::from(r[o]);
                     }
-                    out[o] = activate(acc, &c.activation, co) as f32;
+                    let y = activate(acc, &c.activation, co);
+                    out[o] = gate.map_or(y, |g| y * f64::from(g[o])) as f32;
                 }
             }
         }
@@ -135,13 +139,18 @@ fn check_conv(name: &str, c: ConvCase) {
     let w = random(2, c.cout * cin / c.groups * c.kernel[0] * c.kernel[1]);
     let b = random(3, c.cout);
     let bias = c.bias.then_some(b.as_slice());
-    let (_, out_shape) = conv_cpu(&c, &x.data, &w, bias, None);
+    let (_, out_shape) = conv_cpu(&c, &x.data, &w, bias, (None, None));
     let res = random(4, out_shape.iter().product());
-    let residual = c.residual.then_some(res.as_slice());
-    let (want, _) = conv_cpu(&c, &x.data, &w, bias, residual);
+    let other = (c.residual || c.gate).then_some(res.as_slice());
+    let combine = if c.residual {
+        (other, None)
+    } else {
+        (None, other)
+    };
+    let (want, _) = conv_cpu(&c, &x.data, &w, bias, combine);
     let r = HostTensor::new(&out_shape, res.clone());
     let mut inputs = vec![("x", &x)];
-    if c.residual {
+    if other.is_some() {
         inputs.push(("r", &r));
     }
     let got = run_graph(&inputs, |g, ids| {
@@ -154,7 +163,8 @@ fn check_conv(name: &str, c: ConvCase) {
             pad_mode: c.mode,
             groups: c.groups,
             activation: c.activation.clone(),
-            residual: ids.get(1).copied(),
+            residual: ids.get(1).copied().filter(|_| c.residual),
+            gate: ids.get(1).copied().filter(|_| c.gate),
             ..Default::default()
         };
         g.conv2d("y", ids[0], &spec).unwrap()
@@ -248,6 +258,34 @@ fn conv_1x1_batch_2_residual_relu() {
 }
 
 #[test]
+fn conv_gated_activation_times_a_tensor() {
+    check_conv(
+        "conv 1x1 sigmoid, times a gate tensor",
+        ConvCase {
+            shape: [1, 30, 6, 20],
+            cout: 40,
+            kernel: [1, 1],
+            padding: [0, 0],
+            activation: Activation::Sigmoid,
+            gate: true,
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 3x3 ELU, times a gate tensor",
+        ConvCase {
+            shape: [1, 4, 5, 9],
+            cout: 4,
+            groups: 4,
+            mode: [PadMode::Reflect, PadMode::Circular],
+            activation: Activation::Elu { alpha: 1.0 },
+            gate: true,
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
 fn conv_7x7_stride_2_stem() {
     check_conv(
         "conv 7x7 stride 2 pad 3 circular W (stem)",
@@ -280,6 +318,30 @@ fn depthwise_conv_spherical_padding() {
             ..Default::default()
         },
     );
+    // Rows wide enough for interior segments (8 outputs per lane) and a tail.
+    check_conv(
+        "depthwise 3x3 stride 1, 43 wide, reflect H, circular W",
+        ConvCase {
+            shape: [1, 3, 6, 43],
+            cout: 3,
+            groups: 3,
+            mode: [PadMode::Reflect, PadMode::Circular],
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 7x7 stride 2, 61 wide, zeros",
+        ConvCase {
+            shape: [1, 2, 9, 61],
+            cout: 2,
+            kernel: [7, 7],
+            stride: [2, 2],
+            padding: [3, 3],
+            groups: 2,
+            activation: Activation::Sigmoid,
+            ..Default::default()
+        },
+    );
     check_conv(
         "depthwise 3x3 with residual",
         ConvCase {
@@ -307,7 +369,7 @@ fn batch_norm_is_folded_exactly() {
         bias: false,
         ..Default::default()
     };
-    let (conv, _) = conv_cpu(&case, &x.data, &w, None, None);
+    let (conv, _) = conv_cpu(&case, &x.data, &w, None, (None, None));
     let plane = 35;
     let want: Vec<f32> = conv
         .iter()
