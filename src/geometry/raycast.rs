@@ -107,6 +107,28 @@ impl Scene {
             .then_some(hit.t)
     }
 
+    /// Distances to every surface crossing along the unit ray, ascending; crossings
+    /// closer than 1e-5 of the ray's scale (one point on a shared edge of two
+    /// triangles) count once.
+    pub fn all_hits(&self, origin: Vec3, dir: Vec3) -> Vec<f32> {
+        let ray = Ray::new_inf(origin.into(), dir.into());
+        let mut hits = Vec::new();
+        let mut none = RayHit::none();
+        // Reporting no hit to the traversal keeps the ray whole: every triangle on it
+        // is visited.
+        self.bvh.ray_traverse(ray, &mut none, |ray, id| {
+            let t = self.triangles[self.bvh.primitive_indices[id] as usize].intersect(ray);
+            if t.is_finite() {
+                hits.push(t);
+            }
+            f32::INFINITY
+        });
+        hits.sort_by(f32::total_cmp);
+        let scale = hits.last().copied().unwrap_or(0.0).max(1.0);
+        hits.dedup_by(|b, a| *b - *a < 1e-5 * scale);
+        hits
+    }
+
     /// The equirectangular range map seen from the origin (the camera), `width` x
     /// `height`, 0 where a ray hits nothing.
     pub fn depth_map(&self, width: usize, height: usize) -> DepthMap {
