@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 
 use pano_gpu::Gpu;
 use pano_gpu::geometry::Axes;
-use pano_gpu::io::{DepthMap, RgbImage};
+use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
@@ -36,8 +36,8 @@ struct DepthOutputs {
     /// Resize the depth back to the input image's size (bilinear).
     #[arg(long)]
     resize_back: bool,
-    /// Metres per step of a 16-bit PNG: mm (default), cm, m, or a number (0.00025
-    /// for Matterport's 1/4000 m).
+    /// 16-bit PNG encoding: mm (default), cm, m, metres per step, or a dataset's
+    /// (matterport: 1/4000 m, stanford: 1/512 m with 65535 = none, structured3d: mm).
     #[arg(long, default_value = "mm")]
     unit: String,
     /// Frame of the point cloud: network (Z up, image centre along -Y), y-up (OpenGL
@@ -78,7 +78,8 @@ enum Command {
         /// sample. Without it: pure prediction.
         #[arg(long)]
         sparse: Option<PathBuf>,
-        /// Metres per step of a 16-bit sparse PNG (mm, cm, m or a number).
+        /// Encoding of a 16-bit sparse PNG: mm, cm, m, metres per step, matterport,
+        /// stanford or structured3d.
         #[arg(long, default_value = "mm")]
         sparse_unit: String,
         /// DPC weights (safetensors, dpc.md's key names).
@@ -95,8 +96,8 @@ enum Command {
         /// The room: dense depth (float EXR in metres, or 16-bit PNG, see
         /// --depth-unit) or a triangle mesh (.obj, metres, camera frame).
         source: PathBuf,
-        /// Metres per step of a 16-bit input PNG: mm (default), cm, m, or a number
-        /// (0.00025 for Matterport's 1/4000 m).
+        /// Encoding of a 16-bit input PNG: mm (default), cm, m, metres per step, or a
+        /// dataset's (matterport: 1/4000 m, stanford: 1/512 m, structured3d: mm).
         #[arg(long, default_value = "mm")]
         depth_unit: String,
         /// Size HxW of the sparse map made from a mesh (a depth map gives its own).
@@ -148,7 +149,8 @@ enum Command {
         /// image centre along -Y), y-up (OpenGL and glTF viewers) or z-up-x-forward (ROS).
         #[arg(long, default_value = "network", value_parser = parse_axes)]
         axes: Axes,
-        /// Metres per step of a 16-bit depth PNG: mm (default), cm, m, or a number.
+        /// Encoding of a 16-bit depth PNG: mm (default), cm, m, metres per step, or a
+        /// dataset's (matterport, stanford, structured3d).
         #[arg(long, default_value = "mm")]
         unit: String,
         /// Accept an input that is not 2:1.
@@ -161,6 +163,12 @@ enum Command {
         /// Replace output files that exist.
         #[arg(long)]
         overwrite: bool,
+    },
+    /// The papers' metrics against ground truth: depth maps or room layouts, one file
+    /// or matching folders (files paired by name without extension).
+    Eval {
+        #[command(subcommand)]
+        what: Eval,
     },
     /// Benchmarks (figures, not tests).
     Bench {
@@ -184,6 +192,74 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Subcommand)]
+enum Eval {
+    /// Depth metrics: MAE, MSE, RMSE, RMSE(log), AbsRel, SqRel, delta1-3, SSIM
+    /// (standard), or the SliceNet paper's protocol.
+    Depth {
+        /// Predicted depth: .exr (metres) or 16-bit .png (--pred-unit), or a folder.
+        #[arg(long)]
+        pred: PathBuf,
+        /// Ground truth: .exr or 16-bit .png (--gt-unit), or a folder.
+        #[arg(long)]
+        gt: PathBuf,
+        /// standard or slicenet.
+        #[arg(long, default_value = "standard")]
+        protocol: String,
+        /// Leave out ground truth beyond this many metres (e.g. 10).
+        #[arg(long)]
+        max_depth: Option<f32>,
+        /// Evaluate only where this image (the ground truth's size) is not black.
+        #[arg(long)]
+        mask: Option<PathBuf>,
+        /// Encoding of 16-bit prediction PNGs (as --gt-unit).
+        #[arg(long, default_value = "mm")]
+        pred_unit: String,
+        /// Encoding of 16-bit ground-truth PNGs: matterport (1/4000 m), stanford
+        /// (1/512 m, 65535 = none), structured3d (mm), mm, cm, m or metres per step.
+        #[arg(long, default_value = "mm")]
+        gt_unit: String,
+        #[command(flatten)]
+        report: Report,
+    },
+    /// Layout metrics: 3D IoU, 2D floor IoU, Chamfer distance, F-scores at 0.1, 0.3
+    /// and 0.5 m.
+    Layout {
+        /// Predicted room mesh (.obj, closed, metres), or a folder.
+        #[arg(long)]
+        pred: PathBuf,
+        /// Ground truth: a mesh (.obj) or a corner annotation (label_cor .txt), or a
+        /// folder.
+        #[arg(long)]
+        gt: PathBuf,
+        /// Camera height above the floor for corner annotations, metres.
+        #[arg(long, default_value_t = 1.6)]
+        camera_height: f32,
+        /// Size HxW of the panorama corner annotations refer to.
+        #[arg(long, default_value = "512x1024")]
+        corner_image: String,
+        /// Grid cells along the longest side, for the IoUs.
+        #[arg(long, default_value_t = 128)]
+        voxels: usize,
+        /// Surface points per mesh for Chamfer and F-scores.
+        #[arg(long, default_value_t = 10_000)]
+        samples: usize,
+        #[command(flatten)]
+        report: Report,
+    },
+}
+
+/// How `eval` prints: a table by default.
+#[derive(clap::Args)]
+struct Report {
+    /// JSON: {"files": [{"file": .., "mae": ..}, ..], "mean": {..}}.
+    #[arg(long, conflicts_with = "csv")]
+    json: bool,
+    /// CSV: a header, one row per file, then the mean.
+    #[arg(long)]
+    csv: bool,
 }
 
 fn main() -> Result<()> {
@@ -418,6 +494,7 @@ fn main() -> Result<()> {
                 }
             }
         }
+        Command::Eval { what } => evaluate(what)?,
         Command::Bench {
             kernels,
             model,
@@ -555,20 +632,12 @@ fn check_outputs(input: &Path, outputs: &[PathBuf], overwrite: bool, kinds: &[&s
     Ok(())
 }
 
-fn parse_unit(unit: &str) -> Result<f32> {
-    let metres = match unit {
-        "mm" => 0.001,
-        "cm" => 0.01,
-        "m" => 1.0,
-        other => other
-            .parse::<f32>()
-            .ok()
-            .filter(|u| u.is_finite() && *u > 0.0)
-            .with_context(|| {
-                format!("--unit {other}: use mm, cm, m or a positive number of metres")
-            })?,
-    };
-    Ok(metres)
+fn parse_unit(unit: &str) -> Result<PngDepth> {
+    PngDepth::parse(unit).with_context(|| {
+        format!(
+            "unit {unit:?}: use mm, cm, m, a positive number of metres per step, matterport, stanford or structured3d"
+        )
+    })
 }
 
 fn parse_lidar(spec: &str) -> Result<pano_gpu::sparse::LidarHead> {
@@ -726,5 +795,220 @@ fn print_model_bench(b: &pano_gpu::bench::ModelBench, nodes: usize) {
             rate(t.flops, t.seconds),
             t.label
         );
+    }
+}
+
+/// (name, prediction, ground truth) pairs: two files, or the files of folder `pred`
+/// with the same name (without extension) in folder `gt`; unmatched predictions are
+/// reported and skipped.
+fn eval_pairs(
+    pred: &Path,
+    gt: &Path,
+    gt_kinds: &[&str],
+) -> Result<Vec<(String, PathBuf, PathBuf)>> {
+    if !pred.is_dir() {
+        anyhow::ensure!(!gt.is_dir(), "--pred is a file, so --gt must be a file too");
+        let name = pred
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        return Ok(vec![(name, pred.to_path_buf(), gt.to_path_buf())]);
+    }
+    anyhow::ensure!(
+        gt.is_dir(),
+        "--pred is a folder, so --gt must be a folder too"
+    );
+    let list = |dir: &Path| -> Result<Vec<PathBuf>> {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .with_context(|| format!("reading {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file())
+            .collect();
+        files.sort();
+        Ok(files)
+    };
+    let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned());
+    let truths = list(gt)?;
+    let mut pairs = Vec::new();
+    for p in list(pred)? {
+        let name = stem(&p).unwrap_or_default();
+        match truths.iter().find(|t| {
+            stem(t).as_deref() == Some(name.as_str()) && gt_kinds.contains(&extension(t).as_str())
+        }) {
+            Some(t) => pairs.push((name, p, t.clone())),
+            None => eprintln!(
+                "{}: no ground truth named {name}.* in {}, skipped",
+                p.display(),
+                gt.display()
+            ),
+        }
+    }
+    anyhow::ensure!(
+        !pairs.is_empty(),
+        "no prediction in {} has its ground truth in {}",
+        pred.display(),
+        gt.display()
+    );
+    Ok(pairs)
+}
+
+/// One evaluation of a (prediction, ground truth) pair: metric names and values.
+type PairMetric = Box<dyn Fn(&Path, &Path) -> Result<Vec<(String, f64)>>>;
+
+fn evaluate(what: Eval) -> Result<()> {
+    let (pairs, report, metric): (_, Report, PairMetric) = match what {
+        Eval::Depth {
+            pred,
+            gt,
+            protocol,
+            max_depth,
+            mask,
+            pred_unit,
+            gt_unit,
+            report,
+        } => {
+            let protocol = pano_gpu::metrics::Protocol::parse(&protocol)
+                .with_context(|| format!("--protocol {protocol}: standard or slicenet"))?;
+            let (pred_png, gt_png) = (parse_unit(&pred_unit)?, parse_unit(&gt_unit)?);
+            let mask = match &mask {
+                Some(path) => Some(read_mask(path)?),
+                None => None,
+            };
+            let pairs = eval_pairs(&pred, &gt, &["exr", "png"])?;
+            let metric = move |p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
+                let truth = DepthMap::read(g, gt_png)?;
+                let mut prediction = DepthMap::read(p, pred_png)?;
+                if (prediction.width, prediction.height) != (truth.width, truth.height)
+                    && prediction.width * truth.height == truth.width * prediction.height
+                {
+                    eprintln!(
+                        "{}: {}x{} resized to the ground truth's {}x{} (bilinear)",
+                        p.display(),
+                        prediction.width,
+                        prediction.height,
+                        truth.width,
+                        truth.height
+                    );
+                    prediction = prediction.resized([truth.height, truth.width]);
+                }
+                let validity = pano_gpu::metrics::Validity {
+                    max_depth,
+                    mask: mask.clone(),
+                };
+                let m = pano_gpu::metrics::depth_metrics(&prediction, &truth, protocol, &validity)?;
+                Ok(m.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+            };
+            (pairs, report, Box::new(metric))
+        }
+        Eval::Layout {
+            pred,
+            gt,
+            camera_height,
+            corner_image,
+            voxels,
+            samples,
+            report,
+        } => {
+            let [h, w] = parse_size(&corner_image)?;
+            let params = pano_gpu::metrics::layout::LayoutParams {
+                voxels,
+                samples,
+                ..Default::default()
+            };
+            let pairs = eval_pairs(&pred, &gt, &["obj", "txt"])?;
+            let metric = move |p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
+                let prediction = pano_gpu::io::mesh::TriangleMesh::read_obj(p)?;
+                let truth = if extension(g) == "txt" {
+                    let text = std::fs::read_to_string(g)
+                        .with_context(|| format!("reading {}", g.display()))?;
+                    pano_gpu::metrics::layout::room_from_corners(&text, [w, h], camera_height)
+                        .with_context(|| g.display().to_string())?
+                } else {
+                    pano_gpu::io::mesh::TriangleMesh::read_obj(g)?
+                };
+                Ok(pano_gpu::metrics::layout::layout_metrics(
+                    &prediction,
+                    &truth,
+                    &params,
+                )?)
+            };
+            (pairs, report, Box::new(metric))
+        }
+    };
+    let single = pairs.len() == 1;
+    let mut rows: Vec<(String, Vec<(String, f64)>)> = Vec::new();
+    for (i, (name, p, g)) in pairs.iter().enumerate() {
+        if !single {
+            eprintln!("[{}/{}] {name}", i + 1, pairs.len());
+        }
+        match metric(p, g) {
+            Ok(m) => rows.push((name.clone(), m)),
+            // One bad pair in a folder is reported and the rest goes on.
+            Err(e) if !single => eprintln!("{name}: {e:#}, skipped"),
+            Err(e) => return Err(e),
+        }
+    }
+    anyhow::ensure!(!rows.is_empty(), "no pair could be evaluated");
+    print_report(&rows, &report);
+    Ok(())
+}
+
+/// A mask image: pixels that are not black are evaluated.
+fn read_mask(path: &Path) -> Result<Vec<bool>> {
+    let img = image::open(path)
+        .with_context(|| format!("{}: cannot read the mask", path.display()))?
+        .into_luma8();
+    Ok(img.as_raw().iter().map(|&v| v > 0).collect())
+}
+
+fn print_report(rows: &[(String, Vec<(String, f64)>)], report: &Report) {
+    let names: Vec<&str> = rows[0].1.iter().map(|(k, _)| k.as_str()).collect();
+    let mean: Vec<f64> = (0..names.len())
+        .map(|j| rows.iter().map(|r| r.1[j].1).sum::<f64>() / rows.len() as f64)
+        .collect();
+    let object = |values: &mut dyn Iterator<Item = f64>| {
+        names
+            .iter()
+            .zip(values)
+            .map(|(k, v)| format!("{k:?}: {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if report.json {
+        let files: Vec<String> = rows
+            .iter()
+            .map(|(f, m)| {
+                format!(
+                    "{{\"file\": {f:?}, {}}}",
+                    object(&mut m.iter().map(|x| x.1))
+                )
+            })
+            .collect();
+        println!(
+            "{{\"files\": [\n  {}\n], \"mean\": {{{}}}}}",
+            files.join(",\n  "),
+            object(&mut mean.iter().copied())
+        );
+    } else if report.csv {
+        println!("file,{}", names.join(","));
+        for (f, m) in rows {
+            let v: Vec<String> = m.iter().map(|x| x.1.to_string()).collect();
+            println!("{f},{}", v.join(","));
+        }
+        let v: Vec<String> = mean.iter().map(f64::to_string).collect();
+        println!("mean,{}", v.join(","));
+    } else {
+        let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(4).max(4);
+        let header: Vec<String> = names.iter().map(|n| format!("{n:>10}")).collect();
+        println!("{:<width$} {}", "file", header.join(" "));
+        let line = |name: &str, values: &mut dyn Iterator<Item = f64>| {
+            let v: Vec<String> = values.map(|x| format!("{x:>10.4}")).collect();
+            println!("{name:<width$} {}", v.join(" "));
+        };
+        for (f, m) in rows {
+            line(f, &mut m.iter().map(|x| x.1));
+        }
+        if rows.len() > 1 {
+            line("mean", &mut mean.iter().copied());
+        }
     }
 }

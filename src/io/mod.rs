@@ -95,6 +95,54 @@ impl RgbImage {
     }
 }
 
+/// How a 16-bit grey PNG holds depth: metres per step, and the value that marks "no
+/// reading" besides 0 (the datasets' conventions).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PngDepth {
+    pub metres_per_step: f32,
+    pub invalid: Option<u16>,
+}
+
+impl PngDepth {
+    pub const MILLIMETRES: PngDepth = PngDepth {
+        metres_per_step: 0.001,
+        invalid: None,
+    };
+
+    /// `mm`, `cm`, `m`, a positive number of metres per step, or a dataset:
+    /// `matterport` (1/4000 m), `stanford` (Stanford2D3D: 1/512 m, 65535 = none),
+    /// `structured3d` (mm). 0 is "no reading" in all of them.
+    pub fn parse(name: &str) -> Option<Self> {
+        let unit = |metres_per_step| PngDepth {
+            metres_per_step,
+            invalid: None,
+        };
+        match name {
+            "mm" | "structured3d" => Some(Self::MILLIMETRES),
+            "cm" => Some(unit(0.01)),
+            "m" => Some(unit(1.0)),
+            "matterport" => Some(unit(0.00025)),
+            "stanford" => Some(PngDepth {
+                metres_per_step: 1.0 / 512.0,
+                invalid: Some(u16::MAX),
+            }),
+            other => other
+                .parse::<f32>()
+                .ok()
+                .filter(|u| u.is_finite() && *u > 0.0)
+                .map(unit),
+        }
+    }
+
+    fn metres(self, v: u16) -> f32 {
+        if Some(v) == self.invalid {
+            0.0
+        } else {
+            f32::from(v) * self.metres_per_step
+        }
+    }
+}
+
 /// A depth map in metres, row-major `[height, width]`.
 pub struct DepthMap {
     pub width: usize,
@@ -128,9 +176,10 @@ impl DepthMap {
         }
     }
 
-    /// Reads a depth map by extension: float EXR in metres, or a 16-bit grey PNG of
-    /// `png_unit` metres per step (0 = no reading).
-    pub fn read(path: &Path, png_unit: f32) -> Result<Self> {
+    /// Reads a depth map by extension: float EXR in metres, or a 16-bit grey PNG
+    /// encoded as `png` says (0 = no reading). An 8-bit PNG is refused: it cannot hold
+    /// metric depth, and widening it would scale it silently.
+    pub fn read(path: &Path, png: PngDepth) -> Result<Self> {
         let is_exr = path
             .extension()
             .and_then(|e| e.to_str())
@@ -144,15 +193,20 @@ impl DepthMap {
             .map_err(|e| io_error(path, e))?
             .decode()
             .map_err(|e| io_error(path, format!("cannot decode the depth image: {e}")))?;
+        if !matches!(img.color(), image::ColorType::L16 | image::ColorType::La16) {
+            return Err(io_error(
+                path,
+                format!(
+                    "is a {:?} image: a depth PNG must be 16-bit grey",
+                    img.color()
+                ),
+            ));
+        }
         let grey = img.into_luma16();
         Ok(Self {
             width: grey.width() as usize,
             height: grey.height() as usize,
-            metres: grey
-                .as_raw()
-                .iter()
-                .map(|&v| f32::from(v) * png_unit)
-                .collect(),
+            metres: grey.as_raw().iter().map(|&v| png.metres(v)).collect(),
         })
     }
 
@@ -224,15 +278,18 @@ impl DepthMap {
 
     /// 16-bit grey PNG, `unit` metres per step (e.g. 0.001 for millimetres); depths that
     /// are not finite or not positive are written as 0 (no reading), larger ones clamp.
-    pub fn write_png16(&self, path: &Path, unit: f32) -> Result<()> {
+    /// 16-bit grey PNG encoded as `png` says; no depth (not positive or not finite)
+    /// is written as its "no reading" value.
+    pub fn write_png16(&self, path: &Path, png: PngDepth) -> Result<()> {
+        let top = png.invalid.map_or(u16::MAX, |v| v.saturating_sub(1));
         let raw: Vec<u16> = self
             .metres
             .iter()
             .map(|&d| {
                 if d.is_finite() && d > 0.0 {
-                    (d / unit).round().clamp(1.0, 65535.0) as u16
+                    (d / png.metres_per_step).round().clamp(1.0, f32::from(top)) as u16
                 } else {
-                    0
+                    png.invalid.unwrap_or(0)
                 }
             })
             .collect();

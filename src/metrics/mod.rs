@@ -40,8 +40,13 @@ pub struct Validity {
     pub mask: Option<Vec<bool>>,
 }
 
-/// Smallest depth taken for a prediction in ratio and log metrics (metres).
+/// The depth a prediction that is not positive is taken for in ratio and log metrics
+/// (metres).
 const MIN_PREDICTION: f64 = 1e-3;
+
+fn positive(p: f64) -> f64 {
+    if p > 0.0 { p } else { MIN_PREDICTION }
+}
 
 /// The metrics of `pred` against `gt` under `protocol`, as (name, value) pairs in a
 /// fixed order (names as in the CLI's JSON). The maps must have the same size; a
@@ -112,7 +117,7 @@ pub fn depth_metrics(
 fn deltas(pairs: impl Iterator<Item = (f64, f64)>, count: usize) -> [f64; 3] {
     let mut hits = [0usize; 3];
     for (p, g) in pairs {
-        let ratio = (p.max(MIN_PREDICTION) / g).max(g / p.max(MIN_PREDICTION));
+        let ratio = (positive(p) / g).max(g / positive(p));
         for (n, h) in hits.iter_mut().enumerate() {
             *h += usize::from(ratio < 1.25f64.powi(n as i32 + 1));
         }
@@ -141,7 +146,7 @@ fn standard(
         ("rmse", mse.sqrt()),
         (
             "rmse_log",
-            mean(&|p, g| (p.max(MIN_PREDICTION).ln() - g.ln()).powi(2)).sqrt(),
+            mean(&|p, g| (positive(p).ln() - g.ln()).powi(2)).sqrt(),
         ),
         ("abs_rel", mean(&|p, g| (p - g).abs() / g)),
         ("sq_rel", mean(&|p, g| (p - g).powi(2) / g)),
@@ -188,7 +193,7 @@ fn slicenet(
     let pairs = || {
         p.iter()
             .zip(&g)
-            .map(move |(p, g)| ((p / pm).max(MIN_PREDICTION / pm), g / gm))
+            .map(move |(p, g)| (positive(*p) / pm, g / gm))
     };
     vec![
         (

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use pano_gpu::io::{DepthMap, RgbImage};
+use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Error, Weights};
 
@@ -396,7 +396,7 @@ fn simulate_samples_a_real_depth_map() {
         "{}",
         String::from_utf8_lossy(&run.stderr)
     );
-    let dense = DepthMap::read(&depth, 0.00025).unwrap();
+    let dense = DepthMap::read(&depth, PngDepth::parse("matterport").unwrap()).unwrap();
     let sparse = DepthMap::read_exr(&out).unwrap();
     assert_eq!((sparse.width, sparse.height), (2048, 1024));
     let samples = sparse.metres.iter().filter(|&&d| d > 0.0).count();
@@ -501,5 +501,187 @@ fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
         "{stderr}"
     );
     assert!(!dir.join("bad.exr").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn json_number(json: &str, key: &str) -> f64 {
+    let at = json
+        .find(&format!("\"{key}\": "))
+        .unwrap_or_else(|| panic!("{key} in {json}"));
+    let rest = &json[at + key.len() + 4..];
+    rest[..rest.find([',', '}']).unwrap()]
+        .trim()
+        .parse()
+        .unwrap()
+}
+
+#[test]
+fn eval_depth_reads_dataset_pngs_and_folders() {
+    let dir = scratch_dir("eval-depth");
+    let (pred_dir, gt_dir) = (dir.join("pred"), dir.join("gt"));
+    std::fs::create_dir_all(&pred_dir).unwrap();
+    std::fs::create_dir_all(&gt_dir).unwrap();
+    // Ground truth in Stanford2D3D's encoding (1/512 m, 65535 = no reading) in its
+    // left third; the prediction 10% too far everywhere, and wild where gt has none.
+    let (w, h) = (96, 48);
+    let gt = DepthMap {
+        width: w,
+        height: h,
+        metres: (0..w * h)
+            .map(|i| {
+                if i % w < w / 3 {
+                    0.0
+                } else {
+                    1.0 + (i % 7) as f32 * 0.25
+                }
+            })
+            .collect(),
+    };
+    let stanford = PngDepth::parse("stanford").unwrap();
+    gt.write_png16(&gt_dir.join("a.png"), stanford).unwrap();
+    let pred = DepthMap {
+        metres: gt
+            .metres
+            .iter()
+            .map(|&d| if d > 0.0 { 1.1 * d } else { 50.0 })
+            .collect(),
+        ..gt
+    };
+    pred.write_exr(&pred_dir.join("a.exr")).unwrap();
+    pred.write_exr(&pred_dir.join("unmatched.exr")).unwrap();
+    std::fs::write(pred_dir.join("b.exr"), b"not an exr").unwrap();
+    gt.write_png16(&gt_dir.join("b.png"), stanford).unwrap();
+    let raw = image::open(gt_dir.join("a.png")).unwrap().into_luma16();
+    assert_eq!(
+        raw.as_raw()[0],
+        u16::MAX,
+        "no reading is 65535 in Stanford2D3D"
+    );
+    fn args<'a>(extra: &[&'a str]) -> Vec<&'a str> {
+        let mut a = vec!["eval", "depth", "--pred"];
+        a.extend_from_slice(extra);
+        a
+    }
+    let one = pano_gpu(
+        &[
+            &args(&[pred_dir.join("a.exr").to_str().unwrap()])[..],
+            &[
+                "--gt",
+                gt_dir.join("a.png").to_str().unwrap(),
+                "--gt-unit",
+                "stanford",
+                "--json",
+            ],
+        ]
+        .concat(),
+    );
+    let json = String::from_utf8_lossy(&one.stdout);
+    assert!(
+        one.status.success(),
+        "{}",
+        String::from_utf8_lossy(&one.stderr)
+    );
+    assert!((json_number(&json, "abs_rel") - 0.1).abs() < 1e-5, "{json}");
+    assert_eq!(json_number(&json, "delta1"), 1.0, "{json}");
+    // Folders: the bad file and the unmatched one are reported, the rest evaluated.
+    let many = pano_gpu(
+        &[
+            &args(&[pred_dir.to_str().unwrap()])[..],
+            &[
+                "--gt",
+                gt_dir.to_str().unwrap(),
+                "--gt-unit",
+                "stanford",
+                "--csv",
+            ],
+        ]
+        .concat(),
+    );
+    let (out, err) = (
+        String::from_utf8_lossy(&many.stdout),
+        String::from_utf8_lossy(&many.stderr),
+    );
+    assert!(many.status.success(), "{err}");
+    assert!(
+        out.starts_with("file,mae,mse,rmse,rmse_log,abs_rel"),
+        "{out}"
+    );
+    assert_eq!(
+        out.lines()
+            .filter(|l| l.starts_with("a,") || l.starts_with("mean,"))
+            .count(),
+        2,
+        "{out}"
+    );
+    assert!(err.contains("b: ") && err.contains("skipped"), "{err}");
+    assert!(err.contains("no ground truth named unmatched"), "{err}");
+    // A mask that leaves nothing is an error, not NaN.
+    let black = image::GrayImage::new(w as u32, h as u32);
+    black.save(dir.join("mask.png")).unwrap();
+    let masked = pano_gpu(
+        &[
+            &args(&[pred_dir.join("a.exr").to_str().unwrap()])[..],
+            &[
+                "--gt",
+                gt_dir.join("a.png").to_str().unwrap(),
+                "--gt-unit",
+                "stanford",
+            ],
+            &["--mask", dir.join("mask.png").to_str().unwrap()],
+        ]
+        .concat(),
+    );
+    let err = String::from_utf8_lossy(&masked.stderr);
+    assert!(
+        !masked.status.success() && err.contains("no valid ground-truth pixel"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn eval_layout_against_a_mesh_and_a_corner_annotation() {
+    let dir = scratch_dir("eval-layout");
+    // A 5 m x 4 m room, the camera 1.6 m above its floor, ceiling 1.2 m above the camera.
+    let room = pano_gpu::io::mesh::TriangleMesh::cuboid([-2.0, -1.5, -1.6], [3.0, 2.5, 1.2]);
+    let pred = dir.join("room.obj");
+    room.write(&pred, pano_gpu::geometry::Axes::Network)
+        .unwrap();
+    let pixel = |x: f32, y: f32, z: f32| {
+        let p = glam::Vec3::new(x, y, z);
+        let lon = p.x.atan2(-p.y);
+        let lat = (p.z / p.length()).asin();
+        format!(
+            "{} {}\n",
+            (lon / std::f32::consts::TAU + 0.5) * 1024.0 - 0.5,
+            (0.5 - lat / std::f32::consts::PI) * 512.0 - 0.5
+        )
+    };
+    let mut cor = String::new();
+    for (x, y) in [(-2.0, -1.5), (3.0, -1.5), (3.0, 2.5), (-2.0, 2.5)] {
+        cor += &pixel(x, y, 1.2);
+        cor += &pixel(x, y, -1.6);
+    }
+    let label = dir.join("room_cor.txt");
+    std::fs::write(&label, cor).unwrap();
+    for gt in [&pred, &label] {
+        let out = pano_gpu(&[
+            "eval",
+            "layout",
+            "--pred",
+            pred.to_str().unwrap(),
+            "--gt",
+            gt.to_str().unwrap(),
+            "--json",
+        ]);
+        let json = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(json_number(&json, "iou3d") > 0.97, "{json}");
+        assert!(json_number(&json, "fscore_0.1") > 0.95, "{json}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
