@@ -20,6 +20,7 @@
 
 struct Params {
     win: Window,
+    cols: Segments,
     in_base: u32,    // element offset of this pass's first input channel in `src`
     in_h: u32,
     in_w: u32,
@@ -29,16 +30,6 @@ struct Params {
     out_w: u32,
     out_sc: u32,     // output strides: channel, linear pixel index (oy * out_w + ox)
     out_sq: u32,
-    border: u32,     // 0: interior segments, 1: border segments
-    // Columns covered: seg_a segments of 8 from col_a, then seg_b from col_b; pixels
-    // at or past the end (end_a, end_b) of their range are not written, nor the first
-    // skip_b pixels of range b (an interior tail segment overlapping the one before).
-    col_a: u32,
-    seg_a: u32,
-    end_a: u32,
-    col_b: u32,
-    seg_b: u32,
-    end_b: u32,
     rows: u32,       // output rows
     w_base: u32,     // vec4 offset of this pass's first channel group's weights in `w`
     ch_base: u32,    // index of this dispatch's channel 0 in `channel`
@@ -51,7 +42,6 @@ struct Params {
     // c % 32 of the dispatch's channel group c / 32 (workgroup z).
     co_first: u32,
     cout: u32,
-    skip_b: u32,
     w_group_stride: u32, // vec4s between the weights of consecutive channel groups
 }
 
@@ -184,7 +174,7 @@ fn store(co: u32, lo: vec4<f32>, hi: vec4<f32>, q: u32, live_from: u32, live: u3
 // their whole subgroup does (`all_past_end`), and every lane runs every loop
 // iteration, padding rows included: subgroup broadcasts need the whole subgroup.
 fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
-    let segs = p.seg_a + p.seg_b;
+    let segs = p.cols.seg_a + p.cols.seg_b;
     let total = segs * p.rows;
     let g_raw = flat_workgroup(wg, nwg) * 64u + lane;
     if (all_past_end(g_raw >= total)) {
@@ -193,10 +183,10 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
     let g = min(g_raw, total - 1u);
     let oy = g / segs;
     let s = g % segs;
-    let in_a = s < p.seg_a;
-    let ox0 = select(p.col_b + (s - p.seg_a) * 8u, p.col_a + s * 8u, in_a);
-    let live_from = select(p.skip_b, 0u, in_a);
-    let live = select(0u, min(select(p.end_b, p.end_a, in_a) - ox0, 8u), g_raw < total);
+    let seg = segment(s);
+    let ox0 = seg.x;
+    let live_from = seg.y;
+    let live = select(0u, seg.z, g_raw < total);
     let ox_lo = vec4<u32>(ox0) + vec4<u32>(0u, 1u, 2u, 3u);
     let ox_hi = ox_lo + vec4<u32>(4u);
     let ix_lo = vec4<i32>(ox_lo * p.win.stride_w) - vec4<i32>(p.win.pad_w);
@@ -215,7 +205,7 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
         var e = p.in_base + u32(max(iy, 0)) * p.in_w;
         var wi = p.w_base + wg.z * p.w_group_stride + 8u * ky * p.win.k_w;
         var kx = 0u;
-        if (p.border == 0u && p.win.stride_w == 1u) {
+        if (p.cols.border == 0u && p.win.stride_w == 1u) {
             e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
                 let run = load_run8(e);
@@ -226,7 +216,7 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
                 wi += select(8u, w_wrap, wrap);
                 kx = select(kx, 0u, wrap);
             }
-        } else if (p.border == 0u) {
+        } else if (p.cols.border == 0u) {
             e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
                 mac(&lo, &hi, zero_unless(load_run_stride2(e), row),

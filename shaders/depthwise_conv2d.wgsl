@@ -1,6 +1,6 @@
 // Depthwise 2-D convolution (groups == Cin == Cout) with fused epilogue. Each lane
 // computes 8 consecutive output pixels of one row of one channel (workgroup z), the
-// segments of conv2d.wgsl: per tap, one run of 8 input pixels (2-3 vec4 loads) and
+// segments of conv2d.wgsl (`Segments`): per tap, one run of 8 input pixels (2-3 vec4 loads) and
 // one weight feed 8 FMAs, where one lane per pixel paid a padded scalar load per FMA
 // (llvmpipe: 0.23 GFLOP/s). Interior segments read whole runs of the input row;
 // border segments (a few columns per row, their own dispatch) map each pixel through
@@ -8,6 +8,7 @@
 
 struct Params {
     win: Window,
+    cols: Segments,
     in_base: u32,    // element offset of the window's first channel in `src`
     in_h: u32,
     in_w: u32,
@@ -16,17 +17,6 @@ struct Params {
     out_w: u32,
     out_plane: u32,
     rows: u32,       // output rows
-    border: u32,     // 0: interior segments, 1: border segments
-    // Columns covered, as in conv2d.wgsl: seg_a segments of 8 from col_a, then seg_b
-    // from col_b; pixels at or past end_a / end_b and the first skip_b of range b
-    // are not written.
-    col_a: u32,
-    seg_a: u32,
-    end_a: u32,
-    col_b: u32,
-    seg_b: u32,
-    end_b: u32,
-    skip_b: u32,
     ch_base: u32,    // first channel of this pass (weights, bias, slopes)
     alpha_base: u32,
     act: u32,
@@ -45,7 +35,7 @@ struct Params {
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lane: u32) {
-    let segs = p.seg_a + p.seg_b;
+    let segs = p.cols.seg_a + p.cols.seg_b;
     let g = flat_workgroup(wg, nwg) * 64u + lane;
     if (g >= segs * p.rows) {
         return;
@@ -53,10 +43,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let c = wg.z;
     let oy = g / segs;
     let s = g % segs;
-    let in_a = s < p.seg_a;
-    let ox0 = select(p.col_b + (s - p.seg_a) * 8u, p.col_a + s * 8u, in_a);
-    let live_from = select(p.skip_b, 0u, in_a);
-    let live = min(select(p.end_b, p.end_a, in_a) - ox0, 8u);
+    let seg = segment(s);
+    let ox0 = seg.x;
+    let live_from = seg.y;
+    let live = seg.z;
     let ox_lo = vec4<u32>(ox0) + vec4<u32>(0u, 1u, 2u, 3u);
     let ix_lo = vec4<i32>(ox_lo * p.win.stride_w) - vec4<i32>(p.win.pad_w);
     let ix_hi = ix_lo + vec4<i32>(4 * i32(p.win.stride_w));
@@ -73,7 +63,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             continue;
         }
         let row = plane + u32(iy) * p.in_w;
-        if (p.border == 0u && p.win.stride_w == 1u) {
+        if (p.cols.border == 0u && p.win.stride_w == 1u) {
             let e = row + u32(ix_lo.x);
             for (var kx = 0u; kx < p.win.k_w; kx++) {
                 let run = load_run8(e + kx);
@@ -82,7 +72,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
                 hi = fma(run[1], w, hi);
                 wi += 1u;
             }
-        } else if (p.border == 0u) {
+        } else if (p.cols.border == 0u) {
             let e = row + u32(ix_lo.x);
             for (var kx = 0u; kx < p.win.k_w; kx++) {
                 let w = vec4<f32>(weights[wi]);

@@ -23,6 +23,7 @@ const GATE: u32 = 8;
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct Conv2dParams {
     win: WindowParams,
+    cols: Segments,
     in_base: u32,
     in_h: u32,
     in_w: u32,
@@ -32,13 +33,6 @@ pub(crate) struct Conv2dParams {
     out_w: u32,
     out_sc: u32,
     out_sq: u32,
-    border: u32,
-    col_a: u32,
-    seg_a: u32,
-    end_a: u32,
-    col_b: u32,
-    seg_b: u32,
-    end_b: u32,
     rows: u32,
     w_base: u32,
     ch_base: u32,
@@ -49,7 +43,6 @@ pub(crate) struct Conv2dParams {
     elu_alpha: f32,
     co_first: u32,
     cout: u32,
-    skip_b: u32,
     w_group_stride: u32,
 }
 
@@ -57,6 +50,7 @@ pub(crate) struct Conv2dParams {
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct DepthwiseConv2dParams {
     win: WindowParams,
+    cols: Segments,
     in_base: u32,
     in_h: u32,
     in_w: u32,
@@ -65,14 +59,6 @@ pub(crate) struct DepthwiseConv2dParams {
     out_w: u32,
     out_plane: u32,
     rows: u32,
-    border: u32,
-    col_a: u32,
-    seg_a: u32,
-    end_a: u32,
-    col_b: u32,
-    seg_b: u32,
-    end_b: u32,
-    skip_b: u32,
     ch_base: u32,
     alpha_base: u32,
     act: u32,
@@ -285,31 +271,65 @@ impl ConvGeometry {
     }
 }
 
-/// A sweep over columns: border path or not, ranges a and b as `col, segments, end`,
-/// and the pixels of range b's segments that range a already covers.
-struct Sweep {
+/// One dispatch's sweep over the output columns (mirror of `Segments` in
+/// shaders/vec4_loads.wgsl): border path or not, ranges a and b as first column,
+/// segments of 8 and end, and the pixels of range b's segments that range a covers.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct Segments {
     border: u32,
-    a: [usize; 3],
-    b: [usize; 3],
-    skip_b: usize,
+    col_a: u32,
+    seg_a: u32,
+    end_a: u32,
+    col_b: u32,
+    seg_b: u32,
+    end_b: u32,
+    skip_b: u32,
+}
+
+impl Segments {
+    fn new(
+        border: u32,
+        [col_a, seg_a, end_a]: [usize; 3],
+        [col_b, seg_b, end_b]: [usize; 3],
+        skip_b: usize,
+    ) -> Self {
+        let u = |v: usize| v as u32;
+        Segments {
+            border,
+            col_a: u(col_a),
+            seg_a: u(seg_a),
+            end_a: u(end_a),
+            col_b: u(col_b),
+            seg_b: u(seg_b),
+            end_b: u(end_b),
+            skip_b: u(skip_b),
+        }
+    }
+
+    /// Workgroups of 64 lanes for `rows` output rows, spread over x and y.
+    fn workgroups(&self, rows: usize, node: &str) -> Result<[u32; 2]> {
+        let lanes = rows as u64 * u64::from(self.seg_a + self.seg_b);
+        spread(lanes.div_ceil(64), node)
+    }
 }
 
 /// The interior sweep (if any) and the border sweep (if any) of a row. The interior
 /// is whole segments from its first column plus, when its width is not a multiple
 /// of 8, one tail segment ending at its last column that skips what it overlaps.
-fn sweeps(g: &ConvGeometry) -> Vec<Sweep> {
+fn sweeps(g: &ConvGeometry) -> Vec<Segments> {
     let (first, end) = interior_columns(g);
     let mut sweeps = Vec::new();
     let (interior_first, interior_end) = if end - first >= SEGMENT {
         let segs = (end - first) / SEGMENT;
         let rest = (end - first) % SEGMENT;
         let tail = usize::from(rest > 0);
-        sweeps.push(Sweep {
-            border: 0,
-            a: [first, segs, first + SEGMENT * segs],
-            b: [end - SEGMENT, tail, end],
-            skip_b: SEGMENT - rest,
-        });
+        sweeps.push(Segments::new(
+            0,
+            [first, segs, first + SEGMENT * segs],
+            [end - SEGMENT, tail, end],
+            SEGMENT - rest,
+        ));
         (first, end)
     } else {
         (0, 0)
@@ -317,12 +337,12 @@ fn sweeps(g: &ConvGeometry) -> Vec<Sweep> {
     let left = interior_first.div_ceil(SEGMENT);
     let right = (g.out_w - interior_end).div_ceil(SEGMENT);
     if left + right > 0 {
-        sweeps.push(Sweep {
-            border: 1,
-            a: [0, left, interior_first],
-            b: [interior_end, right, g.out_w],
-            skip_b: 0,
-        });
+        sweeps.push(Segments::new(
+            1,
+            [0, left, interior_first],
+            [interior_end, right, g.out_w],
+            0,
+        ));
     }
     sweeps
 }
@@ -440,28 +460,19 @@ pub(crate) fn plan(
                 flags |= EPILOGUE;
                 flags |= Combine::flag(bufs.combine);
             }
-            for sweep in &sweeps {
-                let ([col_a, seg_a, end_a], [col_b, seg_b, end_b]) = (sweep.a, sweep.b);
-                let lanes = (g.out_h * (seg_a + seg_b)) as u64;
-                let [wx, wy] = spread(lanes.div_ceil(64), node)?;
+            for &cols in &sweeps {
+                let [wx, wy] = cols.workgroups(g.out_h, node)?;
                 let params = Conv2dParams {
+                    cols,
                     in_base,
                     cin: nci as u32,
                     out_base,
-                    border: sweep.border,
-                    col_a: col_a as u32,
-                    seg_a: seg_a as u32,
-                    end_a: end_a as u32,
-                    col_b: col_b as u32,
-                    seg_b: seg_b as u32,
-                    end_b: end_b as u32,
                     w_base: w_base / 4,
                     ch_base: ch_base as u32,
                     res_base,
                     flags,
                     co_first: blk.co0 as u32,
                     cout: (blk.co0 + blk.n) as u32,
-                    skip_b: sweep.skip_b as u32,
                     ..geometry
                 };
                 passes.push(dispatch(
@@ -500,12 +511,11 @@ pub(crate) fn plan_depthwise(
     let mut passes = Vec::new();
     for win in windows {
         let (res_bind, res_base) = win.like_output.unwrap_or((DUMMY, 0));
-        for sweep in sweeps(g) {
-            let ([col_a, seg_a, end_a], [col_b, seg_b, end_b]) = (sweep.a, sweep.b);
-            let lanes = (g.out_h * (seg_a + seg_b)) as u64;
-            let [wx, wy] = spread(lanes.div_ceil(64), node)?;
+        for cols in sweeps(g) {
+            let [wx, wy] = cols.workgroups(g.out_h, node)?;
             let params = DepthwiseConv2dParams {
                 win: g.window.params(),
+                cols,
                 in_base: win.in_base,
                 in_h: g.h as u32,
                 in_w: g.w as u32,
@@ -514,14 +524,6 @@ pub(crate) fn plan_depthwise(
                 out_w: g.out_w as u32,
                 out_plane: out_plane as u32,
                 rows: g.out_h as u32,
-                border: sweep.border,
-                col_a: col_a as u32,
-                seg_a: seg_a as u32,
-                end_a: end_a as u32,
-                col_b: col_b as u32,
-                seg_b: seg_b as u32,
-                end_b: end_b as u32,
-                skip_b: sweep.skip_b as u32,
                 ch_base: win.first as u32,
                 alpha_base: if slopes { g.cout as u32 } else { 0 },
                 act: act.code(),
