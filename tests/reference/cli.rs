@@ -183,19 +183,20 @@ fn layout_writes_the_mesh_the_library_predicts() {
     let image = asset("pano3dlayout_apartment1.jpg");
     let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/reference/dumps/deep3dlayout_tiny.safetensors");
+    let layout = |extra: &[&str]| {
+        let mut args = vec![
+            "layout",
+            image.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+            "--config",
+            "128x256:2",
+        ];
+        args.extend_from_slice(extra);
+        pano_gpu(&args)
+    };
     let (obj, ply) = (dir.join("room.obj"), dir.join("room.ply"));
-    let out = pano_gpu(&[
-        "layout",
-        image.to_str().unwrap(),
-        "--weights",
-        weights.to_str().unwrap(),
-        "--config",
-        "128x256:2",
-        "-o",
-        obj.to_str().unwrap(),
-        "-o",
-        ply.to_str().unwrap(),
-    ]);
+    let out = layout(&["-o", obj.to_str().unwrap(), "-o", ply.to_str().unwrap()]);
     assert!(
         out.status.success(),
         "{}",
@@ -231,13 +232,7 @@ fn layout_writes_the_mesh_the_library_predicts() {
 
     // Another frame, and the mesh's depth map seen from the camera.
     let (yup, depth) = (dir.join("room_yup.obj"), dir.join("room_depth.exr"));
-    let out = pano_gpu(&[
-        "layout",
-        image.to_str().unwrap(),
-        "--weights",
-        weights.to_str().unwrap(),
-        "--config",
-        "128x256:2",
+    let out = layout(&[
         "--axes",
         "y-up",
         "-o",
