@@ -145,7 +145,10 @@ fn time_graph(
     let flops = graph.flops();
     let exe = Executable::new(gpu, graph)?;
     let profile = gpu.has_timestamps();
-    let options = RunOptions { taps: &[], profile };
+    let options = RunOptions {
+        profile,
+        ..Default::default()
+    };
     exe.run(&[("x", input)], &options)?;
     let mut times = Vec::new();
     for _ in 0..runs.max(1) {
@@ -327,8 +330,8 @@ pub fn model(
     let build_seconds = start.elapsed().as_secs_f64();
     let inputs: Vec<(&str, &HostTensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
     let options = RunOptions {
-        taps: &[],
         profile: gpu.has_timestamps(),
+        ..Default::default()
     };
     progress("warm-up run");
     exe.run(&inputs, &options)?;

@@ -44,6 +44,9 @@ pub struct RunOptions<'a> {
     pub taps: &'a [&'a str],
     /// Measure per-node GPU time (where the adapter has timestamp queries).
     pub profile: bool,
+    /// Leave the outputs on the device, not read back (`RunOutput::outputs` is empty):
+    /// use them through [`Executable::buffer`] until the next run.
+    pub outputs_on_device: bool,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -437,8 +440,10 @@ impl Executable {
                 read_back(&mut encoder, t, true);
             }
         }
-        for &id in &self.graph.outputs {
-            read_back(&mut encoder, id, false);
+        if !options.outputs_on_device {
+            for &id in &self.graph.outputs {
+                read_back(&mut encoder, id, false);
+            }
         }
         let timestamps = profile.then(|| {
             let n = 2 * self.graph.nodes.len();

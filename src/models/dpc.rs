@@ -189,6 +189,12 @@ impl Dpc {
         self.size
     }
 
+    /// The compiled graph (inputs `rgb`, `sparse`; output `output`), e.g. to run it
+    /// with the outputs left on the device.
+    pub fn executable(&self) -> &crate::graph::Executable {
+        &self.exe
+    }
+
     /// Depth in metres `[H, W]` from `rgb` `[1, 3, H, W]` in [0, 1] and `sparse`
     /// `[1, 1, H, W]` in metres (0 = no sample; all zeros = pure prediction).
     pub fn predict(

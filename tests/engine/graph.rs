@@ -49,7 +49,7 @@ fn taps_read_back_intermediate_tensors() {
     let exe = Executable::new(gpu(), g).unwrap();
     let options = RunOptions {
         taps: &["a", "b", "c", "d", "x"],
-        profile: false,
+        ..Default::default()
     };
     let out = exe.run(&[("x", &x)], &options).unwrap();
     assert_eq!(out.taps["a"].data, av);
@@ -59,7 +59,7 @@ fn taps_read_back_intermediate_tensors() {
     assert_eq!(out.taps["x"].data, x.data);
     let bad = RunOptions {
         taps: &["no.such.module"],
-        profile: false,
+        ..Default::default()
     };
     assert!(
         matches!(exe.run(&[("x", &x)], &bad), Err(Error::UnknownTensor(n)) if n == "no.such.module")
@@ -81,7 +81,7 @@ fn constant_tensors_feed_nodes_and_can_be_tapped() {
     let ones = HostTensor::new(&[2, 3], vec![1.0; 6]);
     let options = RunOptions {
         taps: &["pe"],
-        profile: false,
+        ..Default::default()
     };
     let out = exe.run(&[("x", &ones)], &options).unwrap();
     assert_eq!(out.taps["pe"].data, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
@@ -93,8 +93,8 @@ fn profiling_times_every_node() {
     let (g, x, _) = chain();
     let exe = Executable::new(gpu(), g).unwrap();
     let options = RunOptions {
-        taps: &[],
         profile: true,
+        ..Default::default()
     };
     let out = exe.run(&[("x", &x)], &options).unwrap();
     if gpu().has_timestamps() {
@@ -217,4 +217,34 @@ fn host_devices_are_checked_up_front() {
     assert_eq!(out.outputs["e"].data, want);
     let buffer = exe.buffer("e").expect("outputs stay on the device");
     assert!(buffer.size() >= (x.len() * 4) as u64);
+    // Left on the device: nothing read back, the buffer holds the result.
+    let on_device = RunOptions {
+        outputs_on_device: true,
+        ..Default::default()
+    };
+    let doubled = HostTensor::new(&x.shape, x.data.iter().map(|v| 2.0 * v).collect());
+    let out = exe.run(&[("x", &doubled)], &on_device).unwrap();
+    assert!(out.outputs.is_empty());
+    let staging = host
+        .device()
+        .create_buffer(&pano_gpu::wgpu::BufferDescriptor {
+            label: None,
+            size: (x.len() * 4) as u64,
+            usage: pano_gpu::wgpu::BufferUsages::COPY_DST | pano_gpu::wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
+    let mut encoder = host.device().create_command_encoder(&Default::default());
+    encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, (x.len() * 4) as u64);
+    host.queue().submit([encoder.finish()]);
+    staging
+        .slice(..)
+        .map_async(pano_gpu::wgpu::MapMode::Read, |r| r.unwrap());
+    host.device()
+        .poll(pano_gpu::wgpu::PollType::wait_indefinitely())
+        .unwrap();
+    let got: Vec<f32> =
+        bytemuck::cast_slice(&staging.slice(..).get_mapped_range().unwrap()).to_vec();
+    let again = exe.run(&[("x", &doubled)], &RunOptions::default()).unwrap();
+    assert_eq!(got, again.outputs["e"].data);
+    assert_ne!(got, want, "the buffer holds the new run's result");
 }

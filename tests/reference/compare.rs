@@ -143,7 +143,7 @@ pub fn check(
         names.iter().map(|n| (n.as_str(), dump.get(n))).collect();
     let options = RunOptions {
         taps: &taps,
-        profile: false,
+        ..Default::default()
     };
     let out = exe
         .run(&inputs, &options)
