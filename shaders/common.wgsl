@@ -72,3 +72,35 @@ fn activate(x: f32, act: u32, alpha: f32) -> f32 {
 fn flat_workgroup(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wg.x + wg.y * nwg.x;
 }
+
+const PI: f32 = 3.14159265358979;
+
+// atan to about 2e-7 relative (Cephes' atanf: range reduction, then a minimax
+// polynomial). Driver atan/atan2 can be far coarser (llvmpipe: about 10x PyTorch's
+// float32 rounding in grid_sample's features; angle errors are multiplied by half the
+// map width wherever a direction becomes a pixel).
+fn atan_f32(x: f32) -> f32 {
+    let a = abs(x);
+    var y0 = 0.0;
+    var z = a;
+    if (a > 2.414213562373095) {
+        y0 = PI / 2.0;
+        z = -1.0 / a;
+    } else if (a > 0.4142135623730950) {
+        y0 = PI / 4.0;
+        z = (a - 1.0) / (a + 1.0);
+    }
+    let z2 = z * z;
+    let poly = (((8.05374449538e-2 * z2 - 1.38776856032e-1) * z2 + 1.99777106478e-1) * z2 - 3.33329491539e-1) * z2 * z + z;
+    return sign(x) * (y0 + poly);
+}
+
+fn atan2_f32(y: f32, x: f32) -> f32 {
+    if (x > 0.0) {
+        return atan_f32(y / x);
+    }
+    if (x < 0.0) {
+        return atan_f32(y / x) + select(-PI, PI, y >= 0.0);
+    }
+    return select(select(0.0, -PI / 2.0, y < 0.0), PI / 2.0, y > 0.0);
+}

@@ -32,6 +32,11 @@ impl HostTensor {
         Self::new(shape, vec![0.0; shape.iter().product()])
     }
 
+    /// The same values under another shape of as many elements (panics otherwise).
+    pub fn reshaped(self, shape: &[usize]) -> Self {
+        Self::new(shape, self.data)
+    }
+
     pub fn len(&self) -> usize {
         self.data.len()
     }

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 
 use pano_gpu::Gpu;
 use pano_gpu::geometry::Axes;
+use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
@@ -49,6 +50,46 @@ struct DepthOutputs {
     overwrite: bool,
 }
 
+/// The camera's tilt against gravity (e.g. from an IMU): the panorama is levelled on
+/// the GPU before inference and the results are turned back into the camera's frame.
+#[derive(clap::Args)]
+struct GravityArgs {
+    /// Roll, degrees: rotation about the axis through the image's centre.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    roll: f32,
+    /// Pitch, degrees: rotation about the axis through the image's right quarter.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pitch: f32,
+}
+
+impl GravityArgs {
+    fn tilt(&self) -> Tilt {
+        Tilt {
+            roll_deg: self.roll,
+            pitch_deg: self.pitch,
+        }
+    }
+}
+
+/// `[1, C, H, W]` maps levelled (`back` false) or turned back into the camera's frame;
+/// unchanged when the camera is level. Depth is resampled by nearest samples.
+fn apply_tilt(
+    gpu: &Gpu,
+    tilt: Tilt,
+    map: pano_gpu::HostTensor,
+    depth: bool,
+    back: bool,
+) -> Result<pano_gpu::HostTensor> {
+    if tilt.is_level() {
+        return Ok(map);
+    }
+    Ok(if back {
+        tilt.unlevel(gpu, &map, depth)?
+    } else {
+        tilt.level(gpu, &map, depth)?
+    })
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Print the adapter, backend, driver and the limits and features pano-gpu uses.
@@ -68,6 +109,8 @@ enum Command {
         /// Input size HxW, for weights made for another size than 256x512 or 512x1024.
         #[arg(long)]
         size: Option<String>,
+        #[command(flatten)]
+        gravity: GravityArgs,
     },
     /// Dense depth (metres) from RGB plus optional sparse depth with DPC.
     Complete {
@@ -90,6 +133,8 @@ enum Command {
         /// Input size HxW, for weights made for another size than dpc.md's l = 2H.
         #[arg(long)]
         size: Option<String>,
+        #[command(flatten)]
+        gravity: GravityArgs,
     },
     /// Sparse depth as a sensor would give it, from a dense depth map.
     Simulate {
@@ -160,6 +205,8 @@ enum Command {
         /// configuration than 512x1024 on level 3 (e.g. 128x256:2).
         #[arg(long)]
         config: Option<String>,
+        #[command(flatten)]
+        gravity: GravityArgs,
         /// Replace output files that exist.
         #[arg(long)]
         overwrite: bool,
@@ -276,6 +323,7 @@ fn main() -> Result<()> {
             out,
             any_aspect,
             size,
+            gravity,
         } => {
             out.check(&image)?;
             let rgb = RgbImage::read(&image)?;
@@ -290,10 +338,17 @@ fn main() -> Result<()> {
                 }
                 None => SliceNet::load(&gpu, &weights)?,
             };
-            out.write(
-                DepthMap::from_tensor(&net.predict(&rgb.to_tensor(net.size()))?),
-                &rgb,
+            let tilt = gravity.tilt();
+            let input = apply_tilt(&gpu, tilt, rgb.to_tensor(net.size()), false, false)?;
+            let depth = net.predict(&input)?;
+            let depth = apply_tilt(
+                &gpu,
+                tilt,
+                depth.reshaped(&[1, 1, net.size()[0], net.size()[1]]),
+                true,
+                true,
             )?;
+            out.write(DepthMap::from_tensor(&depth), &rgb)?;
         }
         Command::Complete {
             image,
@@ -302,6 +357,7 @@ fn main() -> Result<()> {
             weights,
             out,
             size,
+            gravity,
         } => {
             out.check(&image)?;
             let rgb = RgbImage::read(&image)?;
@@ -330,10 +386,18 @@ fn main() -> Result<()> {
             };
             let gpu = Gpu::from_env()?;
             let net = Dpc::build_for(&gpu, &w, size)?;
-            out.write(
-                DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?),
-                &rgb,
+            let tilt = gravity.tilt();
+            let input = apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?;
+            let sparse_tensor = apply_tilt(&gpu, tilt, sparse_tensor, true, false)?;
+            let depth = net.predict(&input, &sparse_tensor)?;
+            let depth = apply_tilt(
+                &gpu,
+                tilt,
+                depth.reshaped(&[1, 1, size[0], size[1]]),
+                true,
+                true,
             )?;
+            out.write(DepthMap::from_tensor(&depth), &rgb)?;
         }
         Command::Simulate {
             source,
@@ -427,6 +491,7 @@ fn main() -> Result<()> {
             unit,
             any_aspect,
             config,
+            gravity,
             overwrite,
         } => {
             check_outputs(
@@ -455,7 +520,13 @@ fn main() -> Result<()> {
             let gpu = Gpu::from_env()?;
             let w = pano_gpu::Weights::load(&weights)?;
             let net = Deep3DLayout::build_for(&gpu, &w, size, level)?;
-            let mesh = net.predict(&rgb.to_tensor(size))?;
+            let tilt = gravity.tilt();
+            let mut mesh =
+                net.predict(&apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?)?;
+            // The levelled room back in the camera's frame.
+            for v in &mut mesh.verts {
+                *v = tilt.to_camera(*v);
+            }
             if let Some(problem) = mesh.closedness_problem() {
                 bail!("the predicted mesh is not a closed surface: {problem}; nothing written");
             }

@@ -698,6 +698,7 @@ fn plan_node(
         }
         Op::MaxPool(g) => kernels::pool::plan(limits, label, g, x, y),
         Op::Resize(g) => kernels::resize::plan(limits, label, g, x, y),
+        Op::Rotate(g) => kernels::rotate::plan(limits, label, g, x, y),
         Op::Elementwise(e) => kernels::elementwise::plan(limits, label, e, x, y, out_len),
         Op::Rows { op, rows, len } => {
             kernels::reduce_rows::plan(limits, label, *op, x, y, *rows, *len)

@@ -19,6 +19,7 @@ use crate::kernels::mesh::{GatherGeometry, GridSampleGeometry, SparseRows};
 use crate::kernels::pool::PoolGeometry;
 use crate::kernels::reduce_rows::RowOp;
 use crate::kernels::resize::ResizeGeometry;
+use crate::kernels::rotate::RotateGeometry;
 use crate::kernels::{Activation, Buf, PadMode, Window2d};
 use crate::tensor::HostTensor;
 
@@ -57,6 +58,7 @@ pub(crate) enum Op {
     },
     MaxPool(PoolGeometry),
     Resize(ResizeGeometry),
+    Rotate(RotateGeometry),
     Elementwise(ElementwiseOp),
     Rows {
         op: RowOp,
@@ -510,6 +512,28 @@ impl Graph {
             scale_factor,
         };
         self.add_node(label, Op::Resize(g), vec![x], vec![n, c, out_h, out_w], 0)
+    }
+
+    /// An equirectangular `[N, C, H, W]` map under a rotation: output ray `r` shows the
+    /// input along `m * r` (`m` row-major, in the frame of [`crate::geometry`]);
+    /// bilinear with the seam wrapped, or `nearest` (depth maps).
+    pub fn rotate_equirect(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        m: [[f32; 3]; 3],
+        nearest: bool,
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        let g = RotateGeometry {
+            batch: n,
+            channels: c,
+            h,
+            w,
+            m,
+            nearest,
+        };
+        self.add_node(label, Op::Rotate(g), vec![x], vec![n, c, h, w], 0)
     }
 
     fn same_shape(&self, label: &str, a: TensorId, b: TensorId) -> Result<()> {

@@ -11,6 +11,7 @@ pub mod mesh;
 pub(crate) mod pool;
 pub(crate) mod reduce_rows;
 pub(crate) mod resize;
+pub(crate) mod rotate;
 
 use crate::error::{Error, Result};
 
@@ -27,6 +28,7 @@ pub enum Kernel {
     LstmStep,
     GridSample,
     GatherRows,
+    RotateEquirect,
 }
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
@@ -35,7 +37,7 @@ const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl")
 const CONV2D_WITHOUT_SUBGROUPS: &str = include_str!("../../shaders/conv2d_without_subgroups.wgsl");
 
 impl Kernel {
-    pub const ALL: [Kernel; 10] = [
+    pub const ALL: [Kernel; 11] = [
         Kernel::Conv2d,
         Kernel::DepthwiseConv2d,
         Kernel::MaxPool2d,
@@ -46,6 +48,7 @@ impl Kernel {
         Kernel::LstmStep,
         Kernel::GridSample,
         Kernel::GatherRows,
+        Kernel::RotateEquirect,
     ];
 
     pub fn name(self) -> &'static str {
@@ -60,6 +63,7 @@ impl Kernel {
             Kernel::LstmStep => "lstm_step",
             Kernel::GridSample => "grid_sample",
             Kernel::GatherRows => "gather_rows",
+            Kernel::RotateEquirect => "rotate_equirect",
         }
     }
 
@@ -75,6 +79,7 @@ impl Kernel {
             Kernel::LstmStep => include_str!("../../shaders/lstm_step.wgsl"),
             Kernel::GridSample => include_str!("../../shaders/grid_sample.wgsl"),
             Kernel::GatherRows => include_str!("../../shaders/gather_rows.wgsl"),
+            Kernel::RotateEquirect => include_str!("../../shaders/rotate_equirect.wgsl"),
         }
     }
 

@@ -4,5 +4,6 @@
 
 mod common;
 mod graph;
+mod gravity;
 mod kernels;
 mod large;

@@ -94,6 +94,38 @@ fn depth_writes_what_the_library_computes() {
     );
     let body = ply_bytes.len() - (header.find("end_header\n").unwrap() + "end_header\n".len());
     assert_eq!(body, positive * 15, "x, y, z as f32 and r, g, b per point");
+
+    // A tilted camera: levelled before SliceNet, its depth turned back after.
+    let tilted = dir.join("tilted.exr");
+    let out = pano_gpu(&[
+        "depth",
+        image.to_str().unwrap(),
+        "--weights",
+        tiny_weights().to_str().unwrap(),
+        "--size",
+        "64x128",
+        "--pitch",
+        "-10",
+        "--roll",
+        "5",
+        "-o",
+        tilted.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let tilt = pano_gpu::geometry::gravity::Tilt {
+        roll_deg: 5.0,
+        pitch_deg: -10.0,
+    };
+    let level = tilt.level(gpu(), &rgb.to_tensor([64, 128]), false).unwrap();
+    let depth = net.predict(&level).unwrap().reshaped(&[1, 1, 64, 128]);
+    let want_tilted = tilt.unlevel(gpu(), &depth, true).unwrap();
+    let got = DepthMap::read_exr(&tilted).unwrap();
+    assert_eq!(got.metres, want_tilted.data);
+    assert_ne!(got.metres, want.data, "the tilt changes the result");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
