@@ -1,0 +1,116 @@
+//! `pano-gpu bench --model`: each model's figures, as a table or JSON.
+
+use pano_gpu::Gpu;
+
+/// Runs each model's benchmark and prints it; a model that cannot run at `size` is
+/// reported with the reason and the others still run.
+pub fn bench_models(
+    gpu: &Gpu,
+    models: &[pano_gpu::bench::Model],
+    size: [usize; 2],
+    runs: usize,
+    nodes: usize,
+    json: bool,
+) {
+    let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
+    let mut rows = Vec::new();
+    if !json {
+        println!("adapter: {adapter}");
+    }
+    for &m in models {
+        let [h, w] = size;
+        let result = pano_gpu::bench::model(gpu, m, size, runs, |stage| {
+            eprintln!("{} {h}x{w}: {stage} ...", m.name())
+        });
+        match result {
+            Ok(b) if json => rows.push(model_bench_json(&b)),
+            Ok(b) => print_model_bench(&b, nodes),
+            Err(e) if json => rows.push(format!(
+                "{{\"model\": {:?}, \"res\": \"{h}x{w}\", \"error\": {:?}}}",
+                m.name(),
+                e.to_string()
+            )),
+            Err(e) => println!("{} cannot run at {h}x{w}: {e}", m.name()),
+        }
+    }
+    if json {
+        println!(
+            "{{\"adapter\": {adapter:?}, \"models\": [\n  {}\n]}}",
+            rows.join(",\n  ")
+        );
+    }
+}
+
+fn model_bench_json(b: &pano_gpu::bench::ModelBench) -> String {
+    let parts: Vec<String> = b
+        .parts
+        .iter()
+        .map(|p| {
+            format!(
+                "{{\"part\": {:?}, \"gpu_s\": {:.6}, \"gflop\": {:.3}}}",
+                p.name,
+                p.seconds,
+                p.flops as f64 / 1e9
+            )
+        })
+        .collect();
+    format!(
+        "{{\"model\": {:?}, \"res\": \"{}x{}\", \"gflop\": {:.3}, \"gpu_s\": {:.6}, \"wall_s\": {:.6}, \"build_s\": {:.3}, \"parts\": [{}], \"peak_gpu_bytes\": {}, \"activation_bytes\": {}, \"weight_bytes\": {}, \"scratch_bytes\": {}}}",
+        b.name,
+        b.size[0],
+        b.size[1],
+        b.flops as f64 / 1e9,
+        b.seconds,
+        b.wall_seconds,
+        b.build_seconds,
+        parts.join(", "),
+        b.peak_bytes(),
+        b.peak_activation_bytes,
+        b.weight_bytes,
+        b.scratch_bytes
+    )
+}
+
+fn print_model_bench(b: &pano_gpu::bench::ModelBench, nodes: usize) {
+    let mib = |bytes: u64| bytes as f64 / (1 << 20) as f64;
+    let rate = |flops: u64, s: f64| flops as f64 / s.max(1e-12) / 1e9;
+    println!(
+        "{} {}x{}: {:.1} GFLOP",
+        b.name,
+        b.size[0],
+        b.size[1],
+        b.flops as f64 / 1e9
+    );
+    println!(
+        "  GPU time {:.3} s ({:.2} GFLOP/s), wall {:.3} s per run, build {:.1} s",
+        b.seconds,
+        rate(b.flops, b.seconds),
+        b.wall_seconds,
+        b.build_seconds
+    );
+    for p in &b.parts {
+        println!(
+            "  {:<10} {:>8.3} s {:>8.1} GFLOP {:>7.2} GFLOP/s",
+            p.name,
+            p.seconds,
+            p.flops as f64 / 1e9,
+            rate(p.flops, p.seconds)
+        );
+    }
+    println!(
+        "  GPU memory {:.0} MiB: activations {:.0} (peak, shared buffers), weights {:.0}, scratch {:.0}",
+        mib(b.peak_bytes()),
+        mib(b.peak_activation_bytes),
+        mib(b.weight_bytes),
+        mib(b.scratch_bytes)
+    );
+    for t in b.slowest.iter().take(nodes) {
+        println!(
+            "  {:>9.2} ms {:>7.2} GFLOP/s  {}",
+            t.seconds * 1e3,
+            rate(t.flops, t.seconds),
+            t.label
+        );
+    }
+}
+

@@ -1,0 +1,294 @@
+//! `pano-gpu eval`: the metrics of `pano_gpu::metrics` over files or folders, printed
+//! as a table, JSON or CSV.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Subcommand;
+
+use pano_gpu::io::DepthMap;
+
+use crate::{extension, parse_size, parse_unit};
+
+#[derive(Subcommand)]
+pub enum Eval {
+    /// Depth metrics: MAE, MSE, RMSE, RMSE(log), AbsRel, SqRel, delta1-3, SSIM
+    /// (standard), or the SliceNet paper's protocol.
+    Depth {
+        /// Predicted depth: .exr (metres) or 16-bit .png (--pred-unit), or a folder.
+        #[arg(long)]
+        pred: PathBuf,
+        /// Ground truth: .exr or 16-bit .png (--gt-unit), or a folder.
+        #[arg(long)]
+        gt: PathBuf,
+        /// standard or slicenet.
+        #[arg(long, default_value = "standard")]
+        protocol: String,
+        /// Leave out ground truth beyond this many metres (e.g. 10).
+        #[arg(long)]
+        max_depth: Option<f32>,
+        /// Evaluate only where this image (the ground truth's size) is not black.
+        #[arg(long)]
+        mask: Option<PathBuf>,
+        /// Encoding of 16-bit prediction PNGs (as --gt-unit).
+        #[arg(long, default_value = "mm")]
+        pred_unit: String,
+        /// Encoding of 16-bit ground-truth PNGs: matterport (1/4000 m), stanford
+        /// (1/512 m, 65535 = none), structured3d (mm), mm, cm, m or metres per step.
+        #[arg(long, default_value = "mm")]
+        gt_unit: String,
+        #[command(flatten)]
+        report: Report,
+    },
+    /// Layout metrics: 3D IoU, 2D floor IoU, Chamfer distance, F-scores at 0.1, 0.3
+    /// and 0.5 m.
+    Layout {
+        /// Predicted room mesh (.obj, closed, metres), or a folder.
+        #[arg(long)]
+        pred: PathBuf,
+        /// Ground truth: a mesh (.obj) or a corner annotation (label_cor .txt), or a
+        /// folder.
+        #[arg(long)]
+        gt: PathBuf,
+        /// Camera height above the floor for corner annotations, metres.
+        #[arg(long, default_value_t = 1.6)]
+        camera_height: f32,
+        /// Size HxW of the panorama corner annotations refer to.
+        #[arg(long, default_value = "512x1024")]
+        corner_image: String,
+        /// Grid cells along the longest side, for the IoUs.
+        #[arg(long, default_value_t = 128)]
+        voxels: usize,
+        /// Surface points per mesh for Chamfer and F-scores.
+        #[arg(long, default_value_t = 10_000)]
+        samples: usize,
+        #[command(flatten)]
+        report: Report,
+    },
+}
+
+/// How `eval` prints: a table by default.
+#[derive(clap::Args)]
+pub struct Report {
+    /// JSON: {"files": [{"file": .., "mae": ..}, ..], "mean": {..}}.
+    #[arg(long, conflicts_with = "csv")]
+    json: bool,
+    /// CSV: a header, one row per file, then the mean.
+    #[arg(long)]
+    csv: bool,
+}
+
+/// (name, prediction, ground truth) pairs: two files, or the files of folder `pred`
+/// with the same name (without extension) in folder `gt`; unmatched predictions are
+/// reported and skipped.
+fn eval_pairs(
+    pred: &Path,
+    gt: &Path,
+    gt_kinds: &[&str],
+) -> Result<Vec<(String, PathBuf, PathBuf)>> {
+    if !pred.is_dir() {
+        anyhow::ensure!(!gt.is_dir(), "--pred is a file, so --gt must be a file too");
+        let name = pred
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        return Ok(vec![(name, pred.to_path_buf(), gt.to_path_buf())]);
+    }
+    anyhow::ensure!(
+        gt.is_dir(),
+        "--pred is a folder, so --gt must be a folder too"
+    );
+    let list = |dir: &Path| -> Result<Vec<PathBuf>> {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .with_context(|| format!("reading {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file())
+            .collect();
+        files.sort();
+        Ok(files)
+    };
+    let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned());
+    let truths = list(gt)?;
+    let mut pairs = Vec::new();
+    for p in list(pred)? {
+        let name = stem(&p).unwrap_or_default();
+        match truths.iter().find(|t| {
+            stem(t).as_deref() == Some(name.as_str()) && gt_kinds.contains(&extension(t).as_str())
+        }) {
+            Some(t) => pairs.push((name, p, t.clone())),
+            None => eprintln!(
+                "{}: no ground truth named {name}.* in {}, skipped",
+                p.display(),
+                gt.display()
+            ),
+        }
+    }
+    anyhow::ensure!(
+        !pairs.is_empty(),
+        "no prediction in {} has its ground truth in {}",
+        pred.display(),
+        gt.display()
+    );
+    Ok(pairs)
+}
+
+/// One evaluation of a (prediction, ground truth) pair: metric names and values.
+type PairMetric = Box<dyn Fn(&Path, &Path) -> Result<Vec<(String, f64)>>>;
+
+pub fn evaluate(what: Eval) -> Result<()> {
+    let (pairs, report, metric): (_, Report, PairMetric) = match what {
+        Eval::Depth {
+            pred,
+            gt,
+            protocol,
+            max_depth,
+            mask,
+            pred_unit,
+            gt_unit,
+            report,
+        } => {
+            let protocol = pano_gpu::metrics::Protocol::parse(&protocol)
+                .with_context(|| format!("--protocol {protocol}: standard or slicenet"))?;
+            let (pred_png, gt_png) = (parse_unit(&pred_unit)?, parse_unit(&gt_unit)?);
+            let mask = match &mask {
+                Some(path) => Some(read_mask(path)?),
+                None => None,
+            };
+            let pairs = eval_pairs(&pred, &gt, &["exr", "png"])?;
+            let metric = move |p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
+                let truth = DepthMap::read(g, gt_png)?;
+                let mut prediction = DepthMap::read(p, pred_png)?;
+                if (prediction.width, prediction.height) != (truth.width, truth.height)
+                    && prediction.width * truth.height == truth.width * prediction.height
+                {
+                    eprintln!(
+                        "{}: {}x{} resized to the ground truth's {}x{} (bilinear)",
+                        p.display(),
+                        prediction.width,
+                        prediction.height,
+                        truth.width,
+                        truth.height
+                    );
+                    prediction = prediction.resized([truth.height, truth.width]);
+                }
+                let validity = pano_gpu::metrics::Validity {
+                    max_depth,
+                    mask: mask.clone(),
+                };
+                let m = pano_gpu::metrics::depth_metrics(&prediction, &truth, protocol, &validity)?;
+                Ok(m.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
+            };
+            (pairs, report, Box::new(metric))
+        }
+        Eval::Layout {
+            pred,
+            gt,
+            camera_height,
+            corner_image,
+            voxels,
+            samples,
+            report,
+        } => {
+            let [h, w] = parse_size(&corner_image)?;
+            let params = pano_gpu::metrics::layout::LayoutParams {
+                voxels,
+                samples,
+                ..Default::default()
+            };
+            let pairs = eval_pairs(&pred, &gt, &["obj", "txt"])?;
+            let metric = move |p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
+                let prediction = pano_gpu::io::mesh::TriangleMesh::read_obj(p)?;
+                let truth = if extension(g) == "txt" {
+                    let text = std::fs::read_to_string(g)
+                        .with_context(|| format!("reading {}", g.display()))?;
+                    pano_gpu::metrics::layout::room_from_corners(&text, [w, h], camera_height)
+                        .with_context(|| g.display().to_string())?
+                } else {
+                    pano_gpu::io::mesh::TriangleMesh::read_obj(g)?
+                };
+                Ok(pano_gpu::metrics::layout::layout_metrics(
+                    &prediction,
+                    &truth,
+                    &params,
+                )?)
+            };
+            (pairs, report, Box::new(metric))
+        }
+    };
+    let single = pairs.len() == 1;
+    let mut rows: Vec<(String, Vec<(String, f64)>)> = Vec::new();
+    for (i, (name, p, g)) in pairs.iter().enumerate() {
+        if !single {
+            eprintln!("[{}/{}] {name}", i + 1, pairs.len());
+        }
+        match metric(p, g) {
+            Ok(m) => rows.push((name.clone(), m)),
+            // One bad pair in a folder is reported and the rest goes on.
+            Err(e) if !single => eprintln!("{name}: {e:#}, skipped"),
+            Err(e) => return Err(e),
+        }
+    }
+    anyhow::ensure!(!rows.is_empty(), "no pair could be evaluated");
+    print_report(&rows, &report);
+    Ok(())
+}
+
+/// A mask image: pixels that are not black are evaluated.
+fn read_mask(path: &Path) -> Result<Vec<bool>> {
+    let img = image::open(path)
+        .with_context(|| format!("{}: cannot read the mask", path.display()))?
+        .into_luma8();
+    Ok(img.as_raw().iter().map(|&v| v > 0).collect())
+}
+
+fn print_report(rows: &[(String, Vec<(String, f64)>)], report: &Report) {
+    let names: Vec<&str> = rows[0].1.iter().map(|(k, _)| k.as_str()).collect();
+    let mean: Vec<f64> = (0..names.len())
+        .map(|j| rows.iter().map(|r| r.1[j].1).sum::<f64>() / rows.len() as f64)
+        .collect();
+    let object = |values: &mut dyn Iterator<Item = f64>| {
+        names
+            .iter()
+            .zip(values)
+            .map(|(k, v)| format!("{k:?}: {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if report.json {
+        let files: Vec<String> = rows
+            .iter()
+            .map(|(f, m)| {
+                format!(
+                    "{{\"file\": {f:?}, {}}}",
+                    object(&mut m.iter().map(|x| x.1))
+                )
+            })
+            .collect();
+        println!(
+            "{{\"files\": [\n  {}\n], \"mean\": {{{}}}}}",
+            files.join(",\n  "),
+            object(&mut mean.iter().copied())
+        );
+    } else if report.csv {
+        println!("file,{}", names.join(","));
+        for (f, m) in rows {
+            let v: Vec<String> = m.iter().map(|x| x.1.to_string()).collect();
+            println!("{f},{}", v.join(","));
+        }
+        let v: Vec<String> = mean.iter().map(f64::to_string).collect();
+        println!("mean,{}", v.join(","));
+    } else {
+        let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(4).max(4);
+        let header: Vec<String> = names.iter().map(|n| format!("{n:>10}")).collect();
+        println!("{:<width$} {}", "file", header.join(" "));
+        let line = |name: &str, values: &mut dyn Iterator<Item = f64>| {
+            let v: Vec<String> = values.map(|x| format!("{x:>10.4}")).collect();
+            println!("{name:<width$} {}", v.join(" "));
+        };
+        for (f, m) in rows {
+            line(f, &mut m.iter().map(|x| x.1));
+        }
+        if rows.len() > 1 {
+            line("mean", &mut mean.iter().copied());
+        }
+    }
+}
