@@ -712,3 +712,82 @@ fn eval_layout_against_a_mesh_and_a_corner_annotation() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn batches_run_folders_and_globs_skipping_bad_inputs() {
+    let dir = scratch_dir("batch");
+    let inputs = dir.join("in");
+    std::fs::create_dir_all(&inputs).unwrap();
+    for name in [
+        "matterport_UwV83HsGsw3_rgb16.png",
+        "pano3dlayout_apartment1.jpg",
+    ] {
+        std::fs::copy(asset(name), inputs.join(name)).unwrap();
+    }
+    std::fs::write(inputs.join("broken.png"), b"not a png").unwrap();
+    let out = dir.join("out");
+    let weights = tiny_weights();
+    let depth = |extra: &[&str]| {
+        let mut args = vec![
+            "depth",
+            "--weights",
+            weights.to_str().unwrap(),
+            "--size",
+            "64x128",
+        ];
+        args.extend_from_slice(extra);
+        pano_gpu(&args)
+    };
+    let run = depth(&[
+        inputs.to_str().unwrap(),
+        "--out-dir",
+        out.to_str().unwrap(),
+        "-o",
+        ".exr",
+        "-o",
+        "_cloud.ply",
+    ]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    // The broken file is reported and counted; the others are written.
+    assert!(!run.status.success(), "{err}");
+    assert!(
+        err.contains("broken.png") && err.contains("1 of 3 inputs"),
+        "{err}"
+    );
+    let net = SliceNet::build_for(gpu(), &Weights::load(&weights).unwrap(), [64, 128]).unwrap();
+    for stem in ["matterport_UwV83HsGsw3_rgb16", "pano3dlayout_apartment1"] {
+        let input = std::fs::read_dir(&inputs)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .find(|p| p.file_stem().unwrap() == stem)
+            .unwrap();
+        let want = net
+            .predict(&RgbImage::read(&input).unwrap().to_tensor([64, 128]))
+            .unwrap();
+        let got = DepthMap::read_exr(&out.join(format!("{stem}.exr"))).unwrap();
+        assert_eq!(got.metres, want.data, "{stem}");
+        assert!(out.join(format!("{stem}_cloud.ply")).exists());
+    }
+    // Again over a glob: existing outputs are kept, not overwritten.
+    let kept = out.join("pano3dlayout_apartment1.exr");
+    std::fs::write(&kept, b"precious").unwrap();
+    let pattern = inputs.join("*.jpg");
+    let run = depth(&[
+        pattern.to_str().unwrap(),
+        "--out-dir",
+        out.to_str().unwrap(),
+        "-o",
+        ".exr",
+    ]);
+    let err = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && err.contains("exists"), "{err}");
+    assert_eq!(std::fs::read(&kept).unwrap(), b"precious");
+    // Several inputs need a folder for their outputs.
+    let run = depth(&[
+        inputs.to_str().unwrap(),
+        "-o",
+        dir.join("x.exr").to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--out-dir"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -113,4 +113,3 @@ fn print_model_bench(b: &pano_gpu::bench::ModelBench, nodes: usize) {
         );
     }
 }
-

@@ -13,6 +13,7 @@ use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
 
+mod batch;
 mod bench;
 mod eval;
 
@@ -31,9 +32,13 @@ struct Cli {
 #[derive(clap::Args)]
 struct DepthOutputs {
     /// Output file(s), by extension: .exr (float, metres, channel Y), .png (16-bit,
-    /// see --unit), .ply (coloured point cloud, see --axes). Repeat for several.
+    /// see --unit), .ply (coloured point cloud, see --axes). Repeat for several. With
+    /// --out-dir, suffixes of each input's name (e.g. -o .exr -o _cloud.ply).
     #[arg(short, long, required = true)]
     output: Vec<PathBuf>,
+    /// Run over several inputs, writing their outputs into this folder.
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
     /// Also write a colour-mapped preview PNG.
     #[arg(long)]
     preview: Option<PathBuf>,
@@ -97,10 +102,12 @@ fn apply_tilt(
 enum Command {
     /// Print the adapter, backend, driver and the limits and features pano-gpu uses.
     Info,
-    /// Dense depth (metres) from one equirectangular panorama with SliceNet.
+    /// Dense depth (metres) from equirectangular panoramas with SliceNet.
     Depth {
-        /// Equirectangular panorama: PNG (8 or 16 bits) or JPEG, 2:1.
-        image: PathBuf,
+        /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
+        /// folders or glob patterns (several need --out-dir).
+        #[arg(required = true)]
+        images: Vec<String>,
         /// SliceNet weights (safetensors, the authors' key names).
         #[arg(long)]
         weights: PathBuf,
@@ -117,11 +124,14 @@ enum Command {
     },
     /// Dense depth (metres) from RGB plus optional sparse depth with DPC.
     Complete {
-        /// Equirectangular panorama: PNG (8 or 16 bits) or JPEG, 2:1.
-        image: PathBuf,
+        /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
+        /// folders or glob patterns (several need --out-dir).
+        #[arg(required = true)]
+        images: Vec<String>,
         /// Sparse depth registered to the image, same size: float EXR in metres (channel
         /// Y, Z, depth or R, else the first) or 16-bit PNG (see --sparse-unit); 0 = no
-        /// sample. Without it: pure prediction.
+        /// sample. With --out-dir, a folder holding each image's map under the image's
+        /// name (any of .exr, .png). Without it: pure prediction.
         #[arg(long)]
         sparse: Option<PathBuf>,
         /// Encoding of a 16-bit sparse PNG: mm, cm, m, metres per step, matterport,
@@ -181,18 +191,24 @@ enum Command {
         #[arg(long)]
         overwrite: bool,
     },
-    /// A closed 3D room mesh (metres) from one panorama with Deep3DLayout.
+    /// A closed 3D room mesh (metres) from each panorama with Deep3DLayout.
     Layout {
-        /// Equirectangular panorama: PNG (8 or 16 bits) or JPEG, 2:1.
-        image: PathBuf,
+        /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
+        /// folders or glob patterns (several need --out-dir).
+        #[arg(required = true)]
+        images: Vec<String>,
         /// Deep3DLayout weights (safetensors, the authors' key names).
         #[arg(long)]
         weights: PathBuf,
         /// Output file(s), by extension: a mesh in .obj, .ply or .glb (binary glTF),
         /// PyTorch3D vertex order, in the frame of --axes; or the mesh's depth map seen
         /// from the camera at the image's size, .exr (metres) or .png (16-bit, --unit).
+        /// With --out-dir, suffixes of each input's name (e.g. -o .obj -o _depth.exr).
         #[arg(short, long, required = true)]
         output: Vec<PathBuf>,
+        /// Run over several inputs, writing their outputs into this folder.
+        #[arg(long)]
+        out_dir: Option<PathBuf>,
         /// Frame of the mesh: network (the network's own: camera at the origin, Z up,
         /// image centre along -Y), y-up (OpenGL and glTF viewers) or z-up-x-forward (ROS).
         #[arg(long, default_value = "network", value_parser = parse_axes)]
@@ -253,40 +269,45 @@ fn main() -> Result<()> {
             println!("{}", gpu.describe());
         }
         Command::Depth {
-            image,
+            images,
             weights,
             out,
             any_aspect,
             size,
             gravity,
         } => {
-            out.check(&image)?;
-            let rgb = RgbImage::read(&image)?;
-            if !any_aspect {
-                rgb.check_equirectangular(&image)?;
-            }
+            let jobs = out.jobs(&images)?;
             let gpu = Gpu::from_env()?;
-            let net = match size {
-                Some(s) => {
-                    let w = pano_gpu::Weights::load(&weights)?;
-                    SliceNet::build_for(&gpu, &w, parse_size(&s)?)?
-                }
-                None => SliceNet::load(&gpu, &weights)?,
-            };
             let tilt = gravity.tilt();
-            let input = apply_tilt(&gpu, tilt, rgb.to_tensor(net.size()), false, false)?;
-            let depth = net.predict(&input)?;
-            let depth = apply_tilt(
-                &gpu,
-                tilt,
-                depth.reshaped(&[1, 1, net.size()[0], net.size()[1]]),
-                true,
-                true,
+            // Built at the first image, so that a bad single input fails before.
+            let mut net = None;
+            batch::run(
+                &jobs,
+                out.overwrite,
+                &DepthOutputs::KINDS,
+                |job| read_panorama(&job.input, any_aspect),
+                |rgb| {
+                    if net.is_none() {
+                        net = Some(match &size {
+                            Some(s) => {
+                                let w = pano_gpu::Weights::load(&weights)?;
+                                SliceNet::build_for(&gpu, &w, parse_size(s)?)?
+                            }
+                            None => SliceNet::load(&gpu, &weights)?,
+                        });
+                    }
+                    let net = net.as_ref().expect("built above");
+                    let [h, w] = net.size();
+                    let level = apply_tilt(&gpu, tilt, rgb.to_tensor([h, w]), false, false)?;
+                    let depth = net.predict(&level)?.reshaped(&[1, 1, h, w]);
+                    let depth = apply_tilt(&gpu, tilt, depth, true, true)?;
+                    Ok((rgb, DepthMap::from_tensor(&depth)))
+                },
+                |job, (rgb, depth)| out.write(depth, &rgb, job),
             )?;
-            out.write(DepthMap::from_tensor(&depth), &rgb)?;
         }
         Command::Complete {
-            image,
+            images,
             sparse,
             sparse_unit,
             weights,
@@ -294,45 +315,53 @@ fn main() -> Result<()> {
             size,
             gravity,
         } => {
-            out.check(&image)?;
-            let rgb = RgbImage::read(&image)?;
-            rgb.check_equirectangular(&image)?;
+            let jobs = out.jobs(&images)?;
+            let sparse_png = parse_unit(&sparse_unit)?;
+            if let Some(path) = &sparse {
+                anyhow::ensure!(
+                    path.is_dir() == out.out_dir.is_some(),
+                    "{}: --sparse is a map for one image, or a folder of maps with --out-dir",
+                    path.display()
+                );
+            }
             let w = pano_gpu::Weights::load(&weights)?;
             let size = match size {
                 Some(s) => parse_size(&s)?,
                 None => Dpc::size_of(&w)?,
             };
-            let sparse_tensor = match &sparse {
-                Some(path) => {
-                    let map = DepthMap::read(path, parse_unit(&sparse_unit)?)?;
-                    if (map.width, map.height) != (rgb.width, rgb.height) {
-                        bail!(
-                            "{}: the sparse depth is {}x{}, the image {}x{}: they must be registered at the same size",
-                            path.display(),
-                            map.width,
-                            map.height,
-                            rgb.width,
-                            rgb.height
-                        );
-                    }
-                    map.to_sparse_tensor(path, size)?
-                }
-                None => pano_gpu::HostTensor::zeros(&[1, 1, size[0], size[1]]),
-            };
             let gpu = Gpu::from_env()?;
             let net = Dpc::build_for(&gpu, &w, size)?;
             let tilt = gravity.tilt();
-            let input = apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?;
-            let sparse_tensor = apply_tilt(&gpu, tilt, sparse_tensor, true, false)?;
-            let depth = net.predict(&input, &sparse_tensor)?;
-            let depth = apply_tilt(
-                &gpu,
-                tilt,
-                depth.reshaped(&[1, 1, size[0], size[1]]),
-                true,
-                true,
+            batch::run(
+                &jobs,
+                out.overwrite,
+                &DepthOutputs::KINDS,
+                |job| {
+                    let rgb = read_panorama(&job.input, false)?;
+                    let sparse_tensor = match &sparse {
+                        Some(path) => {
+                            let path = if path.is_dir() {
+                                batch::named_like(path, &job.input, &["exr", "png"])?
+                            } else {
+                                path.clone()
+                            };
+                            read_sparse(&path, sparse_png, &rgb, size)?
+                        }
+                        None => pano_gpu::HostTensor::zeros(&[1, 1, size[0], size[1]]),
+                    };
+                    Ok((rgb, sparse_tensor))
+                },
+                |(rgb, sparse_tensor)| {
+                    let level = apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?;
+                    let sparse_level = apply_tilt(&gpu, tilt, sparse_tensor, true, false)?;
+                    let depth = net
+                        .predict(&level, &sparse_level)?
+                        .reshaped(&[1, 1, size[0], size[1]]);
+                    let depth = apply_tilt(&gpu, tilt, depth, true, true)?;
+                    Ok((rgb, DepthMap::from_tensor(&depth)))
+                },
+                |job, (rgb, depth)| out.write(depth, &rgb, job),
             )?;
-            out.write(DepthMap::from_tensor(&depth), &rgb)?;
         }
         Command::Simulate {
             source,
@@ -419,9 +448,10 @@ fn main() -> Result<()> {
             );
         }
         Command::Layout {
-            image,
+            images,
             weights,
             output,
+            out_dir,
             axes,
             unit,
             any_aspect,
@@ -429,17 +459,16 @@ fn main() -> Result<()> {
             gravity,
             overwrite,
         } => {
-            check_outputs(
-                &image,
-                &output,
-                overwrite,
-                &["obj", "ply", "glb", "exr", "png"],
-            )?;
+            const KINDS: [&str; 5] = ["obj", "ply", "glb", "exr", "png"];
             let unit = parse_unit(&unit)?;
-            let rgb = RgbImage::read(&image)?;
-            if !any_aspect {
-                rgb.check_equirectangular(&image)?;
-            }
+            let jobs = batch::jobs(
+                &images,
+                out_dir.as_deref(),
+                &output,
+                None,
+                overwrite,
+                &KINDS,
+            )?;
             let (size, level) = match config {
                 Some(c) => {
                     let (size, level) = c
@@ -456,49 +485,27 @@ fn main() -> Result<()> {
             let w = pano_gpu::Weights::load(&weights)?;
             let net = Deep3DLayout::build_for(&gpu, &w, size, level)?;
             let tilt = gravity.tilt();
-            let mut mesh =
-                net.predict(&apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?)?;
-            // The levelled room back in the camera's frame.
-            for v in &mut mesh.verts {
-                *v = tilt.to_camera(*v);
-            }
-            if let Some(problem) = mesh.closedness_problem() {
-                bail!("the predicted mesh is not a closed surface: {problem}; nothing written");
-            }
-            let mut depth = None;
-            for path in &output {
-                match extension(path).as_str() {
-                    kind @ ("exr" | "png") => {
-                        let depth = match &depth {
-                            Some(d) => d,
-                            None => depth.insert(
-                                pano_gpu::geometry::raycast::Scene::from_mesh(&mesh)?
-                                    .depth_map(rgb.width, rgb.height),
-                            ),
-                        };
-                        if kind == "exr" {
-                            depth.write_exr(path)?;
-                        } else {
-                            depth.write_png16(path, unit)?;
-                        }
-                        eprintln!(
-                            "wrote {} (the mesh's depth, {}x{})",
-                            path.display(),
-                            depth.width,
-                            depth.height
+            batch::run(
+                &jobs,
+                overwrite,
+                &KINDS,
+                |job| read_panorama(&job.input, any_aspect),
+                |rgb| {
+                    let input = apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?;
+                    let mut mesh = net.predict(&input)?;
+                    // The levelled room back in the camera's frame.
+                    for v in &mut mesh.verts {
+                        *v = tilt.to_camera(*v);
+                    }
+                    if let Some(problem) = mesh.closedness_problem() {
+                        bail!(
+                            "the predicted mesh is not a closed surface: {problem}; nothing written"
                         );
                     }
-                    _ => {
-                        mesh.write(path, axes)?;
-                        eprintln!(
-                            "wrote {} ({} vertices, {} faces)",
-                            path.display(),
-                            mesh.verts.len(),
-                            mesh.faces.len()
-                        );
-                    }
-                }
-            }
+                    Ok((rgb, mesh))
+                },
+                |job, (rgb, mesh)| write_layout(&mesh, &rgb, job, axes, unit),
+            )?;
         }
         Command::Eval { what } => eval::evaluate(what)?,
         Command::Bench {
@@ -574,36 +581,123 @@ fn main() -> Result<()> {
 }
 
 impl DepthOutputs {
-    /// Refuses the outputs before any work is done (see `check_outputs`) and the unit.
-    fn check(&self, input: &Path) -> Result<()> {
-        let all: Vec<PathBuf> = self.output.iter().chain(&self.preview).cloned().collect();
-        check_outputs(input, &all, self.overwrite, &["exr", "png", "ply"])?;
-        parse_unit(&self.unit).map(|_| ())
+    const KINDS: [&'static str; 3] = ["exr", "png", "ply"];
+
+    /// The runs asked for (see [`batch::jobs`]); the unit is checked before any work.
+    fn jobs(&self, images: &[String]) -> Result<Vec<batch::Job>> {
+        parse_unit(&self.unit)?;
+        batch::jobs(
+            images,
+            self.out_dir.as_deref(),
+            &self.output,
+            self.preview.as_deref(),
+            self.overwrite,
+            &Self::KINDS,
+        )
     }
 
-    /// Writes the depth map to every output, by extension, and the preview.
-    fn write(&self, depth: DepthMap, rgb: &RgbImage) -> Result<()> {
+    /// Writes the depth map to the job's outputs, by extension, and the preview;
+    /// returns what it wrote.
+    fn write(&self, depth: DepthMap, rgb: &RgbImage, job: &batch::Job) -> Result<Vec<String>> {
         let unit = parse_unit(&self.unit)?;
         let depth = if self.resize_back {
             depth.resized([rgb.height, rgb.width])
         } else {
             depth
         };
-        for path in &self.output {
+        let mut wrote = Vec::new();
+        for path in &job.outputs {
             match extension(path).as_str() {
                 "exr" => depth.write_exr(path)?,
                 "png" => depth.write_png16(path, unit)?,
                 "ply" => depth.write_ply(path, rgb, self.axes)?,
-                _ => unreachable!("checked by check_outputs"),
+                _ => unreachable!("checked by batch::jobs"),
             }
-            eprintln!("wrote {}", path.display());
+            wrote.push(format!("wrote {}", path.display()));
         }
-        if let Some(path) = &self.preview {
+        if let Some(path) = &job.preview {
             depth.write_preview(path)?;
-            eprintln!("wrote {}", path.display());
+            wrote.push(format!("wrote {}", path.display()));
         }
-        Ok(())
+        Ok(wrote)
     }
+}
+
+/// Writes a room mesh to the job's outputs: meshes by extension, and `.exr` / `.png`
+/// the mesh's depth map seen from the camera at the image's size; returns what it wrote.
+fn write_layout(
+    mesh: &pano_gpu::io::mesh::TriangleMesh,
+    rgb: &RgbImage,
+    job: &batch::Job,
+    axes: Axes,
+    unit: PngDepth,
+) -> Result<Vec<String>> {
+    let mut depth = None;
+    let mut wrote = Vec::new();
+    for path in &job.outputs {
+        match extension(path).as_str() {
+            kind @ ("exr" | "png") => {
+                let depth = match &depth {
+                    Some(d) => d,
+                    None => depth.insert(
+                        pano_gpu::geometry::raycast::Scene::from_mesh(mesh)?
+                            .depth_map(rgb.width, rgb.height),
+                    ),
+                };
+                if kind == "exr" {
+                    depth.write_exr(path)?;
+                } else {
+                    depth.write_png16(path, unit)?;
+                }
+                wrote.push(format!(
+                    "wrote {} (the mesh's depth, {}x{})",
+                    path.display(),
+                    depth.width,
+                    depth.height
+                ));
+            }
+            _ => {
+                mesh.write(path, axes)?;
+                wrote.push(format!(
+                    "wrote {} ({} vertices, {} faces)",
+                    path.display(),
+                    mesh.verts.len(),
+                    mesh.faces.len()
+                ));
+            }
+        }
+    }
+    Ok(wrote)
+}
+
+/// A panorama; not 2:1 is an error unless `any_aspect`.
+fn read_panorama(path: &Path, any_aspect: bool) -> Result<RgbImage> {
+    let rgb = RgbImage::read(path)?;
+    if !any_aspect {
+        rgb.check_equirectangular(path)?;
+    }
+    Ok(rgb)
+}
+
+/// A sparse map registered to `rgb` (same size), as the model's `[1, 1, H, W]` input.
+fn read_sparse(
+    path: &Path,
+    png: PngDepth,
+    rgb: &RgbImage,
+    size: [usize; 2],
+) -> Result<pano_gpu::HostTensor> {
+    let map = DepthMap::read(path, png)?;
+    if (map.width, map.height) != (rgb.width, rgb.height) {
+        bail!(
+            "{}: the sparse depth is {}x{}, the image {}x{}: they must be registered at the same size",
+            path.display(),
+            map.width,
+            map.height,
+            rgb.width,
+            rgb.height
+        );
+    }
+    Ok(map.to_sparse_tensor(path, size)?)
 }
 
 fn extension(path: &Path) -> String {
@@ -691,4 +785,3 @@ fn parse_size(s: &str) -> Result<[usize; 2]> {
         _ => bail!("size {s:?}: expected HxW, e.g. 256x512"),
     }
 }
-

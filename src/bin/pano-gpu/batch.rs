@@ -1,0 +1,249 @@
+//! Runs over many panoramas: inputs from files, folders and glob patterns, outputs
+//! named after each input in `--out-dir`, the network built once, decoding and
+//! encoding on their own threads so that they overlap the GPU's work. One bad input is
+//! reported and skipped; the rest completes.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::mpsc::sync_channel;
+
+use anyhow::{Context, Result, bail};
+
+use crate::{check_outputs, extension};
+
+/// Image files a folder contributes.
+const IMAGE_KINDS: [&str; 3] = ["png", "jpg", "jpeg"];
+
+/// One input and the files made from it.
+pub struct Job {
+    pub input: PathBuf,
+    pub outputs: Vec<PathBuf>,
+    pub preview: Option<PathBuf>,
+}
+
+impl Job {
+    fn all_outputs(&self) -> Vec<PathBuf> {
+        self.outputs.iter().chain(&self.preview).cloned().collect()
+    }
+}
+
+/// The inputs named by `args`: files as given, the image files of folders (sorted),
+/// and glob patterns expanded (sorted).
+fn expand(args: &[String]) -> Result<Vec<PathBuf>> {
+    let mut inputs = Vec::new();
+    for arg in args {
+        let path = Path::new(arg);
+        if path.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+                .with_context(|| format!("reading {arg}"))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.is_file() && IMAGE_KINDS.contains(&extension(p).as_str()))
+                .collect();
+            files.sort();
+            inputs.extend(files);
+        } else if arg.contains(['*', '?', '[']) && !path.exists() {
+            let mut files: Vec<PathBuf> = glob::glob(arg)
+                .with_context(|| format!("{arg}: not a valid pattern"))?
+                .filter_map(|p| p.ok())
+                .filter(|p| p.is_file())
+                .collect();
+            if files.is_empty() {
+                bail!("{arg}: no file matches");
+            }
+            files.sort();
+            inputs.extend(files);
+        } else {
+            inputs.push(path.to_path_buf());
+        }
+    }
+    if inputs.is_empty() {
+        bail!("no input images in {}", args.join(" "));
+    }
+    Ok(inputs)
+}
+
+/// The jobs of a command. Without `out_dir`, one input and the outputs as given. With
+/// it, every input, each `-o` (and the preview) read as a suffix of the input's name:
+/// `--out-dir out -o .exr -o _cloud.ply` makes `out/NAME.exr` and `out/NAME_cloud.ply`.
+///
+/// Output kinds are checked for every job; one job's outputs are also checked for
+/// existing files now, before any work (see `check_outputs`).
+pub fn jobs(
+    images: &[String],
+    out_dir: Option<&Path>,
+    outputs: &[PathBuf],
+    preview: Option<&Path>,
+    overwrite: bool,
+    kinds: &[&str],
+) -> Result<Vec<Job>> {
+    let inputs = expand(images)?;
+    let known = |job: &Job| -> Result<()> {
+        for out in job.all_outputs() {
+            if !kinds.contains(&extension(&out).as_str()) {
+                bail!(
+                    "{}: unknown output kind (use .{})",
+                    out.display(),
+                    kinds.join(", .")
+                );
+            }
+        }
+        Ok(())
+    };
+    let Some(dir) = out_dir else {
+        if inputs.len() > 1 {
+            bail!(
+                "{} inputs: name an output folder with --out-dir (each -o is then a suffix, e.g. -o .exr)",
+                inputs.len()
+            );
+        }
+        let job = Job {
+            input: inputs[0].clone(),
+            outputs: outputs.to_vec(),
+            preview: preview.map(Path::to_path_buf),
+        };
+        known(&job)?;
+        check_outputs(&job.input, &job.all_outputs(), overwrite, kinds)?;
+        return Ok(vec![job]);
+    };
+    let named = |input: &Path, suffix: &Path| {
+        let stem = input
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        dir.join(format!("{stem}{}", suffix.display()))
+    };
+    let mut seen = std::collections::HashSet::new();
+    inputs
+        .into_iter()
+        .map(|input| {
+            let job = Job {
+                outputs: outputs.iter().map(|s| named(&input, s)).collect(),
+                preview: preview.map(|s| named(&input, s)),
+                input,
+            };
+            known(&job)?;
+            // Two inputs of one name (a.png, a.jpg) would write the same files.
+            for out in job.all_outputs() {
+                if !seen.insert(out.clone()) {
+                    bail!(
+                        "{} would be written twice (inputs with the same name)",
+                        out.display()
+                    );
+                }
+            }
+            Ok(job)
+        })
+        .collect::<Result<Vec<_>>>()
+        .and_then(|jobs| {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            Ok(jobs)
+        })
+}
+
+/// The file in folder `dir` named like `input` (without extension), of one of `kinds`.
+pub fn named_like(dir: &Path, input: &Path, kinds: &[&str]) -> Result<PathBuf> {
+    let stem = input.file_stem().unwrap_or_default();
+    kinds
+        .iter()
+        .map(|k| dir.join(stem).with_extension(k))
+        .find(|p| p.is_file())
+        .with_context(|| {
+            format!(
+                "no file named {}.{{{}}} in {}",
+                stem.to_string_lossy(),
+                kinds.join(","),
+                dir.display()
+            )
+        })
+}
+
+/// Runs every job (made by [`jobs`]): `decode` on one thread, `infer` (the GPU) on this one, `encode` on
+/// another, two items in flight between them. A single job fails with its error; of
+/// several, the failed ones (and those whose outputs exist, without `overwrite`) are
+/// reported and skipped, with a progress bar, and an error at the end counts them.
+pub fn run<D: Send, R: Send>(
+    jobs: &[Job],
+    overwrite: bool,
+    kinds: &[&str],
+    decode: impl Fn(&Job) -> Result<D> + Sync,
+    mut infer: impl FnMut(D) -> Result<R>,
+    encode: impl Fn(&Job, R) -> Result<Vec<String>> + Sync,
+) -> Result<()> {
+    if let [job] = jobs {
+        check_outputs(&job.input, &job.all_outputs(), overwrite, kinds)?;
+        let result = infer(decode(job)?)?;
+        for line in encode(job, result)? {
+            eprintln!("{line}");
+        }
+        return Ok(());
+    }
+    let bar = indicatif::ProgressBar::new(jobs.len() as u64).with_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} {msg} [{elapsed}, {eta} left]",
+        )
+        .expect("a valid template"),
+    );
+    let failures = Mutex::new(Vec::new());
+    let fail = |i: usize, e: anyhow::Error| {
+        // Printed above the bar, and also when stderr is not a terminal (no bar).
+        bar.suspend(|| eprintln!("{}: {e:#}; skipped", jobs[i].input.display()));
+        failures.lock().expect("not poisoned").push(i);
+        bar.inc(1);
+    };
+    let (decode, encode, fail, bar) = (&decode, &encode, &fail, &bar);
+    std::thread::scope(|scope| {
+        let (to_gpu, from_decoder) = sync_channel::<(usize, D)>(2);
+        let (to_encoder, from_gpu) = sync_channel::<(usize, R)>(2);
+        // Each thread owns its sender, so the channel closes when the thread is done.
+        scope.spawn(move || {
+            for (i, job) in jobs.iter().enumerate() {
+                let decoded = check_outputs(&job.input, &job.all_outputs(), overwrite, kinds)
+                    .and_then(|()| decode(job));
+                match decoded {
+                    Ok(d) => {
+                        if to_gpu.send((i, d)).is_err() {
+                            return;
+                        }
+                    }
+                    Err(e) => fail(i, e),
+                }
+            }
+        });
+        scope.spawn(move || {
+            for (i, result) in from_gpu {
+                match encode(&jobs[i], result) {
+                    Ok(_) => {
+                        bar.set_message(
+                            jobs[i]
+                                .input
+                                .file_name()
+                                .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+                        );
+                        bar.inc(1);
+                    }
+                    Err(e) => fail(i, e),
+                }
+            }
+        });
+        for (i, d) in from_decoder {
+            match infer(d) {
+                Ok(r) => {
+                    if to_encoder.send((i, r)).is_err() {
+                        break;
+                    }
+                }
+                Err(e) => fail(i, e),
+            }
+        }
+        drop(to_encoder);
+    });
+    bar.finish();
+    let failed = failures.into_inner().expect("not poisoned").len();
+    if failed > 0 {
+        bail!(
+            "{failed} of {} inputs failed or were skipped (listed above)",
+            jobs.len()
+        );
+    }
+    eprintln!("{} inputs done", jobs.len());
+    Ok(())
+}
