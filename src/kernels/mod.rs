@@ -408,6 +408,43 @@ pub(crate) fn plane_windows(
     Ok(windows)
 }
 
+/// The passes of a kernel that maps each `in_plane`-element channel plane of `input`
+/// to an `out_plane`-element plane of `output`, one lane per output element, one
+/// channel per workgroup row: one dispatch per window of planes, `params` per window.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn plane_passes<P: bytemuck::Pod>(
+    limits: &Limits,
+    node: &str,
+    kernel: Kernel,
+    (input, output): (Buf, Buf),
+    batch: usize,
+    channels: usize,
+    (in_plane, out_plane): (usize, usize),
+    params: impl Fn(&PlaneWindow) -> P,
+) -> Result<Vec<Pass>> {
+    let [wx, wy] = spread((out_plane as u64).div_ceil(64), node)?;
+    let windows = plane_windows(
+        limits,
+        node,
+        (input, output, None),
+        batch,
+        channels,
+        in_plane,
+        out_plane,
+    )?;
+    Ok(windows
+        .iter()
+        .map(|win| {
+            dispatch(
+                kernel,
+                &params(win),
+                vec![win.input, win.output],
+                [wx, wy, win.channels as u32],
+            )
+        })
+        .collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::Kernel;

@@ -2,7 +2,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, Window2d, WindowParams, dispatch, plane_windows, spread};
+use super::{Buf, Kernel, Limits, Pass, Window2d, WindowParams, plane_passes};
 use crate::error::Result;
 
 #[repr(C)]
@@ -39,36 +39,24 @@ pub(crate) fn plan(
     output: Buf,
 ) -> Result<Vec<Pass>> {
     let out_plane = g.out_h * g.out_w;
-    let [wx, wy] = spread((out_plane as u64).div_ceil(64), node)?;
-    let windows = plane_windows(
+    plane_passes(
         limits,
         node,
-        (input, output, None),
+        Kernel::MaxPool2d,
+        (input, output),
         g.batch,
         g.channels,
-        g.h * g.w,
-        out_plane,
-    )?;
-    Ok(windows
-        .into_iter()
-        .map(|win| {
-            let params = MaxPool2dParams {
-                in_base: win.in_base,
-                in_h: g.h as u32,
-                in_w: g.w as u32,
-                in_plane: (g.h * g.w) as u32,
-                out_base: win.out_base,
-                out_w: g.out_w as u32,
-                npix: out_plane as u32,
-                out_plane: out_plane as u32,
-                win: g.window.params(),
-            };
-            dispatch(
-                Kernel::MaxPool2d,
-                &params,
-                vec![win.input, win.output],
-                [wx, wy, win.channels as u32],
-            )
-        })
-        .collect())
+        (g.h * g.w, out_plane),
+        |win| MaxPool2dParams {
+            in_base: win.in_base,
+            in_h: g.h as u32,
+            in_w: g.w as u32,
+            in_plane: (g.h * g.w) as u32,
+            out_base: win.out_base,
+            out_w: g.out_w as u32,
+            npix: out_plane as u32,
+            out_plane: out_plane as u32,
+            win: g.window.params(),
+        },
+    )
 }

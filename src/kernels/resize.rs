@@ -2,7 +2,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, dispatch, plane_windows, spread};
+use super::{Buf, Kernel, Limits, Pass, plane_passes};
 use crate::error::Result;
 
 #[repr(C)]
@@ -67,7 +67,6 @@ pub(crate) fn plan(
     output: Buf,
 ) -> Result<Vec<Pass>> {
     let out_plane = g.out_h * g.out_w;
-    let [wx, wy] = spread((out_plane as u64).div_ceil(64), node)?;
     let (mode, align) = match g.mode {
         ResizeMode::Nearest => (0, false),
         ResizeMode::Bilinear { align_corners } => (1, align_corners),
@@ -75,38 +74,27 @@ pub(crate) fn plan(
     let factor = |axis: usize| g.scale_factor.map(|f| f[axis]);
     let scale_h = source_scale(g.h, g.out_h, align, factor(0));
     let scale_w = source_scale(g.w, g.out_w, align, factor(1));
-    let windows = plane_windows(
+    plane_passes(
         limits,
         node,
-        (input, output, None),
+        Kernel::Resize,
+        (input, output),
         g.batch,
         g.channels,
-        g.h * g.w,
-        out_plane,
-    )?;
-    Ok(windows
-        .into_iter()
-        .map(|win| {
-            let params = ResizeParams {
-                in_base: win.in_base,
-                in_h: g.h as u32,
-                in_w: g.w as u32,
-                in_plane: (g.h * g.w) as u32,
-                out_base: win.out_base,
-                out_w: g.out_w as u32,
-                npix: out_plane as u32,
-                out_plane: out_plane as u32,
-                scale_h,
-                scale_w,
-                mode,
-                align_corners: u32::from(align),
-            };
-            dispatch(
-                Kernel::Resize,
-                &params,
-                vec![win.input, win.output],
-                [wx, wy, win.channels as u32],
-            )
-        })
-        .collect())
+        (g.h * g.w, out_plane),
+        |win| ResizeParams {
+            in_base: win.in_base,
+            in_h: g.h as u32,
+            in_w: g.w as u32,
+            in_plane: (g.h * g.w) as u32,
+            out_base: win.out_base,
+            out_w: g.out_w as u32,
+            npix: out_plane as u32,
+            out_plane: out_plane as u32,
+            scale_h,
+            scale_w,
+            mode,
+            align_corners: u32::from(align),
+        },
+    )
 }

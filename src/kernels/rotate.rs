@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, dispatch, plane_windows, spread};
+use super::{Buf, Kernel, Limits, Pass, plane_passes};
 use crate::error::Result;
 
 #[repr(C)]
@@ -39,35 +39,23 @@ pub(crate) fn plan(
     output: Buf,
 ) -> Result<Vec<Pass>> {
     let plane = g.h * g.w;
-    let [wx, wy] = spread((plane as u64).div_ceil(64), node)?;
-    let windows = plane_windows(
+    plane_passes(
         limits,
         node,
-        (input, output, None),
+        Kernel::RotateEquirect,
+        (input, output),
         g.batch,
         g.channels,
-        plane,
-        plane,
-    )?;
-    Ok(windows
-        .into_iter()
-        .map(|win| {
-            let params = RotateParams {
-                m: g.m.map(|[a, b, c]| [a, b, c, 0.0]),
-                in_base: win.in_base,
-                out_base: win.out_base,
-                h: g.h as u32,
-                w: g.w as u32,
-                plane: plane as u32,
-                nearest: u32::from(g.nearest),
-                _pad: [0; 2],
-            };
-            dispatch(
-                Kernel::RotateEquirect,
-                &params,
-                vec![win.input, win.output],
-                [wx, wy, win.channels as u32],
-            )
-        })
-        .collect())
+        (plane, plane),
+        |win| RotateParams {
+            m: g.m.map(|[a, b, c]| [a, b, c, 0.0]),
+            in_base: win.in_base,
+            out_base: win.out_base,
+            h: g.h as u32,
+            w: g.w as u32,
+            plane: plane as u32,
+            nearest: u32::from(g.nearest),
+            _pad: [0; 2],
+        },
+    )
 }
