@@ -34,6 +34,15 @@ fn scratch_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// Fails the test with the command's stderr unless it succeeded.
+fn succeeded(out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 fn pano_gpu(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_pano-gpu"))
         .args(args)
@@ -61,11 +70,7 @@ fn depth_writes_what_the_library_computes() {
         "-o",
         ply.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
 
     let rgb = RgbImage::read(&image).unwrap();
     assert_eq!((rgb.width, rgb.height), (1024, 512));
@@ -111,11 +116,7 @@ fn depth_writes_what_the_library_computes() {
         "-o",
         tilted.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let tilt = pano_gpu::geometry::gravity::Tilt {
         roll_deg: 5.0,
         pitch_deg: -10.0,
@@ -229,11 +230,7 @@ fn layout_writes_the_mesh_the_library_predicts() {
     };
     let (obj, ply) = (dir.join("room.obj"), dir.join("room.ply"));
     let out = layout(&["-o", obj.to_str().unwrap(), "-o", ply.to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let net = pano_gpu::models::deep3dlayout::Deep3DLayout::build_for(
         gpu(),
         &Weights::load(&weights).unwrap(),
@@ -272,11 +269,7 @@ fn layout_writes_the_mesh_the_library_predicts() {
         "-o",
         depth.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let text = std::fs::read_to_string(&yup).unwrap();
     assert!(text.starts_with("# pano-gpu room layout, metres, camera at the origin, Y up"));
     let first_v: Vec<f32> = text
@@ -342,11 +335,7 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
         ])
     };
     let out = run(&sparse_path, &exr);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let net =
         pano_gpu::models::dpc::Dpc::build_for(gpu(), &Weights::load(&weights).unwrap(), [256, 512])
             .unwrap();
@@ -418,11 +407,7 @@ fn simulate_samples_a_real_depth_map() {
         "-o",
         out.to_str().unwrap(),
     ]);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    succeeded(&run);
     let dense = DepthMap::read(&depth, PngDepth::parse("matterport").unwrap()).unwrap();
     let sparse = DepthMap::read_exr(&out).unwrap();
     assert_eq!((sparse.width, sparse.height), (2048, 1024));
@@ -459,11 +444,7 @@ fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
         "-o",
         lidar.to_str().unwrap(),
     ]);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    succeeded(&run);
     let sparse = DepthMap::read_exr(&lidar).unwrap();
     assert_eq!((sparse.width, sparse.height), (512, 256));
     // Every return, seen from the camera, lies on the room's walls, floor or ceiling.
@@ -500,11 +481,7 @@ fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
         "-o",
         features.to_str().unwrap(),
     ]);
-    assert!(
-        run.status.success(),
-        "{}",
-        String::from_utf8_lossy(&run.stderr)
-    );
+    succeeded(&run);
     let kept = DepthMap::read_exr(&features).unwrap();
     let samples = kept.metres.iter().filter(|&&d| d > 0.0).count();
     // OpenCV's SIFT with the same settings finds 501 keypoints on this image (390 pixels).
@@ -603,11 +580,7 @@ fn eval_depth_reads_dataset_pngs_and_folders() {
         .concat(),
     );
     let json = String::from_utf8_lossy(&one.stdout);
-    assert!(
-        one.status.success(),
-        "{}",
-        String::from_utf8_lossy(&one.stderr)
-    );
+    succeeded(&one);
     assert!((json_number(&json, "abs_rel") - 0.1).abs() < 1e-5, "{json}");
     assert_eq!(json_number(&json, "delta1"), 1.0, "{json}");
     // Folders: the bad file and the unmatched one are reported, the rest evaluated.
@@ -702,11 +675,7 @@ fn eval_layout_against_a_mesh_and_a_corner_annotation() {
             "--json",
         ]);
         let json = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        succeeded(&out);
         assert!(json_number(&json, "iou3d") > 0.97, "{json}");
         assert!(json_number(&json, "fscore_0.1") > 0.95, "{json}");
     }
