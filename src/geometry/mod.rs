@@ -15,9 +15,61 @@ use glam::Vec3;
 
 /// Unit ray of pixel (x, y) of a `width` x `height` equirectangular image.
 pub fn pixel_ray(x: usize, y: usize, width: usize, height: usize) -> Vec3 {
-    let lon = ((x as f32 + 0.5) / width as f32 * 2.0 - 1.0) * std::f32::consts::PI;
-    let lat = (1.0 - (y as f32 + 0.5) / height as f32 * 2.0) * std::f32::consts::FRAC_PI_2;
+    ray_at([x as f32, y as f32], width, height)
+}
+
+/// Unit ray at continuous pixel coordinates `[x, y]` (pixel centres at integers, as
+/// corner annotations give them).
+pub fn ray_at([x, y]: [f32; 2], width: usize, height: usize) -> Vec3 {
+    let lon = ((x + 0.5) / width as f32 * 2.0 - 1.0) * std::f32::consts::PI;
+    let lat = (1.0 - (y + 0.5) / height as f32 * 2.0) * std::f32::consts::FRAC_PI_2;
     Vec3::new(lat.cos() * lon.sin(), -lat.cos() * lon.cos(), lat.sin())
+}
+
+/// The continuous pixel coordinates `[x, y]` a direction `d` (any length) points at:
+/// the inverse of [`ray_at`].
+pub fn pixel_at(d: Vec3, width: usize, height: usize) -> [f32; 2] {
+    let lon = d.x.atan2(-d.y);
+    let lat = (d.z / d.length()).clamp(-1.0, 1.0).asin();
+    [
+        (lon / std::f32::consts::TAU + 0.5) * width as f32 - 0.5,
+        (0.5 - lat / std::f32::consts::PI) * height as f32 - 0.5,
+    ]
+}
+
+/// Separable Gaussian blur of a row-major `width` x `height` equirectangular map, taps
+/// out to 3 sigma: columns wrap around the seam, rows clamp at the poles.
+pub(crate) fn blur(map: &[f32], width: usize, height: usize, sigma: f32) -> Vec<f32> {
+    let radius = (3.0 * sigma).ceil().max(1.0) as isize;
+    let taps: Vec<f32> = (-radius..=radius)
+        .map(|i| (-0.5 * (i as f32 / sigma).powi(2)).exp())
+        .collect();
+    let norm: f32 = taps.iter().sum();
+    let taps: Vec<f32> = taps.iter().map(|t| t / norm).collect();
+    let (w, h) = (width as isize, height as isize);
+    let mut rows = vec![0.0; map.len()];
+    for y in 0..h {
+        let row = &map[(y * w) as usize..((y + 1) * w) as usize];
+        for x in 0..w {
+            let mut acc = 0.0;
+            for (k, t) in taps.iter().enumerate() {
+                acc += t * row[(x + k as isize - radius).rem_euclid(w) as usize];
+            }
+            rows[(y * w + x) as usize] = acc;
+        }
+    }
+    let mut out = vec![0.0; map.len()];
+    for y in 0..h {
+        for (k, t) in taps.iter().enumerate() {
+            let sy = (y + k as isize - radius).clamp(0, h - 1);
+            let src = &rows[(sy * w) as usize..((sy + 1) * w) as usize];
+            let dst = &mut out[(y * w) as usize..((y + 1) * w) as usize];
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d += t * s;
+            }
+        }
+    }
+    out
 }
 
 /// The frames meshes and point clouds can be written in. The network's own frame is a
@@ -73,7 +125,7 @@ impl Axes {
 
 #[cfg(test)]
 mod tests {
-    use super::{Axes, pixel_ray};
+    use super::{Axes, pixel_at, pixel_ray};
 
     #[test]
     fn axes_put_the_image_centre_and_right_where_they_say() {
@@ -118,5 +170,10 @@ mod tests {
         assert!((pixel_ray(3 * w / 4, h / 2, w, h) - glam::Vec3::X).length() < 0.01);
         assert!(pixel_ray(10, 0, w, h).z > 0.99);
         assert!((pixel_ray(17, 333, w, h).length() - 1.0).abs() < 1e-6);
+        let [x, y] = pixel_at(pixel_ray(17, 333, w, h) * 3.0, w, h);
+        assert!(
+            (x - 17.0).abs() < 1e-3 && (y - 333.0).abs() < 1e-3,
+            "{x} {y}"
+        );
     }
 }

@@ -37,7 +37,7 @@ pub struct NodeTime {
     pub flops: u64,
 }
 
-/// What a run reads back besides the outputs.
+/// What a run reads back: the outputs (unless left on the device) and taps.
 #[derive(Clone, Debug, Default)]
 pub struct RunOptions<'a> {
     /// Tensors (node labels or input names) to read back after they are computed.

@@ -508,10 +508,11 @@ pub(crate) fn plan_depthwise(
         g.h * g.w,
         g.out_h * g.out_w,
     )?;
+    let sweeps = sweeps(g);
     let mut passes = Vec::new();
     for win in windows {
         let (res_bind, res_base) = win.like_output.unwrap_or((DUMMY, 0));
-        for cols in sweeps(g) {
+        for &cols in &sweeps {
             let [wx, wy] = cols.workgroups(g.out_h, node)?;
             let params = DepthwiseConv2dParams {
                 win: g.window.params(),

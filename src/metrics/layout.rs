@@ -227,11 +227,7 @@ pub fn room_from_corners(
             points.len()
         )));
     }
-    let ray = |x: f32, y: f32| {
-        let lon = ((x + 0.5) / width as f32 - 0.5) * std::f32::consts::TAU;
-        let lat = -((y + 0.5) / height as f32 - 0.5) * std::f32::consts::PI;
-        Vec3::new(lat.cos() * lon.sin(), -lat.cos() * lon.cos(), lat.sin())
-    };
+    let ray = |x: f32, y: f32| crate::geometry::ray_at([x, y], width, height);
     let mut floor = Vec::new();
     let mut ceiling_heights = Vec::new();
     for pair in points.chunks(2) {
@@ -391,12 +387,8 @@ mod tests {
             [0.5, 2.5],
             [-2.0, 2.5],
         ];
-        let (w, h) = (1024.0f32, 512.0f32);
         let pixel = |p: Vec3| {
-            let lon = p.x.atan2(-p.y);
-            let lat = (p.z / p.length()).asin();
-            let x = (lon / std::f32::consts::TAU + 0.5) * w - 0.5;
-            let y = (0.5 - lat / std::f32::consts::PI) * h - 0.5;
+            let [x, y] = crate::geometry::pixel_at(p, 1024, 512);
             format!("{x} {y}\n")
         };
         let mut text = String::new();

@@ -236,7 +236,14 @@ fn ssim(pred: &DepthMap, gt: &DepthMap, valid: &[bool]) -> f64 {
             .collect()
     };
     let (x, y) = (norm(pred), norm(gt));
-    let blur = |v: &[f64]| gaussian_blur(v, w, h, 1.5, 5);
+    // sigma 1.5 blurs out to 5 pixels: the 11x11 window.
+    let blur = |v: &[f64]| {
+        let v: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+        crate::geometry::blur(&v, w, h, 1.5)
+            .into_iter()
+            .map(f64::from)
+            .collect::<Vec<f64>>()
+    };
     let product = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(a, b)| a * b).collect::<Vec<_>>();
     let (mx, my) = (blur(&x), blur(&y));
     let (sxx, syy, sxy) = (
@@ -258,43 +265,6 @@ fn ssim(pred: &DepthMap, gt: &DepthMap, valid: &[bool]) -> f64 {
         n += 1;
     }
     total / n as f64
-}
-
-/// Separable Gaussian of `radius` taps each side: circular along x, clamped along y.
-fn gaussian_blur(v: &[f64], w: usize, h: usize, sigma: f64, radius: isize) -> Vec<f64> {
-    let taps: Vec<f64> = (-radius..=radius)
-        .map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp())
-        .collect();
-    let sum: f64 = taps.iter().sum();
-    let mut rows = vec![0.0; v.len()];
-    for y in 0..h {
-        for x in 0..w {
-            rows[y * w + x] = taps
-                .iter()
-                .enumerate()
-                .map(|(k, t)| {
-                    t * v
-                        [y * w + (x as isize + k as isize - radius).rem_euclid(w as isize) as usize]
-                })
-                .sum::<f64>()
-                / sum;
-        }
-    }
-    let mut out = vec![0.0; v.len()];
-    for y in 0..h {
-        for x in 0..w {
-            out[y * w + x] = taps
-                .iter()
-                .enumerate()
-                .map(|(k, t)| {
-                    let yy = (y as isize + k as isize - radius).clamp(0, h as isize - 1) as usize;
-                    t * rows[yy * w + x]
-                })
-                .sum::<f64>()
-                / sum;
-        }
-    }
-    out
 }
 
 #[cfg(test)]

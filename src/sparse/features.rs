@@ -60,41 +60,11 @@ impl Plane {
         self.data[y * self.width + x]
     }
 
-    /// Separable Gaussian blur: circular along x (the seam), clamped along y.
     fn blur(&self, sigma: f32) -> Plane {
-        let radius = (3.0 * sigma).ceil().max(1.0) as isize;
-        let taps: Vec<f32> = (-radius..=radius)
-            .map(|i| (-0.5 * (i as f32 / sigma).powi(2)).exp())
-            .collect();
-        let norm: f32 = taps.iter().sum();
-        let taps: Vec<f32> = taps.iter().map(|t| t / norm).collect();
-        let (w, h) = (self.width as isize, self.height as isize);
-        let mut rows = vec![0.0; self.data.len()];
-        for y in 0..h {
-            let row = &self.data[(y * w) as usize..((y + 1) * w) as usize];
-            for x in 0..w {
-                let mut acc = 0.0;
-                for (k, t) in taps.iter().enumerate() {
-                    acc += t * row[(x + k as isize - radius).rem_euclid(w) as usize];
-                }
-                rows[(y * w + x) as usize] = acc;
-            }
-        }
-        let mut data = vec![0.0; self.data.len()];
-        for y in 0..h {
-            for (k, t) in taps.iter().enumerate() {
-                let sy = (y + k as isize - radius).clamp(0, h - 1);
-                let src = &rows[(sy * w) as usize..((sy + 1) * w) as usize];
-                let dst = &mut data[(y * w) as usize..((y + 1) * w) as usize];
-                for (d, s) in dst.iter_mut().zip(src) {
-                    *d += t * s;
-                }
-            }
-        }
         Plane {
             width: self.width,
             height: self.height,
-            data,
+            data: crate::geometry::blur(&self.data, self.width, self.height, sigma),
         }
     }
 

@@ -72,17 +72,11 @@ impl Default for LidarHead {
     }
 }
 
-/// The pixel of an equirectangular `width` x `height` image that a unit ray hits
-/// (the inverse of [`crate::geometry::pixel_ray`]).
+/// The pixel of an equirectangular `width` x `height` image that a ray hits.
 fn ray_pixel(d: glam::Vec3, width: usize, height: usize) -> (usize, usize) {
-    // Inverse of `pixel_ray`: lon = atan2(x, -y), lat = asin(z).
-    let lon = d.x.atan2(-d.y);
-    let lat = d.z.clamp(-1.0, 1.0).asin();
-    let u = (lon / std::f32::consts::PI + 1.0) * 0.5;
-    let v = 0.5 - lat / std::f32::consts::PI;
-    let x = ((u * width as f32) as usize).min(width - 1);
-    let y = ((v * height as f32) as usize).min(height - 1);
-    (x, y)
+    let [x, y] = crate::geometry::pixel_at(d, width, height);
+    let clamp = |v: f32, n: usize| ((v + 0.5).max(0.0) as usize).min(n - 1);
+    (clamp(x, width), clamp(y, height))
 }
 
 /// When a depth map becomes a mesh for heads away from the camera, triangles the camera
@@ -107,20 +101,18 @@ pub enum Room<'a> {
 /// furniture), and its points may lie behind what the camera sees at that pixel, as
 /// with a real rig.
 pub fn lidar(room: Room, heads: &[LidarHead], seed: u64) -> Result<DepthMap> {
-    let offset = heads.iter().any(|h| h.position != glam::Vec3::ZERO);
-    let (size, direct, surface) = match room {
-        Room::Depth(depth) if offset => (
-            [depth.height, depth.width],
-            None,
-            Some(Scene::from_depth(depth, SURFACE_MIN_ANGLE_DEG)?),
-        ),
-        Room::Depth(depth) => ([depth.height, depth.width], Some(depth), None),
-        Room::Mesh(_, size) => (size, None, None),
+    // Heads away from the camera need a surface to cast at: a depth map's own.
+    let surface;
+    let room = match room {
+        Room::Depth(depth) if heads.iter().any(|h| h.position != glam::Vec3::ZERO) => {
+            surface = Scene::from_depth(depth, SURFACE_MIN_ANGLE_DEG)?;
+            Room::Mesh(&surface, [depth.height, depth.width])
+        }
+        room => room,
     };
-    let [height, width] = size;
-    let scene = match room {
-        Room::Mesh(scene, _) => Some(scene),
-        Room::Depth(_) => surface.as_ref(),
+    let [height, width] = match room {
+        Room::Depth(depth) => [depth.height, depth.width],
+        Room::Mesh(_, size) => size,
     };
     let mut rng = StdRng::seed_from_u64(seed);
     let mut metres = vec![0.0f32; width * height];
@@ -144,18 +136,17 @@ pub fn lidar(room: Room, heads: &[LidarHead], seed: u64) -> Result<DepthMap> {
                     elevation.sin(),
                 );
                 let dir = rot * local;
-                let hit = match (scene, direct) {
-                    (Some(scene), _) => scene
+                let hit = match room {
+                    Room::Mesh(scene, _) => scene
                         .cast(head.position, dir)
                         .map(|t| head.position + t * dir),
                     // At the camera centre the panorama sees what the head sees.
-                    (None, Some(depth)) => {
+                    Room::Depth(depth) => {
                         let (x, y) = ray_pixel(dir, width, height);
                         let d = depth.metres[y * width + x];
                         // The pixel centre's ray: it projects back into this pixel.
                         valid(d).then(|| crate::geometry::pixel_ray(x, y, width, height) * d)
                     }
-                    (None, None) => None,
                 };
                 let Some(mut point) = hit else { continue };
                 if head.noise_m > 0.0 {

@@ -648,14 +648,8 @@ fn eval_layout_against_a_mesh_and_a_corner_annotation() {
     room.write(&pred, pano_gpu::geometry::Axes::Network)
         .unwrap();
     let pixel = |x: f32, y: f32, z: f32| {
-        let p = glam::Vec3::new(x, y, z);
-        let lon = p.x.atan2(-p.y);
-        let lat = (p.z / p.length()).asin();
-        format!(
-            "{} {}\n",
-            (lon / std::f32::consts::TAU + 0.5) * 1024.0 - 0.5,
-            (0.5 - lat / std::f32::consts::PI) * 512.0 - 0.5
-        )
+        let [u, v] = pano_gpu::geometry::pixel_at(glam::Vec3::new(x, y, z), 1024, 512);
+        format!("{u} {v}\n")
     };
     let mut cor = String::new();
     for (x, y) in [(-2.0, -1.5), (3.0, -1.5), (3.0, 2.5), (-2.0, 2.5)] {

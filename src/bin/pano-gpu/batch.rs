@@ -134,6 +134,9 @@ pub fn jobs(
         })
         .collect::<Result<Vec<_>>>()
         .and_then(|jobs| {
+            if let [job] = jobs.as_slice() {
+                check_outputs(&job.input, &job.all_outputs(), overwrite, kinds)?;
+            }
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             Ok(jobs)
         })
@@ -156,10 +159,11 @@ pub fn named_like(dir: &Path, input: &Path, kinds: &[&str]) -> Result<PathBuf> {
         })
 }
 
-/// Runs every job (made by [`jobs`]): `decode` on one thread, `infer` (the GPU) on this one, `encode` on
-/// another, two items in flight between them. A single job fails with its error; of
-/// several, the failed ones (and those whose outputs exist, without `overwrite`) are
-/// reported and skipped, with a progress bar, and an error at the end counts them.
+/// Runs every job (made by [`jobs`], which checked a single job's outputs): `decode`
+/// on one thread, `infer` (the GPU) on this one, `encode` on another, two items in
+/// flight between them. A single job fails with its error; of several, the failed ones
+/// (and those whose outputs exist, without `overwrite`) are reported and skipped, with
+/// a progress bar, and an error at the end counts them.
 pub fn run<D: Send, R: Send>(
     jobs: &[Job],
     overwrite: bool,
@@ -169,7 +173,6 @@ pub fn run<D: Send, R: Send>(
     encode: impl Fn(&Job, R) -> Result<Vec<String>> + Sync,
 ) -> Result<()> {
     if let [job] = jobs {
-        check_outputs(&job.input, &job.all_outputs(), overwrite, kinds)?;
         let result = infer(decode(job)?)?;
         for line in encode(job, result)? {
             eprintln!("{line}");
