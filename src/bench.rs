@@ -8,6 +8,7 @@ use crate::error::Result;
 use crate::gpu::Gpu;
 use crate::graph::{Conv2d, Executable, Graph, RunOptions};
 use crate::kernels::{Activation, PadMode};
+use crate::models::Model;
 use crate::tensor::HostTensor;
 
 /// One measured kernel.
@@ -175,38 +176,7 @@ fn time_graph(
     })
 }
 
-/// The networks `pano-gpu bench --model` runs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Model {
-    SliceNet,
-    Dpc,
-    Layout,
-}
-
 impl Model {
-    pub const ALL: [Model; 3] = [Model::SliceNet, Model::Dpc, Model::Layout];
-
-    /// `slicenet`, `dpc` or `layout`.
-    pub fn parse(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|m| m.key() == name)
-    }
-
-    pub fn key(self) -> &'static str {
-        match self {
-            Model::SliceNet => "slicenet",
-            Model::Dpc => "dpc",
-            Model::Layout => "layout",
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Model::SliceNet => "SliceNet-ResNet50",
-            Model::Dpc => "DPC",
-            Model::Layout => "Deep3DLayout",
-        }
-    }
-
     /// The parts a run is split into, in graph order.
     pub fn parts(self) -> &'static [&'static str] {
         match self {

@@ -16,6 +16,7 @@ use crate::weights::Weights;
 
 /// The published icosphere level (642 vertices, then 2562).
 pub const LEVEL: usize = 3;
+const ENCODER: &str = "feature_extractor.encoder";
 const HEADS: usize = 4;
 
 /// Normalised RGB `[1, 3, H, W]` in [0, 1] to the four GAF maps G0..G3: per encoder
@@ -23,7 +24,7 @@ const HEADS: usize = 4;
 /// c -> c/2 -> c/4 -> c (`slicing_module.slc_lst.{i}.layer.{j}.layers.0.1.*`).
 pub fn image_features(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<[TensorId; 4]> {
     let x = resnet::normalize(g, rgb)?;
-    let levels = resnet::encoder(g, w, "feature_extractor.encoder", x)?;
+    let levels = resnet::encoder(g, w, ENCODER, x)?;
     let mut maps = Vec::new();
     for (i, level) in levels.into_iter().enumerate() {
         let mut y = level;
@@ -120,6 +121,11 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, level: usize) -> Result<
     g.reshape("output", out, &[fine.verts.len(), 3])
 }
 
+/// The backbone's name (`resnet18`).
+pub fn backbone(w: &Weights) -> Result<String> {
+    resnet::backbone_name(w, ENCODER)
+}
+
 /// The faces of the output mesh (stage 1) for `level`.
 pub fn output_faces(level: usize) -> Vec<[u32; 3]> {
     ico_sphere(level).subdivide().0.faces
@@ -136,6 +142,19 @@ impl Deep3DLayout {
     /// The published input size.
     pub const SIZE: [usize; 2] = [512, 1024];
 
+    /// The input size and icosphere level `w` was trained for: its metadata's, else
+    /// the published [`Deep3DLayout::SIZE`] and [`LEVEL`] (the weights fix neither).
+    pub fn config_of(w: &Weights) -> Result<([usize; 2], usize)> {
+        let size = w.input_size()?.unwrap_or(Self::SIZE);
+        let level = match w.metadata("icosphere_level") {
+            Some(l) => l
+                .parse()
+                .map_err(|_| w.error(format!("metadata icosphere_level {l:?} is not a number")))?,
+            None => LEVEL,
+        };
+        Ok((size, level))
+    }
+
     /// Compiles the network from `w` for an input of `size` (H, W) on a level-`level`
     /// icosphere ([`LEVEL`] for the published checkpoints).
     pub fn build_for(
@@ -144,6 +163,7 @@ impl Deep3DLayout {
         size: [usize; 2],
         level: usize,
     ) -> Result<Self> {
+        w.check_model(crate::models::Model::Layout)?;
         let mut g = Graph::new();
         let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
         let verts = build(&mut g, w, rgb, level)?;
@@ -183,7 +203,7 @@ impl Deep3DLayout {
 /// Seeded random weights of Deep3DLayout (deep3dlayout.md's shapes; any input size).
 pub fn random_weights(seed: u64) -> Weights {
     let mut r = RandomWeights::new(seed);
-    r.resnet("feature_extractor.encoder", [2, 2, 2, 2], false);
+    r.resnet(ENCODER, [2, 2, 2, 2], false);
     let mut d = 0;
     for (i, c) in [64, 128, 256, 512].into_iter().enumerate() {
         for (j, (a, b)) in [(c, c / 2), (c / 2, c / 4), (c / 4, c)]

@@ -166,14 +166,26 @@ pub struct Dpc {
 }
 
 impl Dpc {
-    /// The input size of weights made per dpc.md (`l = 2H` features per token).
+    /// The input size (H, 2H) of weights made per dpc.md: their metadata's, else
+    /// from the decoder, whose log2(H) blocks each double the height from 1 row.
     pub fn size_of(w: &Weights) -> Result<[usize; 2]> {
-        let l = w.get("attention.norm1.weight")?.len();
-        Ok([l / 2, l])
+        if let Some(size) = w.input_size()? {
+            return Ok(size);
+        }
+        let blocks = (0..)
+            .take_while(|j| w.contains(&format!("decoder.{j}.weight")))
+            .count();
+        if blocks < 5 {
+            return Err(w.error(format!(
+                "{blocks} decoder blocks (decoder.{{j}}.weight): DPC needs at least 5 (height 32)"
+            )));
+        }
+        Ok([1 << blocks, 2 << blocks])
     }
 
     /// Compiles DPC from `w` for an input of `size` (H, W).
     pub fn build_for(gpu: &crate::gpu::Gpu, w: &Weights, size: [usize; 2]) -> Result<Self> {
+        w.check_model(crate::models::Model::Dpc)?;
         let mut g = Graph::new();
         let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
         let sparse = g.input("sparse", &[1, 1, size[0], size[1]])?;

@@ -124,6 +124,49 @@ pub(crate) fn conv_with_modes(
     g.conv2d(label, x, &conv)
 }
 
+fn is_bottleneck(w: &Weights, prefix: &str) -> bool {
+    w.contains(&format!("{prefix}.layer1.0.conv3.weight"))
+}
+
+/// The number of blocks in each of the four layers of the ResNet at `prefix`.
+fn blocks_per_layer(w: &Weights, prefix: &str) -> Result<[usize; 4]> {
+    let mut blocks = [0; 4];
+    for (layer, n) in (1..=4).zip(&mut blocks) {
+        *n = (0..)
+            .take_while(|b| w.contains(&format!("{prefix}.layer{layer}.{b}.bn1.weight")))
+            .count();
+        if *n == 0 {
+            return Err(w.error(format!("no blocks in {prefix}.layer{layer}")));
+        }
+    }
+    Ok(blocks)
+}
+
+/// The torchvision name of the ResNet at `prefix` (`resnet50`), with its base width
+/// where that is not 64 (`resnet50-topology-base8`, the test configurations), or its
+/// blocks where they are no torchvision ResNet's (`resnet-basic[1, 1, 1, 1]-base16`).
+pub fn backbone_name(w: &Weights, prefix: &str) -> Result<String> {
+    let bottleneck = is_bottleneck(w, prefix);
+    let blocks = blocks_per_layer(w, prefix)?;
+    let base = w.get(&format!("{prefix}.conv1.1.weight"))?.shape[0];
+    let depth = match (bottleneck, blocks) {
+        (false, [2, 2, 2, 2]) => Some(18),
+        (false, [3, 4, 6, 3]) => Some(34),
+        (true, [3, 4, 6, 3]) => Some(50),
+        (true, [3, 4, 23, 3]) => Some(101),
+        (true, [3, 8, 36, 3]) => Some(152),
+        _ => None,
+    };
+    Ok(match depth {
+        Some(d) if base == 64 => format!("resnet{d}"),
+        Some(d) => format!("resnet{d}-topology-base{base}"),
+        None => {
+            let block = if bottleneck { "bottleneck" } else { "basic" };
+            format!("resnet-{block}{blocks:?}-base{base}")
+        }
+    })
+}
+
 /// The four layer outputs of a ResNet at `prefix` (e.g. `feature_extractor.encoder`),
 /// Bottleneck (v1.5: stride on the 3x3) or BasicBlock as the weights say.
 pub fn encoder(g: &mut Graph, w: &Weights, prefix: &str, x: TensorId) -> Result<[TensorId; 4]> {
@@ -149,18 +192,9 @@ pub fn encoder(g: &mut Graph, w: &Weights, prefix: &str, x: TensorId) -> Result<
         [1, 1],
         [PadMode::Zeros; 2],
     )?;
-    let bottleneck = w.contains(&format!("{prefix}.layer1.0.conv3.weight"));
+    let bottleneck = is_bottleneck(w, prefix);
     let mut outputs = Vec::new();
-    for layer in 1..=4 {
-        let blocks = (0..)
-            .take_while(|b| w.contains(&format!("{prefix}.layer{layer}.{b}.bn1.weight")))
-            .count();
-        if blocks == 0 {
-            return Err(Error::Weights {
-                source_name: prefix.to_string(),
-                message: format!("no blocks in layer{layer}"),
-            });
-        }
+    for (layer, blocks) in (1..=4).zip(blocks_per_layer(w, prefix)?) {
         for b in 0..blocks {
             let stride = if layer > 1 && b == 0 { 2 } else { 1 };
             let p = format!("{prefix}.layer{layer}.{b}");

@@ -12,6 +12,7 @@ use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, ResizeMode, RunOptions, TensorId};
 use crate::kernels::Activation;
 use crate::layers;
+use crate::models::Model;
 use crate::models::random::RandomWeights;
 use crate::models::resnet::{self, ConvSpec};
 use crate::tensor::HostTensor;
@@ -20,7 +21,7 @@ use crate::weights::Weights;
 const ENCODER: &str = "feature_extractor.encoder";
 
 /// The published input sizes (`full_size` false / true).
-pub const SIZES: [[usize; 2]; 2] = [[256, 512], [512, 1024]];
+pub const PUBLISHED_SIZES: [[usize; 2]; 2] = [[256, 512], [512, 1024]];
 
 /// Conv 3x3 (+bias) + BN + PReLU at `{path}.layers.{0.1,1,2}`, stride `stride`.
 fn conv_block(
@@ -133,9 +134,7 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<TensorId> {
     let by_feature = g.permute("bi_rnn:by_feature", hidden_out, &[1, 0])?;
     // Dropout is the identity at inference.
     let mut y = g.reshape("bi_rnn:as_image", by_feature, &[1, channels_out, 1, width])?;
-    let blocks = (0..)
-        .take_while(|j| w.contains(&format!("decoder.{j}.layers.0.1.weight")))
-        .count();
+    let blocks = decoder_blocks(w);
     if 1 << blocks != h {
         return Err(Error::shape(
             "decoder",
@@ -169,22 +168,16 @@ impl SliceNet {
     /// the published size they were made for (256x512 or 512x1024).
     pub fn load(gpu: &Gpu, path: &Path) -> Result<Self> {
         let w = Weights::load(path)?;
-        let lstm_in = *w.get("bi_rnn.weight_ih_l0")?.shape.last().unwrap_or(&0);
-        let channels = resnet_channels(&w)?;
-        let size = SIZES
-            .into_iter()
-            .find(|&[h, _]| sequence_features(h, channels) == lstm_in)
-            .ok_or_else(|| Error::Weights {
-                source_name: path.display().to_string(),
-                message: format!(
-                    "an LSTM input of {lstm_in} features fits neither 256x512 nor 512x1024"
-                ),
-            })?;
+        let size = match w.input_size()? {
+            Some(size) => size,
+            None => input_size(&w)?,
+        };
         Self::build_for(gpu, &w, size)
     }
 
     /// Compiles the network from `w` for an input of `size` (H, W).
     pub fn build_for(gpu: &Gpu, w: &Weights, size: [usize; 2]) -> Result<Self> {
+        w.check_model(Model::SliceNet)?;
         let mut g = Graph::new();
         let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
         let depth = build(&mut g, w, rgb)?;
@@ -212,18 +205,25 @@ impl SliceNet {
     }
 }
 
-/// Output channels of the four encoder levels, read from the weights.
-fn resnet_channels(w: &Weights) -> Result<[usize; 4]> {
-    let mut c = [0; 4];
-    for (i, level) in c.iter_mut().enumerate() {
-        // The first slicing conv of a level takes that level's channels.
-        *level = w
-            .get(&format!(
-                "slicing_module.slc_lst.{i}.layer.0.layers.0.1.weight"
-            ))?
-            .shape[1];
+/// The decoder's blocks: each doubles the height, from 1 row to the input's.
+fn decoder_blocks(w: &Weights) -> usize {
+    (0..)
+        .take_while(|j| w.contains(&format!("decoder.{j}.layers.0.1.weight")))
+        .count()
+}
+
+/// The input size (H, W) SliceNet weights are made for: H is 2^(decoder blocks), W = 2H
+/// (the published checkpoints: [`PUBLISHED_SIZES`]).
+pub fn input_size(w: &Weights) -> Result<[usize; 2]> {
+    match decoder_blocks(w) {
+        0 => Err(w.error("no decoder blocks (decoder.0.layers.0.1.weight)")),
+        blocks => Ok([1 << blocks, 2 << blocks]),
     }
-    Ok(c)
+}
+
+/// The backbone's name (`resnet50`).
+pub fn backbone(w: &Weights) -> Result<String> {
+    resnet::backbone_name(w, ENCODER)
 }
 
 /// Seeded random weights of SliceNet-ResNet50 for an input of `[h, w]` (benchmarks:

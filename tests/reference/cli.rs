@@ -27,7 +27,7 @@ fn tiny_weights() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/dumps/slicenet_tiny.safetensors")
 }
 
-fn scratch_dir(name: &str) -> PathBuf {
+pub(crate) fn scratch_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("pano-gpu-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -35,7 +35,7 @@ fn scratch_dir(name: &str) -> PathBuf {
 }
 
 /// Fails the test with the command's stderr unless it succeeded.
-fn succeeded(out: &std::process::Output) {
+pub(crate) fn succeeded(out: &std::process::Output) {
     assert!(
         out.status.success(),
         "{}",
@@ -43,7 +43,7 @@ fn succeeded(out: &std::process::Output) {
     );
 }
 
-fn pano_gpu(args: &[&str]) -> std::process::Output {
+pub(crate) fn pano_gpu(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_pano-gpu"))
         .args(args)
         .env("RUST_BACKTRACE", "0")

@@ -778,6 +778,28 @@ def network_cases(gen, full):
     return cases
 
 
+# Checkpoints written with torch.save beside the tiny dumps, for `pano-gpu convert`'s
+# tests: one per container format, in the two forms the networks are published in.
+# (Only two: the committed dumps stay under 25 MiB.)
+CHECKPOINTS = {
+    # The authors' form, {'kwargs', 'state_dict'}, in PyTorch <= 1.5's legacy format.
+    "deep3dlayout_tiny": {"file": "deep3dlayout_tiny_legacy", "zip": False, "wrapped": True, "prefix": ""},
+    # A bare state dict saved from nn.DataParallel (keys prefixed `module.`), zip format.
+    # The archive's root folder is the file's name; at 21 characters this one's central
+    # directory defeated zip 9.1-9.9 (hence the pin in Cargo.toml).
+    "dpc_tiny": {"file": "dpc_tiny_dataparallel", "zip": True, "wrapped": False, "prefix": "module."},
+}
+
+
+def save_checkpoint(out_dir, module, config, file, zip, wrapped, prefix):
+    state = {prefix + k: v for k, v in module.state_dict().items()}
+    obj = {"kwargs": config, "state_dict": state} if wrapped else state
+    os.makedirs(out_dir, exist_ok=True)
+    path = os.path.join(out_dir, f"{file}.pth")
+    torch.save(obj, path, _use_new_zipfile_serialization=zip)
+    print(f"{file:28s} checkpoint ({'zip' if zip else 'legacy'} format)")
+
+
 # Intermediate outputs larger than this are left out of the committed tiny dumps.
 TINY_MAX_ACTIVATION = 1 << 17
 
@@ -811,6 +833,8 @@ def main(argv=None):
         if not args.only or name in args.only:
             save_case(args.out, name, module, inputs, config, args.seed, case_generator(args.seed, name),
                       max_activation=TINY_MAX_ACTIVATION)
+            if name in CHECKPOINTS:
+                save_checkpoint(os.path.join(args.out, "checkpoints"), module, config, **CHECKPOINTS[name])
     for name, module, inputs, config in op_cases(gen):
         if args.only and name not in args.only:
             continue

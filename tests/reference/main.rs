@@ -6,6 +6,7 @@
 #[path = "../support/device.rs"]
 mod device;
 
+mod checkpoints;
 mod cli;
 mod compare;
 mod networks;

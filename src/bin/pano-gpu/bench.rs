@@ -6,7 +6,7 @@ use pano_gpu::Gpu;
 /// reported with the reason and the others still run.
 pub fn bench_models(
     gpu: &Gpu,
-    models: &[pano_gpu::bench::Model],
+    models: &[pano_gpu::models::Model],
     size: [usize; 2],
     runs: usize,
     nodes: usize,

@@ -220,8 +220,8 @@ enum Command {
         /// Accept an input that is not 2:1.
         #[arg(long)]
         any_aspect: bool,
-        /// Input size HxW and icosphere level, for weights made for another
-        /// configuration than 512x1024 on level 3 (e.g. 128x256:2).
+        /// Input size HxW and icosphere level (e.g. 128x256:2); default: the weights'
+        /// metadata, else the published 512x1024 on level 3.
         #[arg(long)]
         config: Option<String>,
         #[command(flatten)]
@@ -235,6 +235,19 @@ enum Command {
     Eval {
         #[command(subcommand)]
         what: eval::Eval,
+    },
+    /// Convert a PyTorch checkpoint (.pth/.pt: zip or legacy format, the authors'
+    /// {'kwargs', 'state_dict'} or a bare state dict, DataParallel's `module.` prefix)
+    /// into the safetensors the other commands read, after checking every tensor
+    /// against the model it belongs to. No Python needed.
+    Convert {
+        checkpoint: PathBuf,
+        /// The safetensors file to write.
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Replace the output file if it exists.
+        #[arg(long)]
+        overwrite: bool,
     },
     /// Benchmarks (figures, not tests).
     Bench {
@@ -469,6 +482,7 @@ fn main() -> Result<()> {
                 overwrite,
                 &KINDS,
             )?;
+            let w = pano_gpu::Weights::load(&weights)?;
             let (size, level) = match config {
                 Some(c) => {
                     let (size, level) = c
@@ -479,10 +493,9 @@ fn main() -> Result<()> {
                         level.parse().context("--config: the level is a number")?,
                     )
                 }
-                None => (Deep3DLayout::SIZE, pano_gpu::models::deep3dlayout::LEVEL),
+                None => Deep3DLayout::config_of(&w)?,
             };
             let gpu = Gpu::from_env()?;
-            let w = pano_gpu::Weights::load(&weights)?;
             let net = Deep3DLayout::build_for(&gpu, &w, size, level)?;
             let tilt = gravity.tilt();
             batch::run(
@@ -508,6 +521,34 @@ fn main() -> Result<()> {
             )?;
         }
         Command::Eval { what } => eval::evaluate(what)?,
+        Command::Convert {
+            checkpoint,
+            output,
+            overwrite,
+        } => {
+            check_outputs(
+                &checkpoint,
+                std::slice::from_ref(&output),
+                overwrite,
+                &["safetensors"],
+            )?;
+            let c = pano_gpu::weights::checkpoint::convert(&checkpoint, &output)?;
+            println!(
+                "{}: {} ({} tensors, {:.1} M parameters) -> {}",
+                checkpoint.display(),
+                c.identity.describe(),
+                c.tensors,
+                c.parameters as f64 / 1e6,
+                output.display()
+            );
+            if !c.dropped.is_empty() {
+                println!(
+                    "left out {} entries that are not weights (e.g. {})",
+                    c.dropped.len(),
+                    c.dropped[0]
+                );
+            }
+        }
         Command::Bench {
             kernels,
             model,
@@ -519,8 +560,8 @@ fn main() -> Result<()> {
             let gpu = Gpu::from_env()?;
             if !kernels || model.is_some() {
                 let models = match model.as_deref().unwrap_or("all") {
-                    "all" => pano_gpu::bench::Model::ALL.to_vec(),
-                    name => vec![pano_gpu::bench::Model::parse(name).with_context(|| {
+                    "all" => pano_gpu::models::Model::ALL.to_vec(),
+                    name => vec![pano_gpu::models::Model::parse(name).with_context(|| {
                         format!("--model {name}: available: slicenet, dpc, layout, all")
                     })?],
                 };

@@ -1,13 +1,19 @@
 //! Weights by PyTorch module path, read from safetensors files. The key of a tensor is
 //! its state-dict name (`feature_extractor.encoder.conv1.1.weight`), so a model looks
 //! its layers up by the same module paths it labels its graph nodes with.
+//!
+//! [`checkpoint`] turns the authors' PyTorch checkpoints into such files.
 
-use std::collections::HashMap;
+pub mod checkpoint;
+
+use std::collections::{HashMap, HashSet};
 use std::path::Path;
+use std::sync::Mutex;
 
 use safetensors::{Dtype, SafeTensors};
 
 use crate::error::{Error, Result};
+use crate::models::Model;
 use crate::tensor::HostTensor;
 
 /// All tensors of one safetensors file, as f32 (f16 and bf16 are widened).
@@ -15,6 +21,9 @@ pub struct Weights {
     source: String,
     tensors: HashMap<String, HostTensor>,
     metadata: HashMap<String, String>,
+    /// The keys a model builder has looked up, so that conversion can refuse tensors
+    /// that are part of no layer.
+    used: Mutex<HashSet<String>>,
 }
 
 impl Weights {
@@ -63,34 +72,55 @@ impl Weights {
             source: source.to_string(),
             tensors,
             metadata: header.metadata().clone().unwrap_or_default(),
+            used: Mutex::default(),
         })
     }
 
     /// Weights made in memory (benchmarks, tests); `source` names them in errors.
     pub fn from_tensors(source: &str, tensors: HashMap<String, HostTensor>) -> Self {
+        Self::with_metadata(source, tensors, HashMap::new())
+    }
+
+    /// [`Weights::from_tensors`] with `__metadata__` entries.
+    pub fn with_metadata(
+        source: &str,
+        tensors: HashMap<String, HostTensor>,
+        metadata: HashMap<String, String>,
+    ) -> Self {
         Self {
             source: source.to_string(),
             tensors,
-            metadata: HashMap::new(),
+            metadata,
+            used: Mutex::default(),
         }
     }
 
     /// The tensor stored under `key`, or an error naming the key and the file.
     pub fn get(&self, key: &str) -> Result<&HostTensor> {
-        self.tensors.get(key).ok_or_else(|| Error::Weights {
+        let t = self
+            .tensors
+            .get(key)
+            .ok_or_else(|| self.error(format!("no tensor {key}")))?;
+        self.used
+            .lock()
+            .expect("no panics while holding the lock")
+            .insert(key.to_string());
+        Ok(t)
+    }
+
+    /// An error about these weights (names the file).
+    pub fn error(&self, message: impl Into<String>) -> Error {
+        Error::Weights {
             source_name: self.source.clone(),
-            message: format!("no tensor {key}"),
-        })
+            message: message.into(),
+        }
     }
 
     /// [`Weights::get`], checked to have `shape`.
     pub fn get_shaped(&self, key: &str, shape: &[usize]) -> Result<&HostTensor> {
         let t = self.get(key)?;
         if t.shape != shape {
-            return Err(Error::Weights {
-                source_name: self.source.clone(),
-                message: format!("{key} has shape {:?}, expected {shape:?}", t.shape),
-            });
+            return Err(self.error(format!("{key} has shape {:?}, expected {shape:?}", t.shape)));
         }
         Ok(t)
     }
@@ -106,5 +136,42 @@ impl Weights {
 
     pub fn keys(&self) -> impl Iterator<Item = &str> {
         self.tensors.keys().map(String::as_str)
+    }
+
+    /// The keys no [`Weights::get`] has asked for yet, sorted.
+    pub fn unused(&self) -> Vec<&str> {
+        let used = self.used.lock().expect("no panics while holding the lock");
+        let mut keys: Vec<&str> = self.keys().filter(|k| !used.contains(*k)).collect();
+        keys.sort_unstable();
+        keys
+    }
+
+    /// Refuses weights whose metadata (written by `pano-gpu convert`) names another
+    /// model than `model`; files without that entry pass.
+    pub fn check_model(&self, model: Model) -> Result<()> {
+        match self.metadata("model") {
+            Some(m) if m != model.key() => {
+                let holds = Model::parse(m).map_or(m.to_string(), |m| m.name().to_string());
+                Err(self.error(format!(
+                    "these are weights of {holds}, not {}",
+                    model.name()
+                )))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// The input size (H, W) the metadata states (`input_size`, e.g. `512x1024`).
+    pub fn input_size(&self) -> Result<Option<[usize; 2]>> {
+        let Some(s) = self.metadata("input_size") else {
+            return Ok(None);
+        };
+        let parse = || {
+            let (h, w) = s.split_once('x')?;
+            Some([h.parse().ok()?, w.parse().ok()?])
+        };
+        parse()
+            .map(Some)
+            .ok_or_else(|| self.error(format!("metadata input_size {s:?} is not HxW")))
     }
 }

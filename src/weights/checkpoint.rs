@@ -1,0 +1,363 @@
+//! PyTorch checkpoints (`.pth`, `.pt`) to safetensors, without Python
+//! (`pano-gpu convert`). pytorch-reader parses the containers: the zip archive of
+//! PyTorch >= 1.6 and the legacy pickle stream of PyTorch <= 1.5. Here the state dict
+//! is taken out of the authors' `{'kwargs', 'state_dict'}` wrapper and DataParallel's
+//! `module.` prefix, the model is told from its keys, and every tensor is checked
+//! against that model's layers by building its graph (a missing key, a wrong shape or a
+//! tensor that no layer uses is refused, named); the tensors are written as f32 with
+//! metadata that the loaders read.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
+use std::path::Path;
+
+use pytorch_reader::{DType, PickleValue, PytorchError, PytorchReader};
+use safetensors::Dtype;
+use safetensors::tensor::TensorView;
+use sha2::{Digest, Sha256};
+
+use crate::error::{Error, Result};
+use crate::graph::Graph;
+use crate::models::{Model, deep3dlayout, dpc, slicenet};
+use crate::tensor::HostTensor;
+use crate::weights::Weights;
+
+/// The state dict of a checkpoint, unwrapped, as f32.
+pub struct Checkpoint {
+    /// The file's name (no directories), as the metadata records it.
+    pub source: String,
+    /// SHA-256 of the file, lower-case hex.
+    pub sha256: String,
+    pub tensors: HashMap<String, HostTensor>,
+    /// The authors' `kwargs` (e.g. SliceNet's `{'backbone': 'resnet50', 'full_size': True}`).
+    pub kwargs: Option<serde_json::Value>,
+    /// Entries left out: batch norm's `num_batches_tracked` counters, and tensors outside
+    /// a wrapped state dict (an optimizer's state).
+    pub dropped: Vec<String>,
+}
+
+/// What a checkpoint holds, as [`identify`] finds it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Identity {
+    pub model: Model,
+    /// The encoder's torchvision name, for the models built on one.
+    pub backbone: Option<String>,
+    /// (H, W): fixed by the weights for SliceNet and DPC; Deep3DLayout's published one.
+    pub input_size: [usize; 2],
+    /// Deep3DLayout's icosphere level (the published one: the weights fix none).
+    pub icosphere_level: Option<usize>,
+}
+
+impl Identity {
+    /// `SliceNet, resnet50 backbone, 512x1024`.
+    pub fn describe(&self) -> String {
+        let mut s = self.model.name().to_string();
+        if let Some(b) = &self.backbone {
+            s += &format!(", {b} backbone");
+        }
+        let [h, w] = self.input_size;
+        s += &format!(", {h}x{w}");
+        if let Some(l) = self.icosphere_level {
+            s += &format!(", icosphere level {l}");
+        }
+        s
+    }
+}
+
+fn reader_error(path: &Path, e: PytorchError) -> Error {
+    match e {
+        PytorchError::Io(source) => Error::Io {
+            path: path.display().to_string(),
+            source,
+        },
+        other => Error::Weights {
+            source_name: path.display().to_string(),
+            message: format!("not a readable PyTorch checkpoint: {other}"),
+        },
+    }
+}
+
+fn sha256_of(path: &Path) -> Result<String> {
+    let io = |source| Error::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buf).map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Ok(hasher
+        .finalize()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+fn to_json(v: PickleValue) -> serde_json::Value {
+    use serde_json::Value;
+    match v {
+        PickleValue::None => Value::Null,
+        PickleValue::Bool(b) => Value::Bool(b),
+        PickleValue::Int(i) => Value::from(i),
+        PickleValue::Float(f) => Value::from(f),
+        PickleValue::String(s) => Value::String(s),
+        PickleValue::List(l) => Value::Array(l.into_iter().map(to_json).collect()),
+        PickleValue::Dict(d) => {
+            Value::Object(d.into_iter().map(|(k, v)| (k, to_json(v))).collect())
+        }
+        PickleValue::Bytes(b) => Value::String(format!("<{} bytes>", b.len())),
+        PickleValue::Unsupported(t) => Value::String(format!("<{t}>")),
+    }
+}
+
+/// Removes `prefix` from every key if every key has it.
+fn strip_common_prefix(
+    tensors: HashMap<String, HostTensor>,
+    prefix: &str,
+) -> HashMap<String, HostTensor> {
+    if !tensors.keys().all(|k| k.starts_with(prefix)) {
+        return tensors;
+    }
+    tensors
+        .into_iter()
+        .map(|(k, t)| (k[prefix.len()..].to_string(), t))
+        .collect()
+}
+
+/// Reads a checkpoint: its state dict (unwrapped from `{'kwargs', 'state_dict'}`, the
+/// `module.` prefix removed) as f32, its kwargs, its SHA-256.
+pub fn read(path: &Path) -> Result<Checkpoint> {
+    let bad = |message: String| Error::Weights {
+        source_name: path.display().to_string(),
+        message,
+    };
+    let reader = PytorchReader::new(path).map_err(|e| reader_error(path, e))?;
+    let wrapped = reader.keys().iter().any(|k| k.starts_with("state_dict."));
+    let mut tensors = HashMap::new();
+    let mut dropped = Vec::new();
+    for (name, tensor) in reader.tensors() {
+        let key = match name.strip_prefix("state_dict.") {
+            Some(key) => key,
+            None if wrapped => {
+                dropped.push(name.clone());
+                continue;
+            }
+            None => name,
+        };
+        if key.ends_with("num_batches_tracked") {
+            dropped.push(name.clone());
+            continue;
+        }
+        let raw = tensor
+            .read()
+            .map_err(|e| bad(format!("reading {name}: {e}")))?;
+        let data: Vec<f32> = match tensor.dtype() {
+            DType::F32 => bytemuck::pod_collect_to_vec(&raw),
+            DType::F16 => bytemuck::pod_collect_to_vec::<u8, u16>(&raw)
+                .into_iter()
+                .map(|b| half::f16::from_bits(b).to_f32())
+                .collect(),
+            DType::BF16 => bytemuck::pod_collect_to_vec::<u8, u16>(&raw)
+                .into_iter()
+                .map(|b| half::bf16::from_bits(b).to_f32())
+                .collect(),
+            DType::F64 => bytemuck::pod_collect_to_vec::<u8, f64>(&raw)
+                .into_iter()
+                .map(|v| v as f32)
+                .collect(),
+            other => {
+                return Err(bad(format!(
+                    "{name} holds {other:?} values; network weights are floating point"
+                )));
+            }
+        };
+        tensors.insert(key.to_string(), HostTensor::new(tensor.shape(), data));
+    }
+    if tensors.is_empty() {
+        return Err(bad("holds no floating-point tensors".into()));
+    }
+    let kwargs = if wrapped {
+        match PytorchReader::read_pickle_data(path, Some("kwargs")) {
+            Ok(v) => Some(to_json(v)),
+            Err(PytorchError::KeyNotFound(_)) => None,
+            Err(e) => return Err(reader_error(path, e)),
+        }
+    } else {
+        None
+    };
+    dropped.sort_unstable();
+    Ok(Checkpoint {
+        source: path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ),
+        sha256: sha256_of(path)?,
+        tensors: strip_common_prefix(tensors, "module."),
+        kwargs,
+        dropped,
+    })
+}
+
+/// One key each model has and the others do not.
+const SIGNATURES: [(Model, &str); 3] = [
+    (Model::SliceNet, "bi_rnn.weight_ih_l0"),
+    (Model::Dpc, "attention.norm1.weight"),
+    (Model::Layout, "p2m.stages.0.vert_offset.weight"),
+];
+
+/// Tells which model `w` holds and checks every tensor against it: the model's graph
+/// is built from `w` (a missing key or a shape that does not fit fails, named), then a
+/// tensor that no layer used is refused. `kwargs` (the authors' `backbone`,
+/// `full_size`) must agree with the weights.
+pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Identity> {
+    let Some(model) = SIGNATURES
+        .into_iter()
+        .find(|(_, key)| w.contains(key))
+        .map(|(m, _)| m)
+    else {
+        let mut keys: Vec<&str> = w.keys().collect();
+        keys.sort_unstable();
+        let expected: Vec<String> = SIGNATURES
+            .iter()
+            .map(|(m, k)| format!("{}'s {k}", m.name()))
+            .collect();
+        return Err(w.error(format!(
+            "fits no supported model: its first key is {}, and it has none of {}",
+            keys.first().unwrap_or(&"(none)"),
+            expected.join(", ")
+        )));
+    };
+    let kwarg = |name: &str| kwargs.and_then(|k| k.get(name));
+    let (backbone, input_size, icosphere_level) = match model {
+        Model::SliceNet => {
+            let size = slicenet::input_size(w)?;
+            if let Some(full) = kwarg("full_size").and_then(|v| v.as_bool()) {
+                let stated = slicenet::PUBLISHED_SIZES[usize::from(full)];
+                if stated != size {
+                    return Err(w.error(format!(
+                        "kwargs say full_size={full} ({}x{}), but the decoder is for {}x{}",
+                        stated[0], stated[1], size[0], size[1]
+                    )));
+                }
+            }
+            (Some(slicenet::backbone(w)?), size, None)
+        }
+        Model::Dpc => (None, dpc::Dpc::size_of(w)?, None),
+        Model::Layout => (
+            Some(deep3dlayout::backbone(w)?),
+            deep3dlayout::Deep3DLayout::SIZE,
+            Some(deep3dlayout::LEVEL),
+        ),
+    };
+    if let (Some(stated), Some(found)) = (kwarg("backbone").and_then(|v| v.as_str()), &backbone) {
+        if stated != found {
+            return Err(w.error(format!(
+                "kwargs say backbone {stated}, but the encoder's weights are a {found}"
+            )));
+        }
+    }
+    let [h, width] = input_size;
+    let mut g = Graph::new();
+    let rgb = g.input("rgb", &[1, 3, h, width])?;
+    match model {
+        Model::SliceNet => slicenet::build(&mut g, w, rgb)?,
+        Model::Dpc => {
+            let sparse = g.input("sparse", &[1, 1, h, width])?;
+            dpc::build(&mut g, w, rgb, sparse)?
+        }
+        Model::Layout => deep3dlayout::build(&mut g, w, rgb, deep3dlayout::LEVEL)?,
+    };
+    if let Some(key) = w.unused().first() {
+        return Err(w.error(format!(
+            "{key} {:?} is part of no {} layer",
+            w.get(key)?.shape,
+            model.name()
+        )));
+    }
+    Ok(Identity {
+        model,
+        backbone,
+        input_size,
+        icosphere_level,
+    })
+}
+
+/// The metadata `pano-gpu convert` writes, read back by the loaders
+/// ([`Weights::check_model`], [`Weights::input_size`]).
+pub fn metadata(identity: &Identity, checkpoint: &Checkpoint) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("model".into(), identity.model.key().into());
+    if let Some(b) = &identity.backbone {
+        m.insert("backbone".into(), b.clone());
+    }
+    let [h, w] = identity.input_size;
+    m.insert("input_size".into(), format!("{h}x{w}"));
+    if let Some(l) = identity.icosphere_level {
+        m.insert("icosphere_level".into(), l.to_string());
+    }
+    m.insert("source".into(), checkpoint.source.clone());
+    m.insert("source_sha256".into(), checkpoint.sha256.clone());
+    if let Some(k) = &checkpoint.kwargs {
+        m.insert("kwargs".into(), k.to_string());
+    }
+    m.insert(
+        "converted_by".into(),
+        format!("pano-gpu {}", env!("CARGO_PKG_VERSION")),
+    );
+    m
+}
+
+/// The outcome of [`convert`].
+pub struct Conversion {
+    pub identity: Identity,
+    pub tensors: usize,
+    pub parameters: usize,
+    pub dropped: Vec<String>,
+}
+
+/// Converts the checkpoint at `input` into a safetensors file at `output` (written
+/// to a temporary name beside it, then renamed, so a failure leaves nothing half
+/// written). The caller decides whether an existing `output` may be replaced.
+pub fn convert(input: &Path, output: &Path) -> Result<Conversion> {
+    let mut checkpoint = read(input)?;
+    let weights = Weights::from_tensors(
+        &input.display().to_string(),
+        std::mem::take(&mut checkpoint.tensors),
+    );
+    let identity = identify(&weights, checkpoint.kwargs.as_ref())?;
+    let meta = metadata(&identity, &checkpoint);
+    let mut names: Vec<&str> = weights.keys().collect();
+    names.sort_unstable();
+    let mut views = Vec::new();
+    let mut parameters = 0;
+    for name in &names {
+        let t = weights.get(name)?;
+        parameters += t.data.len();
+        let view = TensorView::new(Dtype::F32, t.shape.clone(), bytemuck::cast_slice(&t.data))
+            .map_err(|e| weights.error(format!("{name}: {e}")))?;
+        views.push((*name, view));
+    }
+    let io = |source| Error::Io {
+        path: output.display().to_string(),
+        source,
+    };
+    let mut partial = output.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = std::path::PathBuf::from(partial);
+    let meta: HashMap<String, String> = meta.into_iter().collect();
+    safetensors::serialize_to_file(views, Some(meta), &partial)
+        .map_err(|e| weights.error(format!("writing {}: {e}", partial.display())))?;
+    std::fs::rename(&partial, output).map_err(io)?;
+    Ok(Conversion {
+        identity,
+        tensors: names.len(),
+        parameters,
+        dropped: checkpoint.dropped,
+    })
+}

@@ -1,0 +1,258 @@
+//! `pano-gpu convert`: the checkpoints generate.py writes with torch.save (legacy and
+//! zip format, wrapped and bare, with DataParallel's prefix) become safetensors whose
+//! tensors are bit for bit the dump's weights, with the metadata the loaders read; and
+//! checkpoints that fit no model are refused with the key named, nothing overwritten.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use pano_gpu::models::Model;
+use pano_gpu::models::dpc::Dpc;
+use pano_gpu::weights::checkpoint;
+use pano_gpu::{HostTensor, Weights};
+use sha2::Digest;
+
+use crate::cli::{pano_gpu, scratch_dir, succeeded};
+use crate::compare::Dump;
+
+fn checkpoint_path(file: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/reference/dumps/checkpoints")
+        .join(format!("{file}.pth"))
+}
+
+/// The state-dict entries of a dump: neither inputs nor module outputs, nor batch
+/// norm's step counters.
+fn state_dict_keys(dump: &Dump) -> Vec<String> {
+    let mut keys: Vec<String> = dump
+        .tensors
+        .keys()
+        .filter(|k| !k.starts_with("input.") && !dump.order.iter().any(|o| o == k))
+        .filter(|k| !k.ends_with("num_batches_tracked"))
+        .map(str::to_string)
+        .collect();
+    keys.sort();
+    keys
+}
+
+fn sha256_hex(path: &Path) -> String {
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .unwrap()
+        .read_to_end(&mut bytes)
+        .unwrap();
+    sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+/// Converts the checkpoint `file` of the dump `case` with the CLI and checks the
+/// result against the dump.
+fn converts_bit_identically(file: &str, case: &str, model: Model, input_size: &str) -> Weights {
+    let dir = scratch_dir(&format!("convert-{case}"));
+    let out = dir.join(format!("{case}.safetensors"));
+    let source = checkpoint_path(file);
+    let run = pano_gpu(&[
+        "convert",
+        source.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    succeeded(&run);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(stdout.contains(model.name()), "{stdout}");
+
+    let bytes = std::fs::read(&out).unwrap();
+    let written = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let dump = Dump::load_from(&format!("dumps/{case}"));
+    let dump_bytes = std::fs::read(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("tests/reference/dumps/{case}.safetensors")),
+    )
+    .unwrap();
+    let dump_file = safetensors::SafeTensors::deserialize(&dump_bytes).unwrap();
+    let mut converted: Vec<String> = written.names().into_iter().map(str::to_string).collect();
+    converted.sort();
+    assert_eq!(
+        converted,
+        state_dict_keys(&dump),
+        "{case}: the converted keys"
+    );
+    for name in &converted {
+        let (a, b) = (
+            written.tensor(name).unwrap(),
+            dump_file.tensor(name).unwrap(),
+        );
+        assert_eq!(a.dtype(), safetensors::Dtype::F32, "{name}");
+        assert_eq!(a.shape(), b.shape(), "{name}");
+        assert!(
+            a.data() == b.data(),
+            "{case}: {name} differs from the dump's bits"
+        );
+    }
+
+    let w = Weights::load(&out).unwrap();
+    assert_eq!(w.metadata("model"), Some(model.key()));
+    assert_eq!(w.metadata("input_size"), Some(input_size));
+    assert_eq!(w.metadata("source"), Some(format!("{file}.pth").as_str()));
+    assert_eq!(
+        w.metadata("source_sha256"),
+        Some(sha256_hex(&source).as_str())
+    );
+    let other = Model::ALL.into_iter().find(|&m| m != model).unwrap();
+    let err = w.check_model(other).unwrap_err().to_string();
+    assert!(
+        err.contains(&format!("weights of {}", model.name())),
+        "{err}"
+    );
+    w
+}
+
+#[test]
+fn legacy_format_wrapped_checkpoint_converts_bit_identically() {
+    let w = converts_bit_identically(
+        "deep3dlayout_tiny_legacy",
+        "deep3dlayout_tiny",
+        Model::Layout,
+        "512x1024",
+    );
+    assert_eq!(w.metadata("backbone"), Some("resnet18-topology-base8"));
+    // The authors' kwargs travel along.
+    let kwargs: serde_json::Value = serde_json::from_str(w.metadata("kwargs").unwrap()).unwrap();
+    assert_eq!(kwargs["level"], 2);
+}
+
+#[test]
+fn zip_format_dataparallel_checkpoint_converts_bit_identically() {
+    // Its name's length once defeated the zip crate (see generate.py's CHECKPOINTS).
+    let w = converts_bit_identically("dpc_tiny_dataparallel", "dpc_tiny", Model::Dpc, "256x512");
+    assert_eq!(Dpc::size_of(&w).unwrap(), [256, 512]);
+    assert_eq!(w.metadata("kwargs"), None);
+}
+
+/// The dump's state dict as the converter would hold it.
+fn dump_state_dict(case: &str) -> HashMap<String, HostTensor> {
+    let dump = Dump::load_from(&format!("dumps/{case}"));
+    state_dict_keys(&dump)
+        .into_iter()
+        .map(|k| {
+            let t = dump.get(&k).clone();
+            (k, t)
+        })
+        .collect()
+}
+
+fn refusal(tensors: HashMap<String, HostTensor>, kwargs: Option<serde_json::Value>) -> String {
+    let w = Weights::from_tensors("test", tensors);
+    checkpoint::identify(&w, kwargs.as_ref())
+        .expect_err("must be refused")
+        .to_string()
+}
+
+#[test]
+fn identify_names_what_does_not_fit() {
+    let dpc = dump_state_dict("dpc_tiny");
+    let id = checkpoint::identify(&Weights::from_tensors("test", dpc.clone()), None).unwrap();
+    assert_eq!((id.model, id.input_size), (Model::Dpc, [256, 512]));
+
+    let mut extra = dpc.clone();
+    extra.insert(
+        "optimizer.momentum".into(),
+        HostTensor::new(&[2], vec![0.0; 2]),
+    );
+    let err = refusal(extra, None);
+    assert!(
+        err.contains("optimizer.momentum [2] is part of no DPC layer"),
+        "{err}"
+    );
+
+    let mut missing = dpc.clone();
+    missing.remove("attention.norm1.bias");
+    let err = refusal(missing, None);
+    assert!(err.contains("attention.norm1.bias"), "{err}");
+
+    let mut reshaped = dpc.clone();
+    let t = reshaped.remove("decoder.3.weight").unwrap();
+    let mut shape = t.shape.clone();
+    shape[0] += 1;
+    let n = shape.iter().product();
+    reshaped.insert(
+        "decoder.3.weight".into(),
+        HostTensor::new(&shape, vec![0.0; n]),
+    );
+    let err = refusal(reshaped, None);
+    assert!(err.contains("decoder.3"), "{err}");
+
+    let ops = Dump::load("conv_zeros");
+    let tensors = ops
+        .tensors
+        .keys()
+        .map(|k| (k.to_string(), ops.get(k).clone()))
+        .collect();
+    let err = refusal(tensors, None);
+    assert!(err.contains("fits no supported model"), "{err}");
+
+    // SliceNet's kwargs must agree with the weights: the tiny one is 64x128.
+    let slicenet = dump_state_dict("slicenet_tiny");
+    let id = checkpoint::identify(&Weights::from_tensors("test", slicenet.clone()), None).unwrap();
+    assert_eq!(id.input_size, [64, 128]);
+    assert_eq!(id.backbone.as_deref(), Some("resnet50-topology-base8"));
+    let err = refusal(
+        slicenet.clone(),
+        Some(serde_json::json!({"full_size": false})),
+    );
+    assert!(err.contains("full_size=false (256x512)"), "{err}");
+    let err = refusal(slicenet, Some(serde_json::json!({"backbone": "resnet50"})));
+    assert!(err.contains("backbone resnet50"), "{err}");
+}
+
+#[test]
+fn convert_refuses_bad_files_and_keeps_existing_outputs() {
+    let dir = scratch_dir("convert-refusals");
+    let out = dir.join("out.safetensors");
+    std::fs::write(&out, b"keep me").unwrap();
+    let source = checkpoint_path("dpc_tiny_dataparallel");
+    let run = pano_gpu(&[
+        "convert",
+        source.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("--overwrite"));
+    assert_eq!(std::fs::read(&out).unwrap(), b"keep me");
+
+    let not_a_checkpoint = dir.join("image.pth");
+    std::fs::write(&not_a_checkpoint, b"\x89PNG\r\n\x1a\n not a checkpoint").unwrap();
+    let fresh = dir.join("fresh.safetensors");
+    for (input, expected) in [
+        (
+            not_a_checkpoint.clone(),
+            "not a readable PyTorch checkpoint",
+        ),
+        (dir.join("missing.pth"), "missing.pth"),
+    ] {
+        let run = pano_gpu(&[
+            "convert",
+            input.to_str().unwrap(),
+            "-o",
+            fresh.to_str().unwrap(),
+        ]);
+        assert!(!run.status.success());
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(stderr.contains(expected), "{stderr}");
+        assert!(!fresh.exists() && !dir.join("fresh.safetensors.partial").exists());
+    }
+
+    let run = pano_gpu(&[
+        "convert",
+        source.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--overwrite",
+    ]);
+    succeeded(&run);
+    assert!(Weights::load(&out).is_ok());
+}
