@@ -16,6 +16,7 @@ pub mod layers;
 pub mod metrics;
 pub mod models;
 pub mod sparse;
+pub mod synth;
 pub mod tensor;
 pub mod weights;
 

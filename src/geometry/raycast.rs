@@ -98,13 +98,32 @@ impl Scene {
 
     /// Distance along the unit ray `dir` from `origin` to the nearest surface, if any.
     pub fn cast(&self, origin: Vec3, dir: Vec3) -> Option<f32> {
+        self.hit(origin, dir).map(|(t, _)| t)
+    }
+
+    /// The nearest surface along the unit ray: its distance and the index of its
+    /// triangle (the mesh's face order).
+    pub fn hit(&self, origin: Vec3, dir: Vec3) -> Option<(f32, usize)> {
         let ray = Ray::new_inf(origin.into(), dir.into());
         let mut hit = RayHit::none();
         self.bvh
             .ray_traverse(ray, &mut hit, |ray, id| {
                 self.triangles[self.bvh.primitive_indices[id] as usize].intersect(ray)
             })
-            .then_some(hit.t)
+            .then(|| {
+                (
+                    hit.t,
+                    self.bvh.primitive_indices[hit.primitive_id as usize] as usize,
+                )
+            })
+    }
+
+    /// Whether a surface lies on the unit ray within `distance` (shadow rays).
+    pub fn blocked(&self, origin: Vec3, dir: Vec3, distance: f32) -> bool {
+        let ray = Ray::new(origin.into(), dir.into(), 0.0, distance);
+        !self.bvh.ray_traverse_miss(ray, |ray, id| {
+            self.triangles[self.bvh.primitive_indices[id] as usize].intersect(ray)
+        })
     }
 
     /// Distances to every surface crossing along the unit ray, ascending; crossings

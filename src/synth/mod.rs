@@ -1,0 +1,267 @@
+//! Synthetic indoor panoramas (`pano-gpu synth`): procedural furnished rooms (box,
+//! Manhattan, Atlanta and curved footprints; flat, sloped, stepped and domed ceilings;
+//! doorways into neighbouring rooms; cabinets, tables, columns, shelves, sofas;
+//! procedural materials; ceiling lamps with shadows, ambient occlusion), ray cast with
+//! obvhs from a gravity-aligned camera 1.2-1.8 m high. Per scene: the RGB panorama,
+//! its metric range map, the closed layout mesh of the room's bounding surfaces (the
+//! project's axis convention, camera at the origin) and the parameters as JSON. A
+//! scene is a function of its seed alone.
+
+pub mod build;
+pub mod render;
+pub mod room;
+pub mod texture;
+
+use std::path::{Path, PathBuf};
+
+use glam::{Mat3, Vec2, Vec3};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use serde_json::{Value, json};
+
+use crate::error::{Error, Result};
+use crate::geometry::Axes;
+use crate::geometry::raycast::Scene;
+use crate::io::DepthMap;
+use crate::io::mesh::TriangleMesh;
+use crate::synth::room::{Cavity, Room};
+
+/// One synthetic scene.
+pub struct Sample {
+    pub width: usize,
+    pub height: usize,
+    /// 8-bit sRGB triples, row-major.
+    pub rgb: Vec<u8>,
+    pub depth: DepthMap,
+    /// The room's bounding surfaces, closed, outward, camera frame (network axes).
+    pub layout: TriangleMesh,
+    pub params: Value,
+}
+
+/// The seed of scene `index` of a set made with `seed`: sets with different seeds
+/// share no scene (but by a 2^-64 chance).
+pub fn scene_seed(seed: u64, index: u64) -> u64 {
+    texture::mix64(texture::mix64(seed) ^ index.wrapping_mul(0x9e37_79b9_7f4a_7c15))
+}
+
+fn points(ps: &[Vec2]) -> Value {
+    json!(ps.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>())
+}
+
+fn describe(room: &Room, seed: u64, key: f32) -> Value {
+    json!({
+        "seed": seed,
+        "shape": room.shape.name(),
+        "footprint": points(&room.footprint),
+        "ceiling": {"height": room.ceiling.height, "slope": [room.ceiling.slope.x, room.ceiling.slope.y]},
+        "cavities": room.cavities.iter().map(|c| match c {
+            Cavity::Step { outline, rise } => json!({"kind": "step", "outline": points(outline), "rise": rise}),
+            Cavity::Dome { centre, radius, rise } => json!({"kind": "dome", "centre": [centre.x, centre.y], "radius": radius, "rise": rise}),
+        }).collect::<Vec<_>>(),
+        "openings": room.openings.iter().map(|o| json!({
+            "wall": o.wall, "from": o.u0, "to": o.u1, "top": o.top,
+            "neighbour": {"span": o.span, "depth": o.depth, "height": o.height},
+        })).collect::<Vec<_>>(),
+        "items": room.items.iter().map(|i| json!({
+            "kind": i.kind.name(), "centre": [i.centre.x, i.centre.y],
+            "size": [i.size.x, i.size.y, i.size.z], "yaw": i.yaw,
+            "material": room.materials[i.material].pattern.name(),
+        })).collect::<Vec<_>>(),
+        "lights": room.lights.iter().map(|l| json!({
+            "position": l.position.to_array(), "colour": l.colour.to_array(), "power": l.power,
+        })).collect::<Vec<_>>(),
+        "materials": {
+            "floor": room.materials[room::FLOOR].pattern.name(),
+            "walls": room.materials[room::WALL].pattern.name(),
+        },
+        "camera": {"position": room.camera.to_array(), "height": room.camera.z, "yaw": room.yaw},
+        "exposure_key": key,
+        "frame": "room: floor at z = 0, metres; outputs are in the camera frame (network axes)",
+    })
+}
+
+/// Generates the scene of `seed` at `[h, w]` (2:1).
+pub fn generate(seed: u64, [h, w]: [usize; 2]) -> Result<Sample> {
+    if w != 2 * h || h < 8 {
+        return Err(Error::Input {
+            name: "size".into(),
+            message: format!("{h}x{w}: synthetic panoramas are 2:1 and at least 8x16"),
+        });
+    }
+    let mut rng = StdRng::seed_from_u64(seed);
+    let room = Room::random(&mut rng);
+    // Camera frame: the camera at the origin, the room turned by -yaw about it.
+    let turn = Mat3::from_rotation_z(-room.yaw);
+    let camera = room.camera;
+    let to_camera = |p: Vec3| turn * (p - camera);
+    let to_room = |p: Vec3| turn.transpose() * p + camera;
+    let layout = build::layout(&room)?.into_mesh(to_camera);
+    let built = build::scene(&room)?;
+    let materials = built.materials.clone();
+    let mesh = built.into_mesh(to_camera);
+    let scene = Scene::from_mesh(&mesh)?;
+    let lights: Vec<room::Light> = room
+        .lights
+        .iter()
+        .map(|l| room::Light {
+            position: to_camera(l.position),
+            ..*l
+        })
+        .collect();
+    let frame = render::render(
+        &room,
+        &mesh,
+        &materials,
+        &lights,
+        to_room,
+        [h, w],
+        seed,
+        &scene,
+    );
+    let key = rand::Rng::random_range(&mut rng, 0.18..0.32);
+    let rgb = render::develop(&frame.radiance, key, 1.5, seed);
+    Ok(Sample {
+        width: w,
+        height: h,
+        rgb,
+        depth: DepthMap {
+            width: w,
+            height: h,
+            metres: frame.depth,
+        },
+        layout,
+        params: describe(&room, seed, key),
+    })
+}
+
+/// The files of scene `stem` in `dir`: panorama, depth, layout, parameters.
+pub fn paths(dir: &Path, stem: &str) -> [PathBuf; 4] {
+    [
+        dir.join(format!("{stem}.png")),
+        dir.join(format!("{stem}_depth.exr")),
+        dir.join(format!("{stem}_layout.obj")),
+        dir.join(format!("{stem}.json")),
+    ]
+}
+
+impl Sample {
+    /// Writes the four files of [`paths`].
+    pub fn write(&self, dir: &Path, stem: &str) -> Result<()> {
+        let [png, exr, obj, params] = paths(dir, stem);
+        let io = |path: &Path, e: &dyn std::fmt::Display| Error::Io {
+            path: path.display().to_string(),
+            source: std::io::Error::other(e.to_string()),
+        };
+        image::RgbImage::from_raw(self.width as u32, self.height as u32, self.rgb.clone())
+            .expect("w x h RGB triples")
+            .save(&png)
+            .map_err(|e| io(&png, &e))?;
+        self.depth.write_exr(&exr)?;
+        self.layout.write(&obj, Axes::Network)?;
+        let text = serde_json::to_string_pretty(&self.params).map_err(|e| io(&params, &e))?;
+        std::fs::write(&params, text).map_err(|e| io(&params, &e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Volume by the divergence theorem: positive when the faces wind outward.
+    fn signed_volume(m: &TriangleMesh) -> f32 {
+        m.faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|i| Vec3::from_array(m.verts[i as usize]));
+                a.dot(b.cross(c)) / 6.0
+            })
+            .sum()
+    }
+
+    #[test]
+    fn layouts_are_closed_outward_around_the_camera_and_varied() {
+        let mut shapes = std::collections::HashSet::new();
+        let (mut sloped, mut steps, mut domes, mut openings, mut items) = (0, 0, 0, 0, 0);
+        for i in 0..80 {
+            let seed = scene_seed(7, i);
+            let mut rng = StdRng::seed_from_u64(seed);
+            let room = Room::random(&mut rng);
+            let mesh = build::layout(&room).unwrap().into_mesh(|p| p - room.camera);
+            assert_eq!(mesh.closedness_problem(), None, "scene {seed}");
+            assert!(
+                signed_volume(&mesh) > 1.0,
+                "scene {seed}: faces wind inward"
+            );
+            let scene = Scene::from_mesh(&mesh).unwrap();
+            let crossings = scene.all_hits(Vec3::ZERO, Vec3::new(0.3, 0.5, 0.81).normalize());
+            assert_eq!(
+                crossings.len() % 2,
+                1,
+                "scene {seed}: the camera is outside"
+            );
+            shapes.insert(room.shape.name());
+            sloped += usize::from(room.ceiling.slope != Vec2::ZERO);
+            steps += room
+                .cavities
+                .iter()
+                .filter(|c| matches!(c, Cavity::Step { .. }))
+                .count();
+            domes += room
+                .cavities
+                .iter()
+                .filter(|c| matches!(c, Cavity::Dome { .. }))
+                .count();
+            openings += room.openings.len();
+            items += room.items.len();
+            assert!(
+                (1.2..=1.8).contains(&room.camera.z),
+                "camera height {}",
+                room.camera.z
+            );
+        }
+        assert_eq!(shapes.len(), 4, "{shapes:?}");
+        for (what, n) in [
+            ("sloped", sloped),
+            ("steps", steps),
+            ("domes", domes),
+            ("openings", openings),
+            ("items", items),
+        ] {
+            assert!(n >= 3, "only {n} {what} in 80 scenes");
+        }
+    }
+
+    #[test]
+    fn depth_is_the_range_to_the_scene_inside_the_layout() {
+        let (mut occluded, mut through_doors) = (0, 0);
+        for i in 0..16 {
+            let sample = generate(scene_seed(3, i), [32, 64]).unwrap();
+            let room_depth = Scene::from_mesh(&sample.layout).unwrap().depth_map(64, 32);
+            let doors = !sample.params["openings"].as_array().unwrap().is_empty();
+            for (d, l) in sample.depth.metres.iter().zip(&room_depth.metres) {
+                assert!(*d > 0.0 && d.is_finite(), "every ray hits something");
+                if *d > l + 1e-3 {
+                    assert!(doors, "seen beyond the room's walls without a doorway");
+                    through_doors += 1;
+                } else if *d < l - 0.05 {
+                    occluded += 1;
+                }
+            }
+        }
+        assert!(
+            occluded > 0 && through_doors > 0,
+            "{occluded} {through_doors}"
+        );
+    }
+
+    #[test]
+    fn a_scene_is_a_function_of_its_seed() {
+        let a = generate(scene_seed(5, 1), [32, 64]).unwrap();
+        let b = generate(scene_seed(5, 1), [32, 64]).unwrap();
+        let c = generate(scene_seed(5, 2), [32, 64]).unwrap();
+        assert!(a.rgb == b.rgb && a.depth.metres == b.depth.metres && a.params == b.params);
+        assert!(a.rgb != c.rgb);
+        assert_ne!(scene_seed(5, 1), scene_seed(6, 1));
+        assert!(generate(1, [32, 48]).is_err());
+    }
+}

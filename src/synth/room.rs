@@ -1,0 +1,685 @@
+//! A random furnished room: its footprint, ceiling, ceiling cavities, openings,
+//! furniture, lights and camera, all in the room's frame (floor at z = 0, metres).
+
+use glam::{Vec2, Vec3};
+use rand::Rng;
+use rand::rngs::StdRng;
+
+use crate::synth::texture::{Material, Pattern};
+
+/// The footprint families `synth` draws from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shape {
+    /// A rectangle.
+    Box,
+    /// A rectangle with notches: L, T, U, Z and cross shapes.
+    Manhattan,
+    /// A star-shaped polygon with walls at any angle.
+    Atlanta,
+    /// A rectangle with one or two walls bowed into arcs, or a round room.
+    Curved,
+}
+
+impl Shape {
+    pub fn name(self) -> &'static str {
+        match self {
+            Shape::Box => "box",
+            Shape::Manhattan => "manhattan",
+            Shape::Atlanta => "atlanta",
+            Shape::Curved => "curved",
+        }
+    }
+}
+
+/// A planar ceiling `z = height + slope . p`.
+#[derive(Clone, Copy, Debug)]
+pub struct Ceiling {
+    pub height: f32,
+    pub slope: Vec2,
+}
+
+impl Ceiling {
+    pub fn at(&self, p: Vec2) -> f32 {
+        self.height + self.slope.dot(p)
+    }
+}
+
+/// A recess above the ceiling, cut out of it: part of the room's bounding surface.
+#[derive(Clone, Debug)]
+pub enum Cavity {
+    /// A raised rectangular section (a stepped ceiling): its outline, counter-clockwise.
+    Step { outline: Vec<Vec2>, rise: f32 },
+    /// A dome over a circular opening.
+    Dome {
+        centre: Vec2,
+        radius: f32,
+        rise: f32,
+    },
+}
+
+/// A doorway in wall `wall` (the edge from footprint vertex `wall` to the next), from
+/// `u0` to `u1` metres along it and `top` high, into a neighbouring room that spans
+/// `span` along the wall and reaches `depth` behind it, `height` high.
+#[derive(Clone, Debug)]
+pub struct Opening {
+    pub wall: usize,
+    pub u0: f32,
+    pub u1: f32,
+    pub top: f32,
+    pub span: [f32; 2],
+    pub depth: f32,
+    pub height: f32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ItemKind {
+    Cabinet,
+    Table,
+    Column,
+    Shelf,
+    Sofa,
+}
+
+impl ItemKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            ItemKind::Cabinet => "cabinet",
+            ItemKind::Table => "table",
+            ItemKind::Column => "column",
+            ItemKind::Shelf => "shelf",
+            ItemKind::Sofa => "sofa",
+        }
+    }
+}
+
+/// A piece of furniture standing on the floor: footprint `size.x` by `size.y` centred
+/// at `centre`, turned by `yaw`, `size.z` high.
+#[derive(Clone, Debug)]
+pub struct Item {
+    pub kind: ItemKind,
+    pub centre: Vec2,
+    pub size: Vec3,
+    pub yaw: f32,
+    pub material: usize,
+}
+
+impl Item {
+    /// The corners of its footprint.
+    pub fn corners(&self) -> [Vec2; 4] {
+        let (s, c) = self.yaw.sin_cos();
+        let (ax, ay) = (Vec2::new(c, s), Vec2::new(-s, c));
+        let h = self.size.truncate() / 2.0;
+        [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+            .map(|(i, j)| self.centre + ax * (i * h.x) + ay * (j * h.y))
+    }
+}
+
+/// A point light under a ceiling lamp.
+#[derive(Clone, Copy, Debug)]
+pub struct Light {
+    pub position: Vec3,
+    pub colour: Vec3,
+    pub power: f32,
+}
+
+/// Materials by role; items index further into [`Room::materials`].
+pub const FLOOR: usize = 0;
+pub const WALL: usize = 1;
+pub const CEILING: usize = 2;
+pub const LAMP: usize = 3;
+pub const NEIGHBOUR_FLOOR: usize = 4;
+pub const NEIGHBOUR_WALL: usize = 5;
+pub const NEIGHBOUR_CEILING: usize = 6;
+
+/// Everything a scene is made of, in the room's frame.
+#[derive(Clone, Debug)]
+pub struct Room {
+    pub shape: Shape,
+    /// Counter-clockwise seen from above.
+    pub footprint: Vec<Vec2>,
+    pub ceiling: Ceiling,
+    pub cavities: Vec<Cavity>,
+    pub openings: Vec<Opening>,
+    pub items: Vec<Item>,
+    pub lights: Vec<Light>,
+    pub materials: Vec<Material>,
+    /// The camera's position (its height above the floor in z).
+    pub camera: Vec3,
+    /// The camera's heading: the room is seen turned by -yaw about the camera.
+    pub yaw: f32,
+}
+
+fn rect(w: f32, d: f32) -> Vec<Vec2> {
+    let (x, y) = (w / 2.0, d / 2.0);
+    vec![
+        Vec2::new(-x, -y),
+        Vec2::new(x, -y),
+        Vec2::new(x, y),
+        Vec2::new(-x, y),
+    ]
+}
+
+/// A rectangle with notches cut into its corners or the middle of a side.
+fn manhattan(rng: &mut StdRng) -> Vec<Vec2> {
+    let (w, d) = (rng.random_range(4.0..8.5), rng.random_range(3.5..7.5));
+    let (x, y) = (w / 2.0, d / 2.0);
+    let notch = |rng: &mut StdRng| {
+        Vec2::new(
+            w * rng.random_range(0.22..0.42),
+            d * rng.random_range(0.22..0.42),
+        )
+    };
+    // Corners counter-clockwise from (-x, -y); each may be notched.
+    let variant = rng.random_range(0..5);
+    let cut: [bool; 4] = match variant {
+        0 => [true, false, false, false],  // L
+        1 => [false, false, true, true],   // T
+        2 => [true, false, true, false],   // Z
+        3 => [true, true, true, true],     // cross
+        _ => [false, false, false, false], // U (a notch in a side)
+    };
+    let corners = [
+        Vec2::new(-x, -y),
+        Vec2::new(x, -y),
+        Vec2::new(x, y),
+        Vec2::new(-x, y),
+    ];
+    let mut ring = Vec::new();
+    for (i, &c) in corners.iter().enumerate() {
+        if !cut[i] {
+            ring.push(c);
+            continue;
+        }
+        let n = notch(rng);
+        // Inward along both edges meeting at the corner.
+        let prev = (corners[(i + 3) % 4] - c).normalize();
+        let next = (corners[(i + 1) % 4] - c).normalize();
+        let (a, b) = if prev.x.abs() > 0.5 {
+            (prev * n.x, next * n.y)
+        } else {
+            (prev * n.y, next * n.x)
+        };
+        ring.extend([c + a, c + a + b, c + b]);
+    }
+    if variant == 4 {
+        // A notch in the middle of the top side.
+        let (half, depth) = (
+            w * rng.random_range(0.12..0.25),
+            d * rng.random_range(0.2..0.4),
+        );
+        let top = ring.split_off(2);
+        ring.extend([
+            Vec2::new(x, y),
+            Vec2::new(half, y),
+            Vec2::new(half, y - depth),
+            Vec2::new(-half, y - depth),
+            Vec2::new(-half, y),
+        ]);
+        ring.extend(top.into_iter().skip(1));
+    }
+    ring
+}
+
+/// Walls at any angle: vertices at increasing angles about the origin.
+fn atlanta(rng: &mut StdRng) -> Vec<Vec2> {
+    let n = rng.random_range(5..9);
+    let start = rng.random_range(0.0..std::f32::consts::TAU);
+    (0..n)
+        .map(|i| {
+            let a =
+                start + (i as f32 + rng.random_range(-0.3..0.3)) * std::f32::consts::TAU / n as f32;
+            Vec2::from_angle(a) * rng.random_range(2.0..4.5)
+        })
+        .collect()
+}
+
+/// A rectangle with one or two sides bowed outwards into arcs, or a round room.
+fn curved(rng: &mut StdRng) -> Vec<Vec2> {
+    if rng.random_bool(0.2) {
+        let r = rng.random_range(2.0..4.0);
+        return (0..40)
+            .map(|i| Vec2::from_angle(i as f32 * std::f32::consts::TAU / 40.0) * r)
+            .collect();
+    }
+    let corners = rect(rng.random_range(3.5..7.5), rng.random_range(3.0..6.5));
+    let bowed = [rng.random_bool(0.7), false, rng.random_bool(0.5), false];
+    let mut ring = Vec::new();
+    for i in 0..4 {
+        let (a, b) = (corners[i], corners[(i + 1) % 4]);
+        ring.push(a);
+        if bowed[i] || (i == 1 && !bowed.contains(&true)) {
+            let sagitta = rng.random_range(0.3..1.4);
+            let outward = (b - a).perp() * -1.0 / (b - a).length();
+            for k in 1..16 {
+                let t = k as f32 / 16.0;
+                let bulge = 4.0 * t * (1.0 - t) * sagitta;
+                ring.push(a.lerp(b, t) + outward * bulge);
+            }
+        }
+    }
+    ring
+}
+
+/// Point in polygon (even-odd).
+pub fn inside(poly: &[Vec2], p: Vec2) -> bool {
+    let mut odd = false;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        if (a.y > p.y) != (b.y > p.y) && p.x < a.x + (p.y - a.y) / (b.y - a.y) * (b.x - a.x) {
+            odd = !odd;
+        }
+    }
+    odd
+}
+
+/// Distance from `p` to the polygon's edges.
+pub fn edge_distance(poly: &[Vec2], p: Vec2) -> f32 {
+    (0..poly.len())
+        .map(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+            let t = ((p - a).dot(b - a) / (b - a).length_squared()).clamp(0.0, 1.0);
+            p.distance(a + (b - a) * t)
+        })
+        .fold(f32::INFINITY, f32::min)
+}
+
+/// Whether the convex outline `shape` lies in `poly` with `margin` to spare: points
+/// along its edges inside and clear of the walls, and no wall corner within it.
+fn fits(poly: &[Vec2], shape: &[Vec2], margin: f32) -> bool {
+    let n = shape.len();
+    let along_edges = (0..n).all(|i| {
+        let (a, b) = (shape[i], shape[(i + 1) % n]);
+        let steps = ((b - a).length() / 0.1).ceil().max(1.0) as usize;
+        (0..steps).all(|k| {
+            let p = a.lerp(b, k as f32 / steps as f32);
+            inside(poly, p) && edge_distance(poly, p) >= margin
+        })
+    });
+    along_edges && poly.iter().all(|&v| !inside(shape, v))
+}
+
+fn random_point(rng: &mut StdRng, poly: &[Vec2], clearance: f32) -> Option<Vec2> {
+    let lo = poly.iter().copied().reduce(Vec2::min)?;
+    let hi = poly.iter().copied().reduce(Vec2::max)?;
+    (0..200).find_map(|_| {
+        let p = Vec2::new(rng.random_range(lo.x..hi.x), rng.random_range(lo.y..hi.y));
+        (inside(poly, p) && edge_distance(poly, p) >= clearance).then_some(p)
+    })
+}
+
+fn palette_colour(rng: &mut StdRng, value: std::ops::Range<f32>, saturation: f32) -> Vec3 {
+    let hue = rng.random_range(0.0..6.0f32);
+    let v = rng.random_range(value);
+    let s = rng.random_range(0.0..saturation);
+    let channel = |offset: f32| {
+        let k = (hue + offset) % 6.0;
+        v * (1.0 - s * (k.min(4.0 - k).clamp(0.0, 1.0)))
+    };
+    Vec3::new(channel(5.0), channel(3.0), channel(1.0))
+}
+
+fn floor_material(rng: &mut StdRng) -> Material {
+    match rng.random_range(0..3) {
+        0 => {
+            let base = Vec3::new(0.45, 0.28, 0.14) * rng.random_range(0.6..1.4);
+            Material::new(
+                Pattern::Planks,
+                base,
+                base * 0.7,
+                rng.random_range(0.12..0.25),
+            )
+        }
+        1 => {
+            let base = palette_colour(rng, 0.5..0.9, 0.2);
+            Material::new(Pattern::Tiles, base, base * 0.6, rng.random_range(0.3..0.7))
+        }
+        _ => {
+            let base = palette_colour(rng, 0.2..0.6, 0.5);
+            Material::new(Pattern::Carpet, base, base * 0.8, 1.0)
+        }
+    }
+}
+
+fn wall_material(rng: &mut StdRng) -> Material {
+    let base = palette_colour(rng, 0.55..0.95, 0.35);
+    if rng.random_bool(0.25) {
+        let other = palette_colour(rng, 0.4..0.9, 0.4);
+        Material::new(Pattern::Stripes, base, other, rng.random_range(0.1..0.4))
+    } else {
+        Material::new(Pattern::Plain, base, base, 1.0)
+    }
+}
+
+fn item_material(rng: &mut StdRng) -> Material {
+    let base = palette_colour(rng, 0.15..0.9, 0.7);
+    match rng.random_range(0..3) {
+        0 => Material::new(
+            Pattern::Planks,
+            base,
+            base * 0.75,
+            rng.random_range(0.05..0.15),
+        ),
+        1 => Material::new(
+            Pattern::Checker,
+            base,
+            base * 0.8,
+            rng.random_range(0.05..0.2),
+        ),
+        _ => Material::new(Pattern::Plain, base, base, 1.0),
+    }
+}
+
+impl Room {
+    /// The lowest the ceiling comes over the footprint.
+    pub fn lowest_ceiling(&self) -> f32 {
+        self.footprint
+            .iter()
+            .map(|&p| self.ceiling.at(p))
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// A random room; every random choice comes from `rng`.
+    pub fn random(rng: &mut StdRng) -> Self {
+        let shape = match rng.random_range(0..10) {
+            0..=2 => Shape::Box,
+            3..=5 => Shape::Manhattan,
+            6..=7 => Shape::Atlanta,
+            _ => Shape::Curved,
+        };
+        let footprint = match shape {
+            Shape::Box => rect(rng.random_range(2.5..7.5), rng.random_range(2.5..7.0)),
+            Shape::Manhattan => manhattan(rng),
+            Shape::Atlanta => atlanta(rng),
+            Shape::Curved => curved(rng),
+        };
+        let mut ceiling = Ceiling {
+            height: rng.random_range(2.4..3.3),
+            slope: Vec2::ZERO,
+        };
+        if rng.random_bool(0.25) {
+            ceiling.slope = Vec2::from_angle(rng.random_range(0.0..std::f32::consts::TAU))
+                * rng.random_range(0.05..0.3);
+        }
+        let mut room = Room {
+            shape,
+            footprint,
+            ceiling,
+            cavities: Vec::new(),
+            openings: Vec::new(),
+            items: Vec::new(),
+            lights: Vec::new(),
+            materials: Vec::new(),
+            camera: Vec3::ZERO,
+            yaw: rng.random_range(0.0..std::f32::consts::TAU),
+        };
+        // Keep 2.2 m of headroom everywhere.
+        room.ceiling.height += (2.2 - room.lowest_ceiling()).max(0.0);
+        let floor = floor_material(rng);
+        let wall = wall_material(rng);
+        let ceiling_colour = Vec3::splat(rng.random_range(0.75..0.95));
+        let lamp = Material::emissive(Vec3::new(1.0, 0.95, 0.85) * 40.0);
+        let neighbour = [floor_material(rng), wall_material(rng)];
+        room.materials = vec![
+            floor,
+            wall,
+            Material::new(Pattern::Plain, ceiling_colour, ceiling_colour, 1.0),
+            lamp,
+            neighbour[0].clone(),
+            neighbour[1].clone(),
+            Material::new(Pattern::Plain, ceiling_colour, ceiling_colour, 1.0),
+        ];
+        let clearance = 0.5;
+        room.camera = match random_point(rng, &room.footprint, clearance) {
+            Some(p) => p.extend(0.0),
+            None => Vec3::ZERO,
+        };
+        let headroom = room.ceiling.at(room.camera.truncate()) - 0.3;
+        room.camera.z = rng.random_range(1.2..1.8f32).min(headroom);
+        room.add_cavities(rng);
+        room.add_openings(rng);
+        room.add_items(rng);
+        room.add_lights(rng);
+        room
+    }
+
+    fn add_cavities(&mut self, rng: &mut StdRng) {
+        if !rng.random_bool(0.35) {
+            return;
+        }
+        let dome = self.ceiling.slope == Vec2::ZERO && rng.random_bool(0.4);
+        for _ in 0..20 {
+            let Some(centre) = random_point(rng, &self.footprint, 0.9) else {
+                return;
+            };
+            let cavity = if dome {
+                let radius = rng.random_range(0.5..1.6f32);
+                let outline: Vec<Vec2> = (0..16)
+                    .map(|i| centre + Vec2::from_angle(i as f32 * std::f32::consts::FRAC_PI_8) * radius)
+                    .collect();
+                if !fits(&self.footprint, &outline, 0.3) {
+                    continue;
+                }
+                Cavity::Dome {
+                    centre,
+                    radius,
+                    rise: radius * rng.random_range(0.3..0.9),
+                }
+            } else {
+                let (s, c) = rng.random_range(0.0..std::f32::consts::PI).sin_cos();
+                let (ax, ay) = (Vec2::new(c, s), Vec2::new(-s, c));
+                let h = Vec2::new(rng.random_range(0.6..2.5), rng.random_range(0.6..2.0));
+                let outline: Vec<Vec2> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+                    .iter()
+                    .map(|&(i, j)| centre + ax * (i * h.x) + ay * (j * h.y))
+                    .collect();
+                if !fits(&self.footprint, &outline, 0.3) {
+                    continue;
+                }
+                Cavity::Step {
+                    outline,
+                    rise: rng.random_range(0.15..0.6),
+                }
+            };
+            self.cavities.push(cavity);
+            return;
+        }
+    }
+
+    fn add_openings(&mut self, rng: &mut StdRng) {
+        let n = self.footprint.len();
+        let wanted = [0, 1, 1, 2][rng.random_range(0..4)];
+        for _ in 0..wanted * 10 {
+            if self.openings.len() == wanted {
+                break;
+            }
+            let wall = rng.random_range(0..n);
+            if self.openings.iter().any(|o| o.wall == wall) {
+                continue;
+            }
+            let (a, b) = (self.footprint[wall], self.footprint[(wall + 1) % n]);
+            let length = a.distance(b);
+            if length < 1.6 {
+                continue;
+            }
+            let width = rng.random_range(0.8..(length * 0.7).clamp(0.9, 2.4));
+            let u0 = rng.random_range(0.2..(length - width - 0.2).max(0.21));
+            let u1 = u0 + width;
+            let wall_top = self.ceiling.at(a).min(self.ceiling.at(b));
+            let top = rng.random_range(2.0..2.3f32).min(wall_top - 0.15);
+            let span = [
+                (u0 - rng.random_range(0.2..2.0)).max(0.0),
+                (u1 + rng.random_range(0.2..2.0)).min(length),
+            ];
+            let opening = Opening {
+                wall,
+                u0,
+                u1,
+                top,
+                span,
+                depth: rng.random_range(1.5..5.0),
+                height: rng.random_range(top + 0.2..top + 1.0),
+            };
+            // The neighbour must stay clear of this room.
+            let corners = self.neighbour_outline(&opening);
+            let clear = (1..=8).all(|i| {
+                (0..=8).all(|j| {
+                    let s = i as f32 / 8.0;
+                    let u = j as f32 / 8.0;
+                    let p = corners[0]
+                        .lerp(corners[1], u)
+                        .lerp(corners[3].lerp(corners[2], u), s);
+                    !inside(&self.footprint, p)
+                })
+            }) && self
+                .footprint
+                .iter()
+                .all(|&v| !inside(&corners, v) || edge_distance(&corners[..2], v) < 1e-3);
+            if clear {
+                self.openings.push(opening);
+            }
+        }
+    }
+
+    /// The neighbouring room's footprint: along the wall, then behind it.
+    pub fn neighbour_outline(&self, o: &Opening) -> [Vec2; 4] {
+        let n = self.footprint.len();
+        let (a, b) = (self.footprint[o.wall], self.footprint[(o.wall + 1) % n]);
+        let d = (b - a).normalize();
+        let outward = Vec2::new(d.y, -d.x);
+        let at = |u: f32, s: f32| a + d * u + outward * s;
+        [
+            at(o.span[0], 0.0),
+            at(o.span[1], 0.0),
+            at(o.span[1], o.depth),
+            at(o.span[0], o.depth),
+        ]
+    }
+
+    fn add_items(&mut self, rng: &mut StdRng) {
+        let n = self.footprint.len();
+        let count = rng.random_range(0..9);
+        let camera = self.camera.truncate();
+        let top = self.lowest_ceiling() - 0.1;
+        for _ in 0..count * 8 {
+            if self.items.len() == count {
+                break;
+            }
+            let kind = [
+                ItemKind::Cabinet,
+                ItemKind::Table,
+                ItemKind::Column,
+                ItemKind::Shelf,
+                ItemKind::Sofa,
+            ][rng.random_range(0..5)];
+            let size = match kind {
+                ItemKind::Cabinet => Vec3::new(
+                    rng.random_range(0.4..2.0),
+                    rng.random_range(0.3..0.8),
+                    rng.random_range(0.4..2.2),
+                ),
+                ItemKind::Table => Vec3::new(
+                    rng.random_range(0.7..1.8),
+                    rng.random_range(0.6..1.1),
+                    rng.random_range(0.68..0.8),
+                ),
+                ItemKind::Column => {
+                    let r = rng.random_range(0.12..0.4);
+                    let full = rng.random_bool(0.3);
+                    Vec3::new(
+                        2.0 * r,
+                        2.0 * r,
+                        if full {
+                            top
+                        } else {
+                            rng.random_range(0.3..1.2)
+                        },
+                    )
+                }
+                ItemKind::Shelf => Vec3::new(
+                    rng.random_range(0.6..1.6),
+                    rng.random_range(0.28..0.45),
+                    rng.random_range(1.0..2.1),
+                ),
+                ItemKind::Sofa => Vec3::new(
+                    rng.random_range(1.4..2.4),
+                    rng.random_range(0.8..1.0),
+                    rng.random_range(0.7..0.9),
+                ),
+            };
+            let size = Vec3::new(size.x, size.y, size.z.min(top));
+            let against_wall = matches!(kind, ItemKind::Cabinet | ItemKind::Shelf | ItemKind::Sofa)
+                || rng.random_bool(0.3);
+            let (centre, yaw) = if against_wall {
+                let wall = rng.random_range(0..n);
+                let (a, b) = (self.footprint[wall], self.footprint[(wall + 1) % n]);
+                let length = a.distance(b);
+                if length < size.x + 0.1 {
+                    continue;
+                }
+                let d = (b - a) / length;
+                let inward = Vec2::new(-d.y, d.x);
+                let u = rng.random_range(size.x / 2.0 + 0.05..length - size.x / 2.0 - 0.05);
+                let blocks_door = self.openings.iter().any(|o| {
+                    o.wall == wall && u + size.x / 2.0 > o.u0 - 0.1 && u - size.x / 2.0 < o.u1 + 0.1
+                });
+                if blocks_door {
+                    continue;
+                }
+                (a + d * u + inward * (size.y / 2.0 + 0.02), d.y.atan2(d.x))
+            } else {
+                let Some(p) = random_point(rng, &self.footprint, 0.3) else {
+                    continue;
+                };
+                (p, rng.random_range(0.0..std::f32::consts::PI))
+            };
+            let material = self.materials.len();
+            let item = Item {
+                kind,
+                centre,
+                size,
+                yaw,
+                material,
+            };
+            let corners = item.corners();
+            let radius = size.truncate().length() / 2.0;
+            let clear_of_camera =
+                edge_distance(&corners, camera) > 0.5 && !inside(&corners, camera);
+            let clear_of_others = self.items.iter().all(|o| {
+                o.centre.distance(centre) > 0.8 * (radius + o.size.truncate().length() / 2.0)
+            });
+            if clear_of_camera && clear_of_others && fits(&self.footprint, &corners, 0.0) {
+                self.materials.push(item_material(rng));
+                self.items.push(item);
+            }
+        }
+    }
+
+    fn add_lights(&mut self, rng: &mut StdRng) {
+        let count = rng.random_range(1..4);
+        let tint = Vec3::new(
+            1.0,
+            rng.random_range(0.85..1.0),
+            rng.random_range(0.65..1.0),
+        );
+        for _ in 0..count * 10 {
+            if self.lights.len() == count {
+                break;
+            }
+            let Some(p) = random_point(rng, &self.footprint, 0.5) else {
+                break;
+            };
+            if self
+                .lights
+                .iter()
+                .any(|l| l.position.truncate().distance(p) < 1.0)
+            {
+                continue;
+            }
+            self.lights.push(Light {
+                position: p.extend(self.ceiling.at(p) - 0.12),
+                colour: tint,
+                power: rng.random_range(1.5..4.0),
+            });
+        }
+    }
+}
