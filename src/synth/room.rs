@@ -454,7 +454,9 @@ impl Room {
             let cavity = if dome {
                 let radius = rng.random_range(0.5..1.6f32);
                 let outline: Vec<Vec2> = (0..16)
-                    .map(|i| centre + Vec2::from_angle(i as f32 * std::f32::consts::FRAC_PI_8) * radius)
+                    .map(|i| {
+                        centre + Vec2::from_angle(i as f32 * std::f32::consts::FRAC_PI_8) * radius
+                    })
                     .collect();
                 if !fits(&self.footprint, &outline, 0.3) {
                     continue;

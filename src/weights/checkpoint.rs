@@ -321,25 +321,55 @@ pub struct Conversion {
     pub dropped: Vec<String>,
 }
 
+/// How [`convert`] stores the tensors.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Storage {
+    /// As read (f32): bit for bit the checkpoint's f32 tensors.
+    F32,
+    /// Rounded to f16 (half the size; the loaders widen it back to f32).
+    F16,
+}
+
 /// Converts the checkpoint at `input` into a safetensors file at `output` (written
 /// to a temporary name beside it, then renamed, so a failure leaves nothing half
 /// written). The caller decides whether an existing `output` may be replaced.
-pub fn convert(input: &Path, output: &Path) -> Result<Conversion> {
+pub fn convert(input: &Path, output: &Path, storage: Storage) -> Result<Conversion> {
     let mut checkpoint = read(input)?;
     let weights = Weights::from_tensors(
         &input.display().to_string(),
         std::mem::take(&mut checkpoint.tensors),
     );
     let identity = identify(&weights, checkpoint.kwargs.as_ref())?;
-    let meta = metadata(&identity, &checkpoint);
+    let mut meta = metadata(&identity, &checkpoint);
     let mut names: Vec<&str> = weights.keys().collect();
     names.sort_unstable();
-    let mut views = Vec::new();
     let mut parameters = 0;
+    let mut stored = Vec::new();
     for name in &names {
         let t = weights.get(name)?;
         parameters += t.data.len();
-        let view = TensorView::new(Dtype::F32, t.shape.clone(), bytemuck::cast_slice(&t.data))
+        stored.push(match storage {
+            Storage::F32 => bytemuck::cast_slice(&t.data).to_vec(),
+            Storage::F16 => {
+                let half: Vec<u16> = t
+                    .data
+                    .iter()
+                    .map(|&v| half::f16::from_f32(v).to_bits())
+                    .collect();
+                bytemuck::cast_slice(&half).to_vec()
+            }
+        });
+    }
+    let dtype = match storage {
+        Storage::F32 => Dtype::F32,
+        Storage::F16 => {
+            meta.insert("storage".into(), "f16 (rounded from f32)".into());
+            Dtype::F16
+        }
+    };
+    let mut views = Vec::new();
+    for (name, bytes) in names.iter().zip(&stored) {
+        let view = TensorView::new(dtype, weights.get(name)?.shape.clone(), bytes)
             .map_err(|e| weights.error(format!("{name}: {e}")))?;
         views.push((*name, view));
     }

@@ -130,6 +130,33 @@ fn zip_format_dataparallel_checkpoint_converts_bit_identically() {
     let w = converts_bit_identically("dpc_tiny_dataparallel", "dpc_tiny", Model::Dpc, "256x512");
     assert_eq!(Dpc::size_of(&w).unwrap(), [256, 512]);
     assert_eq!(w.metadata("kwargs"), None);
+
+    // --half stores every tensor rounded to f16; the loader widens it back.
+    let dir = scratch_dir("convert-half");
+    let half = dir.join("half.safetensors");
+    let source = checkpoint_path("dpc_tiny_dataparallel");
+    succeeded(&pano_gpu(&[
+        "convert",
+        source.to_str().unwrap(),
+        "-o",
+        half.to_str().unwrap(),
+        "--half",
+    ]));
+    let bytes = std::fs::read(&half).unwrap();
+    let file = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let widened = Weights::load(&half).unwrap();
+    assert_eq!(widened.metadata("storage"), Some("f16 (rounded from f32)"));
+    for name in file.names() {
+        assert_eq!(file.tensor(name).unwrap().dtype(), safetensors::Dtype::F16);
+        let expected: Vec<f32> = w
+            .get(name)
+            .unwrap()
+            .data
+            .iter()
+            .map(|&v| half::f16::from_f32(v).to_f32())
+            .collect();
+        assert_eq!(widened.get(name).unwrap().data, expected, "{name}");
+    }
 }
 
 /// The dump's state dict as the converter would hold it.

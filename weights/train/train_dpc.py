@@ -350,6 +350,18 @@ def device_shims(device):
     reference.sinusoidal_encoding = on_device
 
 
+def check_vertical(pred):
+    """Warns when the prediction is the same down every column. With reflect padding
+    along the height in the decoder (dpc.md as of this writing), a decoder that starts
+    from height 1 and upsamples by nearest neighbours can only make column-constant
+    maps: every row sees the same values. SliceNet pads its decoder with zeros along the
+    height, which is where its vertical structure comes from."""
+    spread = (pred - pred[:, :, :1]).abs().amax().item()
+    if spread < 1e-6:
+        log("WARNING: the network's output is constant down every column (max deviation "
+            f"{spread:.1e} m): DPC as defined cannot fit a room's depth; see check_vertical() in {RECIPE}")
+
+
 def atomic_save(obj, path):
     tmp = f"{path}.tmp{os.getpid()}"
     try:
@@ -488,6 +500,7 @@ def main(argv=None):
     acc = {"loss": 0.0, "berhu": 0.0, "ssim": 0.0, "mae": 0.0, "n": 0, "step_s": 0.0, "wait_s": 0.0}
     kind_mae = np.zeros(len(KINDS)), np.zeros(len(KINDS))
     elapsed = elapsed_before
+    first_step = step
     non_blocking = device.type == "cuda"
     try:
         while elapsed < budget and not (args.max_steps and step >= args.max_steps) and stop["signal"] is None:
@@ -501,6 +514,8 @@ def main(argv=None):
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.amp):
                 pred = model(rgb, sparse)
             pred = pred.float()
+            if step == first_step:
+                check_vertical(pred)
             mask = gt > 0
             l_berhu = berhu(pred, gt, mask)
             l_ssim = ssim_term(pred, gt, mask)

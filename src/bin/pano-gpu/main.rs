@@ -245,6 +245,9 @@ enum Command {
         /// The safetensors file to write.
         #[arg(short, long)]
         output: PathBuf,
+        /// Store f16 (half the size) instead of f32.
+        #[arg(long)]
+        half: bool,
         /// Replace the output file if it exists.
         #[arg(long)]
         overwrite: bool,
@@ -556,15 +559,18 @@ fn main() -> Result<()> {
         Command::Convert {
             checkpoint,
             output,
+            half,
             overwrite,
         } => {
+            use pano_gpu::weights::checkpoint::{self, Storage};
             check_outputs(
                 &checkpoint,
                 std::slice::from_ref(&output),
                 overwrite,
                 &["safetensors"],
             )?;
-            let c = pano_gpu::weights::checkpoint::convert(&checkpoint, &output)?;
+            let storage = if half { Storage::F16 } else { Storage::F32 };
+            let c = checkpoint::convert(&checkpoint, &output, storage)?;
             println!(
                 "{}: {} ({} tensors, {:.1} M parameters) -> {}",
                 checkpoint.display(),
