@@ -1,0 +1,726 @@
+#!/usr/bin/env python3
+"""Trains SliceNet (shared/design/slicenet.md, the default) or DPC (shared/design/dpc.md)
+from scratch on `pano-gpu synth` folders.
+
+The networks are the PyTorch reference's `SliceNet` and `DPC`
+(tests/reference/generate.py), imported, not copied; their state-dict keys are the
+contract with `pano-gpu convert` and are saved unchanged. Runs on CPU (the default where
+there is no GPU) or CUDA (`--device cuda`).
+
+Models.
+    slicenet  SliceNet(resnet_encoder(--backbone), H, hidden=--hidden): a torchvision
+              ResNet (no pretrained weights: nothing is downloaded), RGB only. Defaults
+              resnet18 and hidden 128: 14.4 M parameters at 256x512 (28.8 MB in f16).
+              Sizes: the published 256x512 and 512x1024 only (the decoder has log2 H
+              blocks, and the checkpoint's `full_size` names one of the two).
+    dpc       DPC(H, base=--base, ff=--ff), RGB + a sparse depth map drawn per sample
+              (below). Sizes: W = 2H, H a power of two >= 256. As dpc.md defines it, its
+              decoder makes a prediction that is constant down every column (README.md,
+              "DPC: blocked"); the recipe warns when it sees that.
+
+Data. Each folder holds, per sample `STEM`: `STEM.png` (8-bit sRGB RGB panorama, 2:1)
+and `STEM_depth.exr` (float metres along each pixel's ray, channel Y, read with the
+OpenEXR package; 0, inf or NaN = no depth); the `_layout.obj` and `.json` files are not
+used. Samples are resized to --size if they differ (RGB: area/bilinear, depth: nearest).
+Everything is read into memory once (uint8 RGB + float32 depth: 0.92 MB per 256x512
+sample, 1.8 GB for 2000) unless that would pass --max-memory-gb, in which case samples
+are read from disk at each use. Nothing is held out here: evaluate on a separate folder
+made with another seed (README.md).
+
+Sparse input (DPC only), drawn anew for every training sample (dpc.md, "Sparse depth
+patterns"):
+    50%  LiDAR: one head at the camera, level, 360 deg, vertical aperture 30 deg centred
+         on the horizon, beams uniform in {0, 16, 32, 64} (so 12.5% of all samples have
+         0 beams: no sparse input, pure prediction; 16 / 32 / 64 beams 12.5% each).
+         Beam b of N sits at elevation (b / (N - 1) - 0.5) * 30 deg and gives one sample
+         per column at the row whose centre latitude pi/2 - (r + 0.5) * pi / H is
+         nearest; gaussian range noise sigma 1 cm.
+    25%  Bernoulli: each valid pixel kept with probability p, log-uniform in [1%, 25%].
+    25%  Feature points: depth at OpenCV SIFT keypoints of the grey image
+         (nfeatures 8000, edgeThreshold 5; contrastThreshold the first of 0.04, 0.02,
+         0.01, 0.005 giving >= --min-features points: synthetic renders have less
+         texture than photos, where the thesis used 0.1). Keypoints are found once per
+         image at the training size and cached; they follow the augmentation.
+Only valid ground-truth pixels (finite, > 0) are ever sampled. SliceNet skips all this.
+
+Augmentation (valid for equirectangular panoramas, applied to RGB, depth and keypoints
+together): a random circular shift along the width (a turn about the vertical axis) and
+a horizontal flip with probability 0.5.
+
+Loss, over valid ground-truth pixels only:
+    loss = BerHu + 0.5 * (1 - SSIM) / 2
+    BerHu (reverse Huber): |e| where |e| <= c, (e^2 + c^2) / (2c) elsewhere, with
+        c = 0.2 * max |e| over the batch's valid pixels (Laina et al. 2016).
+    SSIM of predicted against true depth, both divided by the sample's largest true
+        depth, 3x3 box window on spherically padded maps (circular along the width,
+        reflect along the height), C1 = 0.01^2, C2 = 0.03^2; invalid truth pixels are
+        filled with the (detached) prediction and the mean is taken over pixels whose
+        whole 3x3 window is valid.
+MAE (metres, valid pixels) is logged beside it (for DPC also per sparse pattern).
+
+Optimisation: AdamW (betas 0.9 / 0.999, weight decay 0.01 on weights of 2+ dims, none
+on biases, norms and PReLU slopes), gradient norm clipped at 1.0, linear warm-up over
+--warmup-steps, then cosine decay to 1% of --lr over the budget: the schedule's progress
+is max(elapsed / --minutes, step / --max-steps). The output starts at the training
+depths' scale: DPC's head bias at their median; SliceNet's last block ends in a
+one-channel BatchNorm + PReLU, whose BN bias starts at the median and weight at the
+standard deviation. BatchNorm runs in train mode (batch statistics, running averages
+kept for inference), SliceNet's Dropout (LSTM and after it, 0.5) as defined. Training
+stops when the wall-clock budget (--minutes, training time only: loading is not
+counted) or --max-steps is reached, or on SIGINT / SIGTERM. A non-finite loss stops the
+run without saving (the last checkpoint written stays).
+
+Output: every --save-minutes and at the end, OUT (the authors' form, which `pano-gpu
+convert` reads):
+    {'kwargs': slicenet: {'backbone', 'full_size', 'hidden', 'height', 'width', 'steps',
+                          'minutes', 'recipe', 'data'}
+               dpc:      {'height', 'width', 'base', 'ff', 'steps', 'minutes', 'recipe',
+                          'data'},
+     'state_dict': model.state_dict() (CPU tensors, keys unchanged)}
+and OUT.resume (optimizer, step, elapsed time, random states) for --resume; each written
+to a temporary name and renamed. --resume OUT continues the step count, the elapsed time
+and the schedule (the budget --minutes is the total over all runs: pass a larger one to
+train longer); the model and its sizes come from the checkpoint; without OUT.resume it
+loads the weights only and starts a new schedule.
+
+Example: python3 weights/train/train_depth.py --model slicenet --data data/train \\
+             --minutes 60 --batch 4 --threads 2 --out slicenet_synth.pth
+"""
+
+import argparse
+import concurrent.futures
+import glob
+import math
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+
+import cv2
+import numpy as np
+import OpenEXR
+import torch
+import torch.nn.functional as F
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPO = os.path.dirname(os.path.dirname(HERE))
+sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
+import generate as reference  # noqa: E402  (the SliceNet and DPC definitions)
+
+RECIPE = "weights/train/train_depth.py"
+MODELS = ("slicenet", "dpc")
+SLICENET_SIZES = ((256, 512), (512, 1024))  # full_size False / True
+DEFAULTS = {
+    "slicenet": {"height": 256, "width": 512, "backbone": "resnet18", "hidden": 128},
+    "dpc": {"height": 256, "width": 512, "base": 64, "ff": 2048},
+}
+
+# --- the recipe's constants (the docstring states them) ------------------------------
+PATTERN_SHARES = {"lidar": 0.50, "bernoulli": 0.25, "features": 0.25}
+LIDAR_BEAMS = (0, 16, 32, 64)
+LIDAR_VFOV_DEG = 30.0
+LIDAR_NOISE_M = 0.01
+BERNOULLI_P = (0.01, 0.25)
+SIFT_CONTRAST = (0.04, 0.02, 0.01, 0.005)
+SIFT_EDGE = 5
+SIFT_MAX = 8000
+BERHU_C = 0.2
+SSIM_WEIGHT = 0.5
+SSIM_C1, SSIM_C2 = 0.01 ** 2, 0.03 ** 2
+WEIGHT_DECAY = 0.01
+CLIP_NORM = 1.0
+MIN_LR_FRACTION = 0.01
+KINDS = ("none", "lidar", "bernoulli", "features")  # "none": no sparse input (DPC: 0 beams)
+
+
+def log(msg):
+    print(msg, flush=True)
+
+
+def parse_size(text, model):
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"--size {text}: expected HxW, e.g. 256x512")
+    if model == "slicenet":
+        # log2(H) decoder blocks; `full_size` (the converter checks it) names 256x512 or 512x1024.
+        if (h, w) not in SLICENET_SIZES:
+            raise SystemExit(f"--size {text}: SliceNet takes 256x512 or 512x1024 (the published sizes)")
+    # DPC: the decoder doubles the height log2(H) times from 1, and the last level's
+    # compression needs H/32 >= 8 (tests/reference/generate.py): H = 256, 512, 1024, ...
+    elif w != 2 * h or h < 256 or h & (h - 1):
+        raise SystemExit(f"--size {text}: DPC needs W = 2H with H a power of two >= 256")
+    return h, w
+
+
+# --- data ------------------------------------------------------------------------------
+
+
+def find_samples(dirs):
+    samples = []
+    for d in dirs:
+        if not os.path.isdir(d):
+            raise SystemExit(f"--data {d}: not a folder")
+        found = 0
+        for exr in sorted(glob.glob(os.path.join(d, "*_depth.exr"))):
+            png = exr[: -len("_depth.exr")] + ".png"
+            if os.path.isfile(png):
+                samples.append((png, exr))
+                found += 1
+        if not found:
+            raise SystemExit(f"--data {d}: no STEM.png with STEM_depth.exr in it")
+    return samples
+
+
+def read_depth(path):
+    """The depth channel (Y; else Z, R or a file's only channel) as float32 H x W."""
+    with OpenEXR.File(path) as f:
+        channels = f.channels()
+        for name in ("Y", "Z", "R"):
+            if name in channels:
+                break
+        else:
+            if len(channels) != 1:
+                raise SystemExit(f"{path}: no Y, Z or R channel among {sorted(channels)}")
+            name = next(iter(channels))
+        return np.asarray(channels[name].pixels, dtype=np.float32)
+
+
+def load_sample(png, exr, h, w):
+    bgr = cv2.imread(png, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise SystemExit(f"{png}: cannot read")
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    depth = read_depth(exr)
+    depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
+    if rgb.shape[:2] != depth.shape:
+        raise SystemExit(f"{png}: {rgb.shape[1]}x{rgb.shape[0]} against a {depth.shape[1]}x{depth.shape[0]} depth")
+    if rgb.shape[1] != 2 * rgb.shape[0]:
+        raise SystemExit(f"{png}: {rgb.shape[1]}x{rgb.shape[0]} is not 2:1")
+    if rgb.shape[:2] != (h, w):
+        shrink = rgb.shape[0] > h
+        rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+        depth = cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST)
+    return np.ascontiguousarray(rgb), depth
+
+
+def keypoints(rgb, depth, min_points):
+    """Flat indices (y * W + x) of SIFT keypoints on valid depth, and the threshold used."""
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    for contrast in SIFT_CONTRAST:
+        sift = cv2.SIFT_create(nfeatures=SIFT_MAX, contrastThreshold=contrast, edgeThreshold=SIFT_EDGE)
+        kps = sift.detect(grey, None)
+        if len(kps) >= min_points:
+            break
+    h, w = depth.shape
+    if not kps:
+        return np.zeros(0, np.int32), contrast
+    pts = np.array([k.pt for k in kps], dtype=np.float32)
+    # OpenCV puts pixel centres at integers: a keypoint belongs to the pixel it rounds to.
+    x = np.clip(np.floor(pts[:, 0] + 0.5), 0, w - 1).astype(np.int64)
+    y = np.clip(np.floor(pts[:, 1] + 0.5), 0, h - 1).astype(np.int64)
+    idx = np.unique(y * w + x)
+    return idx[depth.reshape(-1)[idx] > 0].astype(np.int32), contrast
+
+
+class Dataset:
+    """The samples, in memory when they fit --max-memory-gb; SIFT keypoints with `sift`."""
+
+    def __init__(self, samples, h, w, sift, min_features, max_memory_gb, workers):
+        self.samples, self.h, self.w = samples, h, w
+        self.sift, self.min_features = sift, min_features
+        self.kp = [None] * len(samples)
+        self.bytes_per_sample = h * w * (3 + 4)
+        self.in_memory = len(samples) * self.bytes_per_sample <= max_memory_gb * 2 ** 30
+        self.rgb = self.depth = None
+        t0 = time.time()
+        contrasts = []
+        if self.in_memory:
+            self.rgb = np.empty((len(samples), h, w, 3), np.uint8)
+            self.depth = np.empty((len(samples), h, w), np.float32)
+
+            def load(i):
+                self.rgb[i], self.depth[i] = load_sample(*samples[i], h, w)
+                if sift:
+                    self.kp[i], c = keypoints(self.rgb[i], self.depth[i], min_features)
+                    return c
+                return None
+
+            # cv2 and numpy release the GIL: decode on a few threads (not counted in the budget).
+            with concurrent.futures.ThreadPoolExecutor(max(1, workers)) as pool:
+                for i, c in enumerate(pool.map(load, range(len(samples)))):
+                    contrasts.append(c)
+                    if (i + 1) % 250 == 0:
+                        log(f"  loaded {i + 1}/{len(samples)} ({time.time() - t0:.0f} s)")
+            some = self.depth[:: max(1, len(samples) // 64)]
+        else:
+            log(f"  {len(samples)} samples ({len(samples) * self.bytes_per_sample / 2 ** 30:.2f} GiB) pass "
+                f"--max-memory-gb {max_memory_gb}: reading from disk at each use")
+            some = np.stack([self.get(i)[1] for i in range(0, len(samples), max(1, len(samples) // 16))])
+        valid = some[some > 0]
+        self.median_depth = float(np.median(valid)) if valid.size else 3.0
+        self.std_depth = float(np.std(valid)) if valid.size else 1.0
+        self.load_seconds = time.time() - t0
+        counts = [len(k) for k in self.kp if k is not None]
+        contrasts = [c for c in contrasts if c is not None]
+        self.kp_stats = (float(np.mean(counts)) if counts else 0.0,
+                         {c: contrasts.count(c) for c in SIFT_CONTRAST if contrasts.count(c)})
+
+    def __len__(self):
+        return len(self.samples)
+
+    def get(self, i):
+        if self.in_memory:
+            return self.rgb[i], self.depth[i], self.kp[i]
+        rgb, depth = load_sample(*self.samples[i], self.h, self.w)
+        if self.sift and self.kp[i] is None:
+            self.kp[i] = keypoints(rgb, depth, self.min_features)[0]
+        return rgb, depth, self.kp[i]
+
+
+def lidar_rows(beams, h):
+    """Rows a level head's beams fall on: row r's centre latitude is pi/2 - (r + 0.5) pi/H."""
+    if beams == 0:
+        return np.zeros(0, np.int64)
+    t = np.arange(beams) / (beams - 1) if beams > 1 else np.array([0.5])
+    elevation = (t - 0.5) * math.radians(LIDAR_VFOV_DEG)
+    rows = np.rint((math.pi / 2 - elevation) / (math.pi / h) - 0.5).astype(np.int64)
+    return np.unique(np.clip(rows, 0, h - 1))
+
+
+def draw_sample(rgb, depth, kp, rng, with_sparse):
+    """One augmented training sample: rgb uint8 (H,W,3), depth (1,H,W), sparse (1,H,W)
+    or None, kind index."""
+    h, w = depth.shape
+    flip = rng.random() < 0.5
+    shift = int(rng.integers(w))
+    # Flip, then turn by `shift` columns: column j of the result is column cols[j].
+    cols = (np.arange(w) - shift) % w
+    if flip:
+        cols = w - 1 - cols
+    rgb, depth = rgb[:, cols], depth[:, cols]  # one gather each (a copy)
+    if not with_sparse:
+        return rgb, depth[None], None, 0
+    ky, kx = kp // w, kp % w
+    if flip:
+        kx = w - 1 - kx
+    kx = (kx + shift) % w
+    valid = depth > 0
+    sparse = np.zeros((h, w), np.float32)
+    kind = rng.choice(list(PATTERN_SHARES), p=list(PATTERN_SHARES.values()))
+    if kind == "lidar":
+        beams = int(rng.choice(LIDAR_BEAMS))
+        if beams == 0:
+            kind = "none"
+        rows = lidar_rows(beams, h)
+        if rows.size:
+            d = depth[rows]
+            noisy = np.maximum(d + rng.normal(0, LIDAR_NOISE_M, d.shape).astype(np.float32), 1e-3)
+            sparse[rows] = np.where(d > 0, noisy, 0)
+    elif kind == "bernoulli":
+        p = math.exp(rng.uniform(math.log(BERNOULLI_P[0]), math.log(BERNOULLI_P[1])))
+        keep = valid & (rng.random((h, w)) < p)
+        sparse[keep] = depth[keep]
+    else:
+        sparse[ky, kx] = depth[ky, kx]  # keypoints were kept on valid depth only
+    return rgb, depth[None], sparse[None], KINDS.index(kind)
+
+
+class Batches:
+    """Draws batches on a background thread (numpy and OpenCV release the GIL): rgb uint8
+    (B,H,W,3), depth (B,1,H,W), sparse (B,1,H,W) or None, kinds (B,) int64."""
+
+    def __init__(self, data, batch, rng, with_sparse, pin, prefetch=3):
+        self.data, self.batch, self.rng = data, batch, rng
+        self.with_sparse, self.pin = with_sparse, pin
+        self.q = queue.Queue(prefetch)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        try:
+            while not self.stop.is_set():
+                idx = self.rng.integers(len(self.data), size=self.batch)
+                items = [draw_sample(*self.data.get(int(i)), self.rng, self.with_sparse) for i in idx]
+                out = [torch.from_numpy(np.stack([it[0] for it in items])),
+                       torch.from_numpy(np.stack([it[1] for it in items])),
+                       torch.from_numpy(np.stack([it[2] for it in items])) if self.with_sparse else None,
+                       torch.tensor([it[3] for it in items], dtype=torch.int64)]
+                if self.pin:
+                    out = [t.pin_memory() if t is not None else None for t in out]
+                while not self.stop.is_set():
+                    try:
+                        self.q.put(out, timeout=0.5)
+                        break
+                    except queue.Full:
+                        pass
+        except BaseException as e:  # surface errors in the main thread
+            self.q.put(e)
+
+    def next(self):
+        item = self.q.get()
+        if isinstance(item, BaseException):
+            raise item
+        return item
+
+    def close(self):
+        self.stop.set()
+
+
+# --- loss --------------------------------------------------------------------------------
+
+
+def spherical_pad(x, p):
+    x = F.pad(x, (p, p, 0, 0), mode="circular")
+    return F.pad(x, (0, 0, p, p), mode="reflect")
+
+
+def berhu(pred, gt, mask):
+    """Mean over valid pixels, masked by multiplication (no boolean indexing, no sync)."""
+    m = mask.to(pred.dtype)
+    err = (pred - gt).abs()
+    c = (BERHU_C * (err * m).amax()).detach().clamp_min(1e-6)
+    b = torch.where(err <= c, err, (err * err + c * c) / (2 * c))
+    return (b * m).sum() / m.sum().clamp_min(1)
+
+
+def ssim_term(pred, gt, mask):
+    """(1 - SSIM) / 2 over pixels whose whole 3x3 window has valid ground truth."""
+    m = mask.float()
+    scale = (gt * m).amax(dim=(1, 2, 3), keepdim=True).clamp_min(1e-3)
+    x = pred / scale
+    y = torch.where(mask, gt, pred.detach()) / scale
+    x, y = spherical_pad(x, 1), spherical_pad(y, 1)
+    mu_x, mu_y = F.avg_pool2d(x, 3, 1), F.avg_pool2d(y, 3, 1)
+    sxx = F.avg_pool2d(x * x, 3, 1) - mu_x * mu_x
+    syy = F.avg_pool2d(y * y, 3, 1) - mu_y * mu_y
+    sxy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
+    ssim = ((2 * mu_x * mu_y + SSIM_C1) * (2 * sxy + SSIM_C2)) / (
+        (mu_x * mu_x + mu_y * mu_y + SSIM_C1) * (sxx + syy + SSIM_C2))
+    inside = 1 - F.max_pool2d(spherical_pad(1 - m, 1), 3, 1)  # eroded mask
+    return (((1 - ssim) / 2).clamp(0, 1) * inside).sum() / inside.sum().clamp_min(1)
+
+
+# --- model and checkpoints -------------------------------------------------------------
+
+
+def device_shims(device):
+    """The reference builds two constant tensors on the CPU inside forward() (ImageNet
+    mean/std, DPC's position encoding); on another device they are made there instead.
+    Same values; the reference is left as it is on the CPU."""
+    if device.type == "cpu":
+        return
+    mean = torch.tensor(reference.IMAGENET_MEAN, device=device).view(1, 3, 1, 1)
+    std = torch.tensor(reference.IMAGENET_STD, device=device).view(1, 3, 1, 1)
+    reference.Normalize.forward = lambda self, rgb: (rgb - mean.to(rgb.dtype)) / std.to(rgb.dtype)
+    encode, cache = reference.sinusoidal_encoding, {}
+
+    def on_device(length, d):
+        if (length, d) not in cache:
+            cache[(length, d)] = encode(length, d).to(device)
+        return cache[(length, d)]
+
+    reference.sinusoidal_encoding = on_device
+
+
+def build_model(name, cfg):
+    if name == "slicenet":
+        return reference.SliceNet(reference.resnet_encoder(cfg["backbone"]), cfg["height"], hidden=cfg["hidden"])
+    return reference.DPC(cfg["height"], base=cfg["base"], ff=cfg["ff"])
+
+
+def init_output_scale(name, model, median, std):
+    with torch.no_grad():
+        if name == "slicenet":
+            bn = model.decoder[-1].layers[1]  # the last block: conv -> BatchNorm2d(1) -> PReLU(1)
+            bn.bias.fill_(median)
+            bn.weight.fill_(std)
+        else:
+            model.head.bias.fill_(median)
+
+
+def check_vertical(pred):
+    """Warns when the prediction is the same down every column. With reflect padding
+    along the height in the decoder (dpc.md as of this writing), a decoder that starts
+    from height 1 and upsamples by nearest neighbours can only make column-constant
+    maps: every row sees the same values. SliceNet pads its decoder with zeros along the
+    height, which is where its vertical structure comes from."""
+    spread = (pred - pred[:, :, :1]).abs().amax().item()
+    if spread < 1e-6:
+        log("WARNING: the network's output is constant down every column (max deviation "
+            f"{spread:.1e} m): DPC as defined cannot fit a room's depth; see check_vertical() in {RECIPE}")
+    return spread
+
+
+def atomic_save(obj, path):
+    tmp = f"{path}.tmp{os.getpid()}"
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def checkpoint_kwargs(name, cfg, step, elapsed, data):
+    h, w = int(cfg["height"]), int(cfg["width"])
+    if name == "slicenet":
+        kwargs = {"backbone": str(cfg["backbone"]), "full_size": h == 512, "hidden": int(cfg["hidden"]),
+                  "height": h, "width": w}
+    else:
+        kwargs = {"height": h, "width": w, "base": int(cfg["base"]), "ff": int(cfg["ff"])}
+    kwargs.update({"steps": int(step), "minutes": round(float(elapsed) / 60, 2), "recipe": RECIPE, "data": data})
+    return kwargs
+
+
+def save(out, name, model, cfg, step, elapsed, opt, rng, data):
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    atomic_save({"kwargs": checkpoint_kwargs(name, cfg, step, elapsed, data), "state_dict": state}, out)
+    atomic_save({"model": name, "step": int(step), "elapsed_s": float(elapsed), "optimizer": opt.state_dict(),
+                 "config": cfg, "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()},
+                out + ".resume")
+
+
+def param_groups(model):
+    decay = [p for n, p in model.named_parameters() if p.ndim >= 2]
+    rest = [p for n, p in model.named_parameters() if p.ndim < 2]
+    return [{"params": decay, "weight_decay": WEIGHT_DECAY}, {"params": rest, "weight_decay": 0.0}]
+
+
+def make_optimizer(model, lr):
+    groups = param_groups(model)
+    try:  # one fused kernel for all parameters (CPU and CUDA, PyTorch >= 2.4)
+        return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.999), fused=True)
+    except (RuntimeError, TypeError):
+        return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.999))
+
+
+def lr_at(step, elapsed, args):
+    progress = elapsed / (args.minutes * 60)
+    if args.max_steps:
+        progress = max(progress, step / args.max_steps)
+    warm = min(1.0, (step + 1) / max(1, args.warmup_steps))
+    cos = MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+    return args.lr * warm * cos
+
+
+def resolve_config(args):
+    """The model and its sizes: from --resume's checkpoint, else the options (defaults)."""
+    resumed = sidecar = None
+    if args.resume:
+        resumed = torch.load(args.resume, map_location="cpu", weights_only=True)
+        if os.path.isfile(args.resume + ".resume"):
+            sidecar = torch.load(args.resume + ".resume", map_location="cpu", weights_only=False)
+        found = "slicenet" if "backbone" in resumed["kwargs"] else "dpc"
+        if args.model and args.model != found:
+            raise SystemExit(f"--model {args.model}, but {args.resume} is a {found} checkpoint")
+        name = found
+    else:
+        name = args.model or "slicenet"
+    cfg = dict(DEFAULTS[name])
+    if resumed:
+        cfg.update({k: resumed["kwargs"][k] for k in cfg})
+    options = {"slicenet": ("backbone", "hidden"), "dpc": ("base", "ff")}
+    for other, keys in options.items():
+        for key in keys:
+            value = getattr(args, key)
+            if value is None:
+                continue
+            if other != name:
+                raise SystemExit(f"--{key} is for --model {other}, not {name}")
+            if resumed and value != cfg[key]:
+                raise SystemExit(f"--{key} {value}, but {args.resume} has {key} {cfg[key]}")
+            cfg[key] = value
+    if args.size:
+        h, w = parse_size(args.size, name)
+        if resumed and (h, w) != (cfg["height"], cfg["width"]):
+            raise SystemExit(f"--size {args.size}, but {args.resume} is for {cfg['height']}x{cfg['width']}")
+        cfg["height"], cfg["width"] = h, w
+    parse_size(f"{cfg['height']}x{cfg['width']}", name)
+    return name, cfg, resumed, sidecar
+
+
+# --- main --------------------------------------------------------------------------------
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", choices=MODELS, default=None, help="slicenet (default) or dpc")
+    ap.add_argument("--data", nargs="+", required=True, help="synth folder(s)")
+    ap.add_argument("--size", default=None, help="HxW (default 256x512, or the resumed checkpoint's)")
+    ap.add_argument("--backbone", default=None, help="SliceNet: torchvision ResNet name (default resnet18)")
+    ap.add_argument("--hidden", type=int, default=None, help="SliceNet: LSTM width (default 128; published 512)")
+    ap.add_argument("--base", type=int, default=None, help="DPC: encoder width (default 64; smaller only for tests)")
+    ap.add_argument("--ff", type=int, default=None, help="DPC: attention feed-forward width (default 2048)")
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--lr", type=float, default=2e-4)
+    ap.add_argument("--warmup-steps", type=int, default=200)
+    ap.add_argument("--minutes", type=float, default=60.0, help="wall-clock training budget, all runs together")
+    ap.add_argument("--max-steps", type=int, default=0, help="also stop after this many steps (0: no limit)")
+    ap.add_argument("--out", default=None,
+                    help="checkpoint to write (.pth); default: --resume's, else slicenet_synth.pth / dpc_synth.pth")
+    ap.add_argument("--resume", default=None, help="a checkpoint of this script to continue")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=os.cpu_count(), help="torch CPU threads (and data loading)")
+    ap.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
+    ap.add_argument("--amp", action="store_true", help="bfloat16 autocast (CUDA)")
+    ap.add_argument("--log-every", type=int, default=10)
+    ap.add_argument("--save-minutes", type=float, default=10.0)
+    ap.add_argument("--min-features", type=int, default=300, help="DPC: SIFT keypoints wanted per image")
+    ap.add_argument("--max-memory-gb", type=float, default=4.0,
+                    help="hold the data in memory up to this many GiB (0.92 MB per 256x512 sample), "
+                         "else read from disk at each use")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(max(1, args.threads))
+    cv2.setNumThreads(1)
+    device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else
+                          "cpu" if args.device == "auto" else args.device)
+    device_shims(device)
+    if device.type == "cuda":
+        torch.backends.cudnn.benchmark = True
+
+    name, cfg, resumed, sidecar = resolve_config(args)
+    h, w = cfg["height"], cfg["width"]
+    with_sparse = name == "dpc"
+    out = args.out or args.resume or f"{name}_synth.pth"
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    data_label = " ".join(args.data)
+
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    model = build_model(name, cfg)
+    n_params = sum(p.numel() for p in model.parameters())
+    sizes = (f"{cfg['backbone']}, hidden {cfg['hidden']}" if name == "slicenet"
+             else f"base {cfg['base']}, ff {cfg['ff']}")
+
+    samples = find_samples(args.data)
+    log(f"{name} {h}x{w} ({sizes}): {n_params / 1e6:.2f} M parameters ({2 * n_params / 1e6:.1f} MB in f16); "
+        f"{len(samples)} samples in {data_label}")
+    data = Dataset(samples, h, w, with_sparse, args.min_features, args.max_memory_gb, args.threads)
+    msg = (f"loaded in {data.load_seconds:.1f} s ("
+           f"{'in memory, %.2f GiB' % (len(data) * data.bytes_per_sample / 2 ** 30) if data.in_memory else 'from disk'}); "
+           f"depth median {data.median_depth:.2f} m, std {data.std_depth:.2f} m")
+    if with_sparse:
+        mean_kp, thresholds = data.kp_stats
+        msg += f"; SIFT keypoints on valid depth: {mean_kp:.0f} per image (contrast thresholds used: {thresholds})"
+    log(msg)
+
+    step, elapsed_before = 0, 0.0
+    if resumed:
+        model.load_state_dict(resumed["state_dict"])
+    else:
+        init_output_scale(name, model, data.median_depth, data.std_depth)
+    model.to(device).train()
+    opt = make_optimizer(model, args.lr)
+    if sidecar:
+        opt.load_state_dict(sidecar["optimizer"])
+        step, elapsed_before = sidecar["step"], sidecar["elapsed_s"]
+        rng.bit_generator.state = sidecar["numpy_rng"]
+        torch.set_rng_state(sidecar["torch_rng"])
+        log(f"resumed {args.resume} at step {step}, {elapsed_before / 60:.2f} min trained")
+    elif resumed:
+        log(f"loaded weights from {args.resume} (no {args.resume}.resume: new optimizer and schedule)")
+    log(f"device {device}, {torch.get_num_threads()} threads, batch {args.batch}, lr {args.lr}, "
+        f"budget {args.minutes} min" + (f", at most {args.max_steps} steps" if args.max_steps else "")
+        + f"; writing {out}")
+
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    batches = Batches(data, args.batch, rng, with_sparse, pin=device.type == "cuda")
+    budget = args.minutes * 60
+    t_start = time.time()
+    last_save = t_start
+    # Running sums stay on the device (no per-step synchronisation): loss, berhu, ssim, mae.
+    sums = torch.zeros(4, dtype=torch.float64, device=device)
+    kind_sum = torch.zeros(len(KINDS), dtype=torch.float64, device=device)
+    kind_n = torch.zeros(len(KINDS), dtype=torch.float64, device=device)
+    n_acc, wait_s, t_interval = 0, 0.0, time.perf_counter()
+    elapsed = elapsed_before
+    first_step = step
+    last_saved_step = step if resumed else None
+    non_blocking = device.type == "cuda"
+
+    def finite_or_stop():
+        if not torch.isfinite(sums).all():
+            where = f"the last checkpoint written is at step {last_saved_step}" if last_saved_step is not None \
+                else "no checkpoint was written"
+            raise SystemExit(f"step {step}: the loss became non-finite; stopping without saving ({where})")
+
+    try:
+        while elapsed < budget and not (args.max_steps and step >= args.max_steps) and stop["signal"] is None:
+            t0 = time.perf_counter()
+            rgb8, gt, sparse, kinds = batches.next()
+            wait_s += time.perf_counter() - t0
+            # uint8 NHWC -> float NCHW in [0, 1], contiguous (channels-last activations measured no faster on CPU).
+            rgb = rgb8.to(device, non_blocking=non_blocking).permute(0, 3, 1, 2).float().div_(255).contiguous()
+            gt = gt.to(device, non_blocking=non_blocking)
+            lr = lr_at(step, elapsed, args)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.amp):
+                if with_sparse:
+                    pred = model(rgb, sparse.to(device, non_blocking=non_blocking))
+                else:
+                    pred = model(rgb).unsqueeze(1)  # SliceNet gives (B, H, W)
+            pred = pred.float()
+            if with_sparse and step == first_step:
+                check_vertical(pred)
+            mask = gt > 0
+            l_berhu = berhu(pred, gt, mask)
+            l_ssim = ssim_term(pred, gt, mask)
+            loss = l_berhu + SSIM_WEIGHT * l_ssim
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), CLIP_NORM)
+            opt.step()
+            with torch.no_grad():
+                err = (pred - gt).abs() * mask
+                n_valid = mask.sum(dim=(1, 2, 3)).clamp_min(1)
+                per = err.sum(dim=(1, 2, 3)) / n_valid
+                mae = err.sum() / n_valid.sum()
+                sums += torch.stack([loss.detach(), l_berhu.detach(), l_ssim.detach(), mae]).double()
+                kinds = kinds.to(device, non_blocking=non_blocking)
+                kind_sum.index_add_(0, kinds, per.double())
+                kind_n.index_add_(0, kinds, torch.ones_like(per, dtype=torch.float64))
+            step += 1
+            n_acc += 1
+            elapsed = elapsed_before + time.time() - t_start
+            if step % args.log_every == 0 or step == first_step + 1:
+                finite_or_stop()
+                now = time.perf_counter()
+                s = (sums / n_acc).tolist()
+                ks, kn = kind_sum.tolist(), kind_n.tolist()
+                per_kind = (" [" + " ".join(f"{KINDS[i]} {ks[i] / kn[i]:.3f}" for i in range(len(KINDS)) if kn[i])
+                            + "]") if with_sparse else ""
+                log(f"step {step:6d}  {elapsed / 60:7.2f} min  lr {lr:.2e}  loss {s[0]:.4f} "
+                    f"(berhu {s[1]:.4f}, ssim {s[2]:.4f})  MAE {s[3]:.3f} m{per_kind}  "
+                    f"{(now - t_interval) / n_acc:.3f} s/step (of which {wait_s / n_acc:.3f} s waiting for data)")
+                sums.zero_(), kind_sum.zero_(), kind_n.zero_()
+                n_acc, wait_s, t_interval = 0, 0.0, time.perf_counter()
+            if time.time() - last_save >= args.save_minutes * 60:
+                finite_or_stop()
+                save(out, name, model, cfg, step, elapsed, opt, rng, data_label)
+                last_save, last_saved_step = time.time(), step
+                log(f"saved {out} at step {step}")
+    finally:
+        batches.close()
+    finite_or_stop()
+    why = (f"signal {stop['signal']}" if stop["signal"] is not None else
+           "max steps" if args.max_steps and step >= args.max_steps else "time budget")
+    save(out, name, model, cfg, step, elapsed, opt, rng, data_label)
+    log(f"stopped ({why}) at step {step} after {elapsed / 60:.2f} min; saved {out} and {out}.resume")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
