@@ -705,13 +705,11 @@ impl Graph {
                 buf: Buf::Tensor(b.0),
                 offset: 0,
                 stride: src_stride,
-                len: self.tensors[b.0].len() as u64,
             },
             Strided {
                 buf: Buf::Tensor(b_groups.0),
                 offset: 0,
                 stride: contiguous_strides(shape),
-                len: ba as u64 * per_item,
             },
         );
         self.add_node(
@@ -951,20 +949,17 @@ impl Graph {
         for (i, &p) in perm.iter().enumerate() {
             stride[off + i] = src_strides[off + p];
         }
-        let len = shape.iter().product::<usize>() as u64;
         let copy_shape = pad4(&out_shape);
         let src = Strided {
             buf: Buf::Tensor(x.0),
             offset: 0,
             stride,
-            len,
         };
         let out = TensorId(self.tensors.len());
         let dst = Strided {
             buf: Buf::Tensor(out.0),
             offset: 0,
             stride: contiguous_strides(copy_shape),
-            len,
         };
         self.add_node(
             label,
@@ -1001,7 +996,6 @@ impl Graph {
             out_shape[axis] += s[axis];
         }
         let out = TensorId(self.tensors.len());
-        let out_len = out_shape.iter().product::<usize>() as u64;
         let dst_strides = contiguous_strides(pad4(&out_shape));
         let ax = 4 - rank + axis;
         let mut copies = Vec::new();
@@ -1012,13 +1006,11 @@ impl Graph {
                 buf: Buf::Tensor(x.0),
                 offset: 0,
                 stride: contiguous_strides(s),
-                len: self.tensors[x.0].len() as u64,
             };
             let dst = Strided {
                 buf: Buf::Tensor(out.0),
                 offset: at * dst_strides[ax],
                 stride: dst_strides,
-                len: out_len,
             };
             copies.push((s, src, dst));
             at += s[ax] as u64;
@@ -1052,14 +1044,12 @@ impl Graph {
             buf: Buf::Tensor(x.0),
             offset: start as u64 * src_strides[ax],
             stride: src_strides,
-            len: self.tensors[x.0].len() as u64,
         };
         let out = TensorId(self.tensors.len());
         let dst = Strided {
             buf: Buf::Tensor(out.0),
             offset: 0,
             stride: contiguous_strides(copy_shape),
-            len: out_shape.iter().product::<usize>() as u64,
         };
         self.add_node(
             label,

@@ -21,6 +21,17 @@ fn io_error(path: &Path, e: impl std::fmt::Display) -> Error {
     }
 }
 
+/// The six faces of a box whose vertex `i` has bit `axis` of `i` set where it lies on
+/// the high side of that axis, each a quad wound counter-clockwise seen from outside.
+pub const CUBOID_QUADS: [[u32; 4]; 6] = [
+    [0, 2, 3, 1],
+    [4, 5, 7, 6],
+    [0, 1, 5, 4],
+    [2, 6, 7, 3],
+    [0, 4, 6, 2],
+    [1, 3, 7, 5],
+];
+
 impl TriangleMesh {
     /// Reads the triangles of every object in a Wavefront OBJ file (polygons are
     /// triangulated, materials ignored; vertices renumbered in the order the faces
@@ -79,15 +90,7 @@ impl TriangleMesh {
                 })
             })
             .collect();
-        let quads = [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ];
-        let faces = quads
+        let faces = CUBOID_QUADS
             .iter()
             .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
             .collect();

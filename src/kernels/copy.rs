@@ -3,8 +3,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, dispatch, items_per_window, spread};
-use crate::error::Result;
+use super::{Buf, Kernel, Limits, Pass, dispatch, spread};
+use crate::error::{Error, Result};
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -24,8 +24,6 @@ pub(crate) struct Strided {
     pub buf: Buf,
     pub offset: u64,
     pub stride: [u64; 4],
-    /// Elements of the whole tensor (the binding covers it).
-    pub len: u64,
 }
 
 /// Row-major strides of a 4-D shape.
@@ -44,7 +42,6 @@ pub(crate) fn plan(
     src: Strided,
     dst: Strided,
 ) -> Result<Vec<Pass>> {
-    let len: u64 = shape.iter().map(|&d| d as u64).product();
     let contiguous = contiguous_strides(shape);
     // The last k axes are contiguous in both: copy blocks of them with copy_buffer_to_buffer.
     let inner = (0..4)
@@ -76,36 +73,71 @@ pub(crate) fn plan(
             return Ok(passes);
         }
     }
-    items_per_window(
-        limits,
-        src.len,
-        node,
-        "a strided copy's source must fit one binding",
-    )?;
-    items_per_window(
-        limits,
-        dst.len,
-        node,
-        "a strided copy's destination must fit one binding",
-    )?;
-    let (src_bind, src_base) = limits.window(src.buf, 0, src.len);
-    let (dst_bind, dst_base) = limits.window(dst.buf, 0, dst.len);
-    let groups = len.div_ceil(64);
-    let [wx, wy] = spread(groups, node)?;
-    let u = |v: [u64; 4]| v.map(|x| x as u32);
-    let params = CopyParams {
-        shape: shape.map(|d| d as u32),
-        src_stride: u(src.stride),
-        dst_stride: u(dst.stride),
-        src_base: src_base + src.offset as u32,
-        dst_base: dst_base + dst.offset as u32,
-        len: len as u32,
-        _pad: 0,
-    };
-    Ok(vec![dispatch(
-        Kernel::Copy,
-        &params,
-        vec![src_bind, dst_bind],
-        [wx, wy, 1],
-    )])
+    // A box of the index space whose source and destination spans each fit one
+    // binding window is one dispatch; a larger one is halved along the axis that
+    // spreads the offending side most (a transpose too large for one binding becomes
+    // tiles).
+    let window = limits.window_elems();
+    let mut passes = Vec::new();
+    let mut boxes = vec![([0u64; 4], shape.map(|d| d as u64))];
+    while let Some((origin, extent)) = boxes.pop() {
+        if extent.contains(&0) {
+            continue;
+        }
+        let (src_span, dst_span) = (span(extent, src.stride), span(extent, dst.stride));
+        if src_span > window || dst_span > window {
+            let stride = if src_span > window {
+                src.stride
+            } else {
+                dst.stride
+            };
+            let Some(axis) = (0..4)
+                .filter(|&k| extent[k] > 1)
+                .max_by_key(|&k| (extent[k] - 1) * stride[k])
+            else {
+                return Err(Error::TooLarge {
+                    tensor: node.to_string(),
+                    bytes: src_span.max(dst_span) * 4,
+                    limit: limits.max_binding,
+                    why: "a strided copy's element cannot be bound",
+                });
+            };
+            let half = extent[axis] / 2;
+            let (mut lower, mut upper) = (extent, origin);
+            lower[axis] = half;
+            upper[axis] += half;
+            let mut rest = extent;
+            rest[axis] -= half;
+            boxes.push((origin, lower));
+            boxes.push((upper, rest));
+            continue;
+        }
+        let at = |v: Strided| v.offset + (0..4).map(|k| origin[k] * v.stride[k]).sum::<u64>();
+        let (src_bind, src_base) = limits.window(src.buf, at(src), src_span);
+        let (dst_bind, dst_base) = limits.window(dst.buf, at(dst), dst_span);
+        let len: u64 = extent.iter().product();
+        let [wx, wy] = spread(len.div_ceil(64), node)?;
+        let u = |v: [u64; 4]| v.map(|x| x as u32);
+        let params = CopyParams {
+            shape: u(extent),
+            src_stride: u(src.stride),
+            dst_stride: u(dst.stride),
+            src_base,
+            dst_base,
+            len: len as u32,
+            _pad: 0,
+        };
+        passes.push(dispatch(
+            Kernel::Copy,
+            &params,
+            vec![src_bind, dst_bind],
+            [wx, wy, 1],
+        ));
+    }
+    Ok(passes)
+}
+
+/// Elements from the first to the last that a box of `extent` reaches with `stride`.
+fn span(extent: [u64; 4], stride: [u64; 4]) -> u64 {
+    1 + (0..4).map(|k| (extent[k] - 1) * stride[k]).sum::<u64>()
 }

@@ -6,7 +6,7 @@
 use glam::{Vec2, Vec3};
 
 use crate::error::{Error, Result};
-use crate::io::mesh::TriangleMesh;
+use crate::io::mesh::{CUBOID_QUADS, TriangleMesh};
 use crate::synth::room::{
     CEILING, Cavity, FLOOR, ItemKind, LAMP, NEIGHBOUR_CEILING, NEIGHBOUR_FLOOR, NEIGHBOUR_WALL,
     Room, WALL,
@@ -90,15 +90,8 @@ impl Builder {
                 self.vert(centre + Vec3::new(c * l.x - s * l.y, s * l.x + c * l.y, l.z))
             })
             .collect();
-        for q in [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ] {
-            self.quad(q.map(|i| v[i]), material);
+        for q in CUBOID_QUADS {
+            self.quad(q.map(|i| v[i as usize]), material);
         }
     }
 

@@ -92,3 +92,25 @@ fn conv_and_pool_beyond_one_binding() {
         }
     }
 }
+
+#[test]
+fn transpose_beyond_one_binding() {
+    // 151 MB in and out: no single-axis split of a transpose keeps both sides within
+    // a 128 MiB binding, so the copy must be tiled.
+    let [rows, cols] = [4608usize, 8192];
+    let x = HostTensor::new(&[rows, cols], random(301, rows * cols));
+    let mut g = Graph::new();
+    let xi = g.input("x", &x.shape).unwrap();
+    let t = g.permute("t", xi, &[1, 0]).unwrap();
+    g.output(t);
+    let exe = Executable::new(gpu(), g).unwrap();
+    let out = exe.run(&[("x", &x)], &RunOptions::default()).unwrap();
+    let y = &out.outputs["t"];
+    assert_eq!(y.shape, [cols, rows]);
+    for c in 0..cols {
+        for r in 0..rows {
+            let (got, want) = (y.data[c * rows + r], x.data[r * cols + c]);
+            assert!(got == want, "t[{c}, {r}] = {got}, expected {want}");
+        }
+    }
+}

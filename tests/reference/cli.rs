@@ -760,7 +760,9 @@ fn synth_writes_the_scenes_the_library_generates_and_keeps_existing_ones() {
     use pano_gpu::synth;
     let dir = scratch_dir("synth");
     let run = |extra: &[&str]| {
-        let mut args = vec!["synth", "--count", "2", "--res", "32x64", "--seed", "9", "-o"];
+        let mut args = vec![
+            "synth", "--count", "2", "--res", "32x64", "--seed", "9", "-o",
+        ];
         args.push(dir.to_str().unwrap());
         args.extend_from_slice(extra);
         pano_gpu(&args)
@@ -775,7 +777,10 @@ fn synth_writes_the_scenes_the_library_generates_and_keeps_existing_ones() {
         let image = image::open(&png).unwrap().to_rgb8();
         assert_eq!((image.width(), image.height()), (64, 32));
         assert!(image.into_raw() == expected.rgb, "{stem}: the PNG");
-        assert_eq!(DepthMap::read_exr(&exr).unwrap().metres, expected.depth.metres);
+        assert_eq!(
+            DepthMap::read_exr(&exr).unwrap().metres,
+            expected.depth.metres
+        );
         let mesh = pano_gpu::io::mesh::TriangleMesh::read_obj(&obj).unwrap();
         assert_eq!(mesh.closedness_problem(), None);
         assert_eq!(mesh.faces.len(), expected.layout.faces.len());
