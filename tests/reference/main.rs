@@ -11,3 +11,4 @@ mod cli;
 mod compare;
 mod networks;
 mod ops;
+mod shipped;
