@@ -128,7 +128,8 @@ impl Builder {
     }
 }
 
-fn ccw(ring: &[Vec2]) -> Vec<Vec2> {
+/// `ring`, reversed if needed to run counter-clockwise seen from above.
+pub fn ccw(ring: &[Vec2]) -> Vec<Vec2> {
     let area: f32 = (0..ring.len())
         .map(|i| ring[i].perp_dot(ring[(i + 1) % ring.len()]))
         .sum();
@@ -151,7 +152,7 @@ fn band(b: &mut Builder, lo: &[u32], hi: &[u32], material: usize) {
 
 /// The room's bounding surfaces; with `doorways`, the walls have their openings cut.
 fn shell(room: &Room, b: &mut Builder, doorways: bool) -> Result<()> {
-    let ring = ccw(&room.footprint);
+    let ring = &room.footprint;
     let n = ring.len();
     let xy = |p: Vec3| p.truncate();
     let floor: Vec<u32> = ring.iter().map(|p| b.vert(p.extend(0.0))).collect();
@@ -162,10 +163,7 @@ fn shell(room: &Room, b: &mut Builder, doorways: bool) -> Result<()> {
     b.polygon(&[&floor], -Vec3::Z, xy, FLOOR)?;
     for i in 0..n {
         let j = (i + 1) % n;
-        let opening = room
-            .openings
-            .iter()
-            .find(|o| doorways && same_edge(&room.footprint, o.wall, &ring, i));
+        let opening = room.openings.iter().find(|o| doorways && o.wall == i);
         match opening {
             None => b.quad([floor[i], floor[j], top[j], top[i]], WALL),
             Some(o) => {
@@ -250,15 +248,6 @@ fn shell(room: &Room, b: &mut Builder, doorways: bool) -> Result<()> {
     rings.extend(rims.iter().map(Vec::as_slice));
     // earcut takes the outer ring first, then the holes.
     b.polygon(&rings, Vec3::Z, xy, CEILING)
-}
-
-/// Whether edge `wall` of the footprint as drawn is edge `i` of `ring` (the same
-/// polygon, possibly reversed to run counter-clockwise).
-fn same_edge(footprint: &[Vec2], wall: usize, ring: &[Vec2], i: usize) -> bool {
-    let n = footprint.len();
-    let (a, c) = (footprint[wall], footprint[(wall + 1) % n]);
-    let (p, q) = (ring[i], ring[(i + 1) % n]);
-    (a == p && c == q) || (a == q && c == p)
 }
 
 /// The closed layout mesh: floor, walls, ceiling and its cavities, outward.

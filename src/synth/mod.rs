@@ -21,7 +21,6 @@ use serde_json::{Value, json};
 
 use crate::error::{Error, Result};
 use crate::geometry::Axes;
-use crate::geometry::raycast::Scene;
 use crate::io::DepthMap;
 use crate::io::mesh::TriangleMesh;
 use crate::synth::room::{Cavity, Room};
@@ -99,7 +98,6 @@ pub fn generate(seed: u64, [h, w]: [usize; 2]) -> Result<Sample> {
     let built = build::scene(&room)?;
     let materials = built.materials.clone();
     let mesh = built.into_mesh(to_camera);
-    let scene = Scene::from_mesh(&mesh)?;
     let lights: Vec<room::Light> = room
         .lights
         .iter()
@@ -108,16 +106,7 @@ pub fn generate(seed: u64, [h, w]: [usize; 2]) -> Result<Sample> {
             ..*l
         })
         .collect();
-    let frame = render::render(
-        &room,
-        &mesh,
-        &materials,
-        &lights,
-        to_room,
-        [h, w],
-        seed,
-        &scene,
-    );
+    let frame = render::render(&room, &mesh, &materials, &lights, to_room, [h, w], seed)?;
     let key = rand::Rng::random_range(&mut rng, 0.18..0.32);
     let rgb = render::develop(&frame.radiance, key, 1.5, seed);
     Ok(Sample {
@@ -166,6 +155,7 @@ impl Sample {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::raycast::Scene;
 
     /// Volume by the divergence theorem: positive when the faces wind outward.
     fn signed_volume(m: &TriangleMesh) -> f32 {

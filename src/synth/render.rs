@@ -4,6 +4,7 @@
 
 use glam::{Vec2, Vec3};
 
+use crate::error::Result;
 use crate::geometry::pixel_ray;
 use crate::geometry::raycast::Scene;
 use crate::io::mesh::TriangleMesh;
@@ -34,7 +35,6 @@ fn cosine_direction(n: Vec3, u: f32, v: f32) -> Vec3 {
 /// camera sees it. `to_room` maps camera-frame points back into the room's frame,
 /// where the textures lie. Rows are shared among the machine's threads; every random
 /// number comes from `seed` and the pixel, so the result does not depend on them.
-#[allow(clippy::too_many_arguments)]
 pub fn render(
     room: &Room,
     mesh: &TriangleMesh,
@@ -43,8 +43,8 @@ pub fn render(
     to_room: impl Fn(Vec3) -> Vec3 + Sync,
     [h, w]: [usize; 2],
     seed: u64,
-    scene: &Scene,
-) -> Frame {
+) -> Result<Frame> {
+    let scene = Scene::from_mesh(mesh)?;
     let normals: Vec<Vec3> = mesh
         .faces
         .iter()
@@ -119,7 +119,7 @@ pub fn render(
             });
         }
     });
-    Frame { radiance, depth }
+    Ok(Frame { radiance, depth })
 }
 
 /// Exposure to a median grey of `key`, filmic tone curve, sensor noise of `noise`

@@ -386,12 +386,12 @@ impl Room {
             6..=7 => Shape::Atlanta,
             _ => Shape::Curved,
         };
-        let footprint = match shape {
+        let footprint = crate::synth::build::ccw(&match shape {
             Shape::Box => rect(rng.random_range(2.5..7.5), rng.random_range(2.5..7.0)),
             Shape::Manhattan => manhattan(rng),
             Shape::Atlanta => atlanta(rng),
             Shape::Curved => curved(rng),
-        };
+        });
         let mut ceiling = Ceiling {
             height: rng.random_range(2.4..3.3),
             slope: Vec2::ZERO,
