@@ -151,6 +151,10 @@ pub struct Graph {
     names: HashMap<String, TensorId>,
 }
 
+/// The largest input (elements) whose circular W padding a convolution writes out
+/// first (`Graph::conv2d`): 32 MiB, so the copies stay small beside the convolution.
+const WRAP_MAX_ELEMS: usize = 8 << 20;
+
 /// Output size of `window` sliding over `[h, w]`: a clear error when the padding
 /// does not fit its mode (reflect needs pad < size, circular pad <= size) or the
 /// window does not fit the padded input.
@@ -295,6 +299,41 @@ impl Graph {
 
     /// `nn.Conv2d` (+ folded `BatchNorm2d`) + activation, padding per axis and mode.
     pub fn conv2d(&mut self, label: &str, x: TensorId, conv: &Conv2d) -> Result<TensorId> {
+        self.conv_node(label, x, conv, false)
+    }
+
+    /// `conv(F.interpolate(x, scale_factor=(2, 1), mode="nearest"))` as one node (the
+    /// upsampled map is never written; see `conv2d::upsampled_rows_phase`). The
+    /// convolution must keep the size along H: stride 1, odd kernel height, zero
+    /// padding of half of it along H.
+    pub fn conv2d_upsampled_rows(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        conv: &Conv2d,
+    ) -> Result<TensorId> {
+        let kh = conv.weight_shape[2];
+        if conv.stride[0].max(1) != 1
+            || kh % 2 == 0
+            || conv.padding[0] != kh / 2
+            || conv.pad_mode[0] != PadMode::Zeros
+            || conv.groups.max(1) != 1
+        {
+            return Err(Error::shape(
+                label,
+                "rows upsampled into a convolution need a dense one with stride 1 along H, an odd kernel height and zero padding of half of it",
+            ));
+        }
+        self.conv_node(label, x, conv, true)
+    }
+
+    fn conv_node(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        conv: &Conv2d,
+        upsample_rows: bool,
+    ) -> Result<TensorId> {
         let [n, c, h, w] = self.nchw(label, x)?;
         let [cout, cin_g, kh, kw] = conv.weight_shape;
         let groups = conv.groups.max(1);
@@ -324,7 +363,28 @@ impl Graph {
             pad: conv.padding,
             mode: conv.pad_mode,
         };
-        let [out_h, out_w] = slide(label, [h, w], &window)?;
+        let rows_in = if upsample_rows { 2 * h } else { h };
+        let [out_h, out_w] = slide(label, [rows_in, w], &window)?;
+        // Circular padding along W written out first (node `{label}:wrapped`) where
+        // that copy is small: every column then takes the kernel's interior path,
+        // where the border columns would map each pixel through the padding with
+        // scalar loads (at 8x16, two of a row's four segments).
+        let pw = window.pad[1];
+        let depthwise = groups > 1 && groups == c && groups == cout;
+        let (x, w, window) = if window.mode[1] == PadMode::Circular
+            && pw > 0
+            && !depthwise
+            && n * c * h * (w + 2 * pw) <= WRAP_MAX_ELEMS
+        {
+            let wrapped = self.wrap_columns(&format!("{label}:wrapped"), x, pw)?;
+            let mut unpadded = window;
+            unpadded.pad[1] = 0;
+            (wrapped, w + 2 * pw, unpadded)
+        } else {
+            (x, w, window)
+        };
+        // Upsampled rows: the kernel's rows folded per output row parity.
+        let kh_run = if upsample_rows { kh.div_ceil(2) } else { kh };
         let geometry = ConvGeometry {
             batch: n,
             cin: c,
@@ -332,10 +392,14 @@ impl Graph {
             w,
             cout,
             groups,
-            window,
+            window: Window2d {
+                kernel: [kh_run, kw],
+                ..window
+            },
             out_h,
             out_w,
             out_layout: OutLayout::Planar,
+            upsample_rows,
         };
         let out_shape = vec![n, cout, out_h, out_w];
         let combine = match (conv.residual, conv.gate) {
@@ -375,6 +439,12 @@ impl Graph {
         let channel = self.add_const(conv2d::channel_values(bias.as_deref(), cout, &slopes));
         let weights = if geometry.is_depthwise() {
             self.add_const(weight)
+        } else if upsample_rows {
+            let phases = conv2d::fold_upsampled_rows(&weight, [cout, cin_g, kh, kw]);
+            let grouped = phases
+                .iter()
+                .flat_map(|p| conv2d::group_weights(p, cout, cin_g, kh_run * kw, groups));
+            self.add_const(grouped.collect())
         } else {
             self.add_const(conv2d::group_weights(&weight, cout, cin_g, kh * kw, groups))
         };
@@ -810,7 +880,7 @@ impl Graph {
             Some(&bias),
             Activation::Identity,
         )?;
-        let w_hh = self.add_const([layer.weight_hh[0], layer.weight_hh[1]].concat());
+        let w_hh = self.add_const(crate::kernels::lstm::recurrent_weights(layer.weight_hh, h));
         let op = Op::LstmRecurrence {
             steps,
             hidden: h,
@@ -966,6 +1036,47 @@ impl Graph {
             Op::Copies(vec![(copy_shape, src, dst)]),
             vec![x],
             out_shape,
+            0,
+        )
+    }
+
+    /// `x` `[N, C, H, W]` padded circularly by `p` columns on each side (its last `p`
+    /// columns prepended, its first `p` appended): `[N, C, H, W + 2p]`.
+    pub fn wrap_columns(&mut self, label: &str, x: TensorId, p: usize) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        if p > w {
+            return Err(Error::shape(
+                label,
+                format!("circular padding of {p} needs a larger width than {w}"),
+            ));
+        }
+        let out = TensorId(self.tensors.len());
+        let (src_strides, dst_strides) = (
+            contiguous_strides([n, c, h, w]),
+            contiguous_strides([n, c, h, w + 2 * p]),
+        );
+        // (columns, first source column, first destination column)
+        let copies = [(p, w - p, 0), (w, 0, p), (p, 0, p + w)]
+            .into_iter()
+            .map(|(cols, from, to)| {
+                let src = Strided {
+                    buf: Buf::Tensor(x.0),
+                    offset: from as u64,
+                    stride: src_strides,
+                };
+                let dst = Strided {
+                    buf: Buf::Tensor(out.0),
+                    offset: to as u64,
+                    stride: dst_strides,
+                };
+                ([n, c, h, cols], src, dst)
+            })
+            .collect();
+        self.add_node(
+            label,
+            Op::Copies(copies),
+            vec![x],
+            vec![n, c, h, w + 2 * p],
             0,
         )
     }

@@ -80,6 +80,9 @@ pub(crate) struct ConvGeometry {
     pub out_h: usize,
     pub out_w: usize,
     pub out_layout: OutLayout,
+    /// The input is read as if upsampled x2 along H (nearest): `window` is then one
+    /// output row parity's folded kernel ([`upsampled_rows_phase`]) and `out_h = 2 h`.
+    pub upsample_rows: bool,
 }
 
 /// Layout of a convolution's output.
@@ -111,6 +114,7 @@ impl ConvGeometry {
             out_h: 1,
             out_w: rows,
             out_layout: OutLayout::Rows,
+            upsample_rows: false,
         }
     }
 
@@ -189,6 +193,42 @@ pub(crate) fn group_weights(
         }
     }
     out
+}
+
+/// Nearest x2 upsampling along H followed by a convolution that keeps the height
+/// (odd kH, zero padding kH/2, stride 1): output row `2i + phase` reads input rows
+/// `i - pad ..` only, `(kH + 1) / 2` of them, so each phase runs the kernel with its
+/// rows summed onto the input rows they land on (for kH = 3: 2 of every 3
+/// multiply-adds) and the upsampled map is never written. Returns the phase's top
+/// padding and the folded row each kernel row joins.
+pub(crate) fn upsampled_rows_phase(kh: usize, phase: usize) -> (usize, Vec<usize>) {
+    let pad = (kh / 2) as isize;
+    // The input row, relative to i, that kernel row ky reads.
+    let row = |ky: usize| (phase as isize + ky as isize - pad).div_euclid(2);
+    let top = row(0);
+    let folded = (0..kh).map(|ky| (row(ky) - top) as usize).collect();
+    ((-top) as usize, folded)
+}
+
+/// PyTorch weights `(Cout, Cin_g, kH, kW)` folded for both phases of
+/// [`upsampled_rows_phase`]: `(Cout, Cin_g, (kH + 1) / 2, kW)` each.
+pub(crate) fn fold_upsampled_rows(w: &[f32], [cout, cin_g, kh, kw]: [usize; 4]) -> [Vec<f32>; 2] {
+    let kh_run = kh.div_ceil(2);
+    [0, 1].map(|phase| {
+        let (_, folded) = upsampled_rows_phase(kh, phase);
+        let mut sum = vec![0.0f64; cout * cin_g * kh_run * kw];
+        for (filter, out) in w
+            .chunks_exact(kh * kw)
+            .zip(sum.chunks_exact_mut(kh_run * kw))
+        {
+            for (ky, &r) in folded.iter().enumerate() {
+                for kx in 0..kw {
+                    out[r * kw + kx] += f64::from(filter[ky * kw + kx]);
+                }
+            }
+        }
+        sum.into_iter().map(|v| v as f32).collect()
+    })
 }
 
 /// The channel buffer: bias (zeros when absent), then PReLU slopes if any.
@@ -419,6 +459,31 @@ pub(crate) fn plan(
         w_group_stride: (group_weights / 4) as u32,
         ..Default::default()
     };
+    // Upsampled rows: one sweep per output row parity, each writing every other row
+    // (row pitch 2 out_w) with its own folded weights, after the other's.
+    let phases: Vec<(Conv2dParams, u64, u64)> = if g.upsample_rows {
+        let phase_weights = (g.groups * co_groups) as u64 * group_weights;
+        (0..2)
+            .map(|phase| {
+                let (pad, _) = upsampled_rows_phase(2 * g.window.kernel[0] - 1, phase);
+                let mut win = g.window;
+                win.pad[0] = pad;
+                let params = Conv2dParams {
+                    win: win.params(),
+                    rows: g.h as u32,
+                    out_w: 2 * g.out_w as u32,
+                    ..geometry
+                };
+                (
+                    params,
+                    (phase * g.out_w) as u64,
+                    phase as u64 * phase_weights,
+                )
+            })
+            .collect()
+    } else {
+        vec![(geometry, 0, 0)]
+    };
     let sweeps = sweeps(g);
     let ci_windows: Vec<u64> = (0..cin_g as u64).step_by(ci_step as usize).collect();
     let mut passes = Vec::new();
@@ -446,41 +511,46 @@ pub(crate) fn plan(
             out_base += first as u32;
             res_base += first as u32;
         }
-        for (i, &ci0) in ci_windows.iter().enumerate() {
-            let nci = ci_step.min(cin_g as u64 - ci0);
-            let in_start = (blk.batch * g.cin as u64 + (blk.group * cin_g) as u64 + ci0) * in_plane;
-            let (in_bind, in_base) = limits.window(bufs.input, in_start, nci * in_plane + 12);
-            // From the first group's window of input channels to the last group's.
-            let w_start = blk.batch * bufs.weights_batch
-                + (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0) * per_ci_weights;
-            let w_len = (blk.groups as u64 - 1) * group_weights + nci * per_ci_weights;
-            let (w_bind, w_base) = limits.window(bufs.weights, w_start, w_len);
-            let mut flags = if i > 0 { ACCUMULATE } else { 0 };
-            if i + 1 == ci_windows.len() {
-                flags |= EPILOGUE;
-                flags |= Combine::flag(bufs.combine);
-            }
-            for &cols in &sweeps {
-                let [wx, wy] = cols.workgroups(g.out_h, node)?;
-                let params = Conv2dParams {
-                    cols,
-                    in_base,
-                    cin: nci as u32,
-                    out_base,
-                    w_base: w_base / 4,
-                    ch_base: ch_base as u32,
-                    res_base,
-                    flags,
-                    co_first: blk.co0 as u32,
-                    cout: (blk.co0 + blk.n) as u32,
-                    ..geometry
-                };
-                passes.push(dispatch(
-                    Kernel::Conv2d,
-                    &params,
-                    vec![in_bind, w_bind, channel, res_bind, out_bind],
-                    [wx, wy, blk.groups as u32],
-                ));
+        for &(phase, out_offset, w_offset) in &phases {
+            for (i, &ci0) in ci_windows.iter().enumerate() {
+                let nci = ci_step.min(cin_g as u64 - ci0);
+                let in_start =
+                    (blk.batch * g.cin as u64 + (blk.group * cin_g) as u64 + ci0) * in_plane;
+                let (in_bind, in_base) = limits.window(bufs.input, in_start, nci * in_plane + 12);
+                // From the first group's window of input channels to the last group's.
+                let w_start = blk.batch * bufs.weights_batch
+                    + w_offset
+                    + (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0)
+                        * per_ci_weights;
+                let w_len = (blk.groups as u64 - 1) * group_weights + nci * per_ci_weights;
+                let (w_bind, w_base) = limits.window(bufs.weights, w_start, w_len);
+                let mut flags = if i > 0 { ACCUMULATE } else { 0 };
+                if i + 1 == ci_windows.len() {
+                    flags |= EPILOGUE;
+                    flags |= Combine::flag(bufs.combine);
+                }
+                for &cols in &sweeps {
+                    let [wx, wy] = cols.workgroups(phase.rows as usize, node)?;
+                    let params = Conv2dParams {
+                        cols,
+                        in_base,
+                        cin: nci as u32,
+                        out_base: out_base + out_offset as u32,
+                        w_base: w_base / 4,
+                        ch_base: ch_base as u32,
+                        res_base: res_base + out_offset as u32,
+                        flags,
+                        co_first: blk.co0 as u32,
+                        cout: (blk.co0 + blk.n) as u32,
+                        ..phase
+                    };
+                    passes.push(dispatch(
+                        Kernel::Conv2d,
+                        &params,
+                        vec![in_bind, w_bind, channel, res_bind, out_bind],
+                        [wx, wy, blk.groups as u32],
+                    ));
+                }
             }
         }
     }

@@ -35,6 +35,9 @@ const COMMON: &str = include_str!("../../shaders/common.wgsl");
 const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
 const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl");
 const CONV2D_WITHOUT_SUBGROUPS: &str = include_str!("../../shaders/conv2d_without_subgroups.wgsl");
+const LSTM_STEP_SUBGROUP: &str = include_str!("../../shaders/lstm_step_subgroup.wgsl");
+const LSTM_STEP_WITHOUT_SUBGROUPS: &str =
+    include_str!("../../shaders/lstm_step_without_subgroups.wgsl");
 
 impl Kernel {
     pub const ALL: [Kernel; 11] = [
@@ -90,6 +93,8 @@ impl Kernel {
             (Kernel::Conv2d, true) => &[VEC4_LOADS, CONV2D_SUBGROUP],
             (Kernel::Conv2d, false) => &[VEC4_LOADS, CONV2D_WITHOUT_SUBGROUPS],
             (Kernel::DepthwiseConv2d, _) => &[VEC4_LOADS],
+            (Kernel::LstmStep, true) => &[LSTM_STEP_SUBGROUP],
+            (Kernel::LstmStep, false) => &[LSTM_STEP_WITHOUT_SUBGROUPS],
             _ => &[],
         };
         format!("{COMMON}\n{}\n{}", preludes.join("\n"), self.body())

@@ -37,6 +37,7 @@ pub fn image_features(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<[Tens
                 activation: Activation::Elu { alpha: 1.0 },
                 residual: None,
                 gate: None,
+                upsample_rows: false,
             };
             y = resnet::conv(g, w, &path, y, spec)?;
         }

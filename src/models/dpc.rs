@@ -58,6 +58,7 @@ fn gated(g: &mut Graph, w: &Weights, path: &str, x: TensorId, stride: usize) -> 
         activation: Activation::Sigmoid,
         residual: None,
         gate: Some(feature),
+        upsample_rows: false,
     };
     resnet::conv_with_modes(g, w, path, dw, spec, SPHERICAL)
 }

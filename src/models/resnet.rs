@@ -27,6 +27,8 @@ pub(crate) struct ConvSpec<'a> {
     pub residual: Option<TensorId>,
     /// Multiplies the activated output (gated convolutions).
     pub gate: Option<TensorId>,
+    /// `x` upsampled x2 along H (nearest) first, fused into the convolution.
+    pub upsample_rows: bool,
 }
 
 /// Builds a conv (+ folded BN, activation, residual) from the weights, padding k/2 on
@@ -61,6 +63,7 @@ pub(crate) fn conv_padded(
         activation,
         residual: None,
         gate: None,
+        upsample_rows: false,
     };
     conv_with_modes(g, w, label, x, spec, modes)
 }
@@ -121,7 +124,11 @@ pub(crate) fn conv_with_modes(
         residual: spec.residual,
         gate: spec.gate,
     };
-    g.conv2d(label, x, &conv)
+    if spec.upsample_rows {
+        g.conv2d_upsampled_rows(label, x, &conv)
+    } else {
+        g.conv2d(label, x, &conv)
+    }
 }
 
 fn is_bottleneck(w: &Weights, prefix: &str) -> bool {
@@ -182,6 +189,7 @@ pub fn encoder(g: &mut Graph, w: &Weights, prefix: &str, x: TensorId) -> Result<
             activation: Activation::Relu,
             residual: None,
             gate: None,
+            upsample_rows: false,
         },
     )?;
     let mut h = g.max_pool2d(
@@ -231,6 +239,7 @@ fn conv_bn(
         },
         residual,
         gate: None,
+        upsample_rows: false,
     };
     conv(g, w, label, x, spec)
 }

@@ -23,13 +23,15 @@ const ENCODER: &str = "feature_extractor.encoder";
 /// The published input sizes (`full_size` false / true).
 pub const PUBLISHED_SIZES: [[usize; 2]; 2] = [[256, 512], [512, 1024]];
 
-/// Conv 3x3 (+bias) + BN + PReLU at `{path}.layers.{0.1,1,2}`, stride `stride`.
+/// Conv 3x3 (+bias) + BN + PReLU at `{path}.layers.{0.1,1,2}`, stride `stride`, on
+/// `x` upsampled x2 along H (nearest) if `upsample_rows` (the decoder's blocks).
 fn conv_block(
     g: &mut Graph,
     w: &Weights,
     path: &str,
     x: TensorId,
     stride: [usize; 2],
+    upsample_rows: bool,
 ) -> Result<TensorId> {
     let slopes = w.get(&format!("{path}.layers.2.weight"))?.data.clone();
     let spec = ConvSpec {
@@ -39,6 +41,7 @@ fn conv_block(
         activation: Activation::Prelu(slopes),
         residual: None,
         gate: None,
+        upsample_rows,
     };
     resnet::conv(g, w, path, x, spec)
 }
@@ -69,9 +72,7 @@ pub(crate) fn widen(g: &mut Graph, label: &str, x: TensorId, out_w: usize) -> Re
         ));
     }
     let factor = out_w / w;
-    let last = g.slice(&format!("{label}:last_column"), x, 3, w - 1, 1)?;
-    let first = g.slice(&format!("{label}:first_column"), x, 3, 0, 1)?;
-    let padded = g.concat(&format!("{label}:wrapped"), &[last, x, first], 3)?;
+    let padded = g.wrap_columns(&format!("{label}:wrapped"), x, 1)?;
     let wide = g.resize(
         &format!("{label}:resized"),
         padded,
@@ -119,6 +120,7 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<TensorId> {
                 &format!("slicing_module.slc_lst.{i}.layer.{j}"),
                 y,
                 [2, 1],
+                false,
             )?;
         }
         let label = format!("slicing_module.slc_lst.{i}");
@@ -145,14 +147,7 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<TensorId> {
         ));
     }
     for j in 0..blocks {
-        let up = g.resize(
-            &format!("decoder.{j}:upsample"),
-            y,
-            [0, 0],
-            Some([2.0, 1.0]),
-            ResizeMode::Nearest,
-        )?;
-        y = conv_block(g, w, &format!("decoder.{j}"), up, [1, 1])?;
+        y = conv_block(g, w, &format!("decoder.{j}"), y, [1, 1], true)?;
     }
     g.reshape("output", y, &[1, h, width])
 }
