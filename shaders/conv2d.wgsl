@@ -170,14 +170,15 @@ fn store(co: u32, lo: vec4<f32>, hi: vec4<f32>, q: u32, live_from: u32, live: u3
 }
 
 // The body of the entry point, which the variant prelude declares (conv2d_subgroup.wgsl
-// or conv2d_without_subgroups.wgsl). Lanes past the last segment leave only when
-// their whole subgroup does (`all_past_end`), and every lane runs every loop
-// iteration, padding rows included: subgroup broadcasts need the whole subgroup.
+// or conv2d_without_subgroups.wgsl). Lanes past the last segment leave, and rows of
+// zero padding are skipped, only when their whole subgroup's are (`whole_subgroup`);
+// otherwise every lane runs every loop iteration: subgroup broadcasts need the whole
+// subgroup.
 fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
     let segs = p.cols.seg_a + p.cols.seg_b;
     let total = segs * p.rows;
     let g_raw = flat_workgroup(wg, nwg) * 64u + lane;
-    if (all_past_end(g_raw >= total)) {
+    if (whole_subgroup(g_raw >= total)) {
         return;
     }
     let g = min(g_raw, total - 1u);
@@ -200,8 +201,12 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
     let w_wrap = 8u * (p.win.k_h - 1u) * p.win.k_w + 8u;
     for (var ky = 0u; ky < p.win.k_h; ky++) {
         let iy = pad_index(i32(oy * p.win.stride_h + ky) - p.win.pad_h, i32(p.in_h), p.win.mode_h);
-        // A zero-padding row reads row 0 and discards it.
+        // A zero-padding row reads row 0 and discards it, unless the whole subgroup
+        // is on padding rows (the first rows of the decoder's small maps).
         let row = iy >= 0;
+        if (whole_subgroup(!row)) {
+            continue;
+        }
         var e = p.in_base + u32(max(iy, 0)) * p.in_w;
         var wi = p.w_base + wg.z * p.w_group_stride + 8u * ky * p.win.k_w;
         var kx = 0u;

@@ -17,9 +17,10 @@ fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
     );
 }
 
-// True for the whole subgroup at once, so that no lane a broadcast reads from leaves.
-fn all_past_end(past: bool) -> bool {
-    return subgroupAll(past);
+// True where `b` holds for the whole subgroup, so that lanes skip work together and
+// none that a broadcast reads from leaves.
+fn whole_subgroup(b: bool) -> bool {
+    return subgroupAll(b);
 }
 
 @compute @workgroup_size(64)

@@ -6,8 +6,9 @@ fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
                                w[wi + 4u], w[wi + 5u], w[wi + 6u], w[wi + 7u]);
 }
 
-fn all_past_end(past: bool) -> bool {
-    return past;
+// Each lane is on its own.
+fn whole_subgroup(b: bool) -> bool {
+    return b;
 }
 
 @compute @workgroup_size(64)
