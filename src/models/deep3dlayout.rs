@@ -5,7 +5,7 @@
 //! stages the mesh and its features are subdivided once. Built from weights with the
 //! authors' state-dict names.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::geometry::icosphere::{Mesh, ico_sphere};
 use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
@@ -16,6 +16,9 @@ use crate::weights::Weights;
 
 /// The published icosphere level (642 vertices, then 2562).
 pub const LEVEL: usize = 3;
+/// The finest level built: the second stage attends over the once more subdivided
+/// mesh, whose scores grow as its vertex count squared (level 4: 4 x 10242^2 floats).
+pub const MAX_LEVEL: usize = 4;
 const ENCODER: &str = "feature_extractor.encoder";
 const HEADS: usize = 4;
 
@@ -110,6 +113,12 @@ fn stage(
 /// (node "output"; the stage-0 ones are node `p2m.stages.0`), camera at the origin,
 /// Z up, PyTorch3D order. `level` is the icosphere's (published: [`LEVEL`]).
 pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, level: usize) -> Result<TensorId> {
+    if level > MAX_LEVEL {
+        return Err(Error::shape(
+            "p2m:icosphere",
+            format!("icosphere level {level}: levels 0 to {MAX_LEVEL} are supported"),
+        ));
+    }
     let maps = image_features(g, w, rgb)?;
     let sphere = ico_sphere(level);
     let coords: Vec<f32> = sphere.verts.iter().flat_map(|v| v.to_array()).collect();

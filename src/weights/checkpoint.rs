@@ -42,9 +42,11 @@ pub struct Identity {
     pub model: Model,
     /// The encoder's torchvision name, for the models built on one.
     pub backbone: Option<String>,
-    /// (H, W): fixed by the weights for SliceNet and DPC; Deep3DLayout's published one.
+    /// (H, W): fixed by the weights for SliceNet and DPC; for Deep3DLayout the kwargs'
+    /// `input_size`, else the published one.
     pub input_size: [usize; 2],
-    /// Deep3DLayout's icosphere level (the published one: the weights fix none).
+    /// Deep3DLayout's icosphere level (the weights fix none): the kwargs'
+    /// `icosphere_level`, else the published one.
     pub icosphere_level: Option<usize>,
 }
 
@@ -251,8 +253,8 @@ pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Ident
         Model::Dpc => (None, dpc::Dpc::size_of(w)?, None),
         Model::Layout => (
             Some(deep3dlayout::backbone(w)?),
-            deep3dlayout::Deep3DLayout::SIZE,
-            Some(deep3dlayout::LEVEL),
+            layout_input_size(w, kwarg("input_size"))?,
+            Some(layout_level(w, kwarg("icosphere_level"))?),
         ),
     };
     if let (Some(stated), Some(found)) = (kwarg("backbone").and_then(|v| v.as_str()), &backbone) {
@@ -271,7 +273,12 @@ pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Ident
             let sparse = g.input("sparse", &[1, 1, h, width])?;
             dpc::build(&mut g, w, rgb, sparse)?
         }
-        Model::Layout => deep3dlayout::build(&mut g, w, rgb, deep3dlayout::LEVEL)?,
+        Model::Layout => deep3dlayout::build(
+            &mut g,
+            w,
+            rgb,
+            icosphere_level.unwrap_or(deep3dlayout::LEVEL),
+        )?,
     };
     if let Some(key) = w.unused().first() {
         return Err(w.error(format!(
@@ -286,6 +293,35 @@ pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Ident
         input_size,
         icosphere_level,
     })
+}
+
+/// Deep3DLayout's input size: kwargs `input_size` `[H, W]` where the checkpoint states
+/// one (a network trained at another size, e.g. `weights/train/train_layout.py`'s),
+/// else the published 512x1024.
+fn layout_input_size(w: &Weights, stated: Option<&serde_json::Value>) -> Result<[usize; 2]> {
+    let Some(v) = stated else {
+        return Ok(deep3dlayout::Deep3DLayout::SIZE);
+    };
+    let size: Option<Vec<usize>> = v.as_array().and_then(|a| {
+        a.iter()
+            .map(|d| d.as_u64().filter(|&d| d > 0).map(|d| d as usize))
+            .collect()
+    });
+    match size.as_deref() {
+        Some(&[h, width]) => Ok([h, width]),
+        _ => Err(w.error(format!("kwargs input_size {v} is not [height, width]"))),
+    }
+}
+
+/// Deep3DLayout's icosphere level: kwargs `icosphere_level`, else the published one.
+fn layout_level(w: &Weights, stated: Option<&serde_json::Value>) -> Result<usize> {
+    match stated {
+        None => Ok(deep3dlayout::LEVEL),
+        Some(v) => v
+            .as_u64()
+            .map(|l| l as usize)
+            .ok_or_else(|| w.error(format!("kwargs icosphere_level {v} is not a number"))),
+    }
 }
 
 /// The metadata `pano-gpu convert` writes, read back by the loaders

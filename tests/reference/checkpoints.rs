@@ -8,6 +8,7 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use pano_gpu::models::Model;
+use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::weights::checkpoint;
 use pano_gpu::{HostTensor, Weights};
@@ -116,12 +117,37 @@ fn legacy_format_wrapped_checkpoint_converts_bit_identically() {
         "deep3dlayout_tiny_legacy",
         "deep3dlayout_tiny",
         Model::Layout,
-        "512x1024",
+        "128x256",
     );
     assert_eq!(w.metadata("backbone"), Some("resnet18-topology-base8"));
-    // The authors' kwargs travel along.
+    // The size and level come from the kwargs, which travel along.
+    assert_eq!(w.metadata("icosphere_level"), Some("2"));
     let kwargs: serde_json::Value = serde_json::from_str(w.metadata("kwargs").unwrap()).unwrap();
-    assert_eq!(kwargs["level"], 2);
+    assert_eq!(kwargs["icosphere_level"], 2);
+    assert_eq!(Deep3DLayout::config_of(&w).unwrap(), ([128, 256], 2));
+}
+
+#[test]
+fn layout_kwargs_that_do_not_fit_are_refused() {
+    let layout = dump_state_dict("deep3dlayout_tiny");
+    let err = refusal(
+        layout.clone(),
+        Some(serde_json::json!({"input_size": [128]})),
+    );
+    assert!(
+        err.contains("input_size [128] is not [height, width]"),
+        "{err}"
+    );
+    let err = refusal(
+        layout.clone(),
+        Some(serde_json::json!({"icosphere_level": "two"})),
+    );
+    assert!(
+        err.contains("icosphere_level \"two\" is not a number"),
+        "{err}"
+    );
+    let err = refusal(layout, Some(serde_json::json!({"icosphere_level": 9})));
+    assert!(err.contains("levels 0 to 4"), "{err}");
 }
 
 #[test]

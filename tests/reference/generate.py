@@ -782,18 +782,23 @@ def network_cases(gen, full):
 # tests: one per container format, in the two forms the networks are published in.
 # (Only two: the committed dumps stay under 25 MiB.)
 CHECKPOINTS = {
-    # The authors' form, {'kwargs', 'state_dict'}, in PyTorch <= 1.5's legacy format.
-    "deep3dlayout_tiny": {"file": "deep3dlayout_tiny_legacy", "zip": False, "wrapped": True, "prefix": ""},
+    # The authors' form, {'kwargs', 'state_dict'}, in PyTorch <= 1.5's legacy format,
+    # with the kwargs that state a Deep3DLayout's size and icosphere level (as
+    # weights/train/train_layout.py writes them).
+    "deep3dlayout_tiny": {"file": "deep3dlayout_tiny_legacy", "zip": False, "prefix": "",
+                          "kwargs": lambda c: {"backbone": c["backbone"], "input_size": [c["height"], c["width"]],
+                                               "icosphere_level": c["level"]}},
     # A bare state dict saved from nn.DataParallel (keys prefixed `module.`), zip format.
     # The archive's root folder is the file's name; at 21 characters this one's central
     # directory defeated zip 9.1-9.9 (hence the pin in Cargo.toml).
-    "dpc_tiny": {"file": "dpc_tiny_dataparallel", "zip": True, "wrapped": False, "prefix": "module."},
+    "dpc_tiny": {"file": "dpc_tiny_dataparallel", "zip": True, "prefix": "module.", "kwargs": None},
 }
 
 
-def save_checkpoint(out_dir, module, config, file, zip, wrapped, prefix):
+def save_checkpoint(out_dir, module, config, file, zip, prefix, kwargs):
+    """Wrapped as {'kwargs', 'state_dict'} where `kwargs` makes them from the config."""
     state = {prefix + k: v for k, v in module.state_dict().items()}
-    obj = {"kwargs": config, "state_dict": state} if wrapped else state
+    obj = {"kwargs": kwargs(config), "state_dict": state} if kwargs else state
     os.makedirs(out_dir, exist_ok=True)
     path = os.path.join(out_dir, f"{file}.pth")
     torch.save(obj, path, _use_new_zipfile_serialization=zip)
