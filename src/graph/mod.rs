@@ -366,7 +366,8 @@ impl Graph {
         let rows_in = if upsample_rows { 2 * h } else { h };
         let [out_h, out_w] = slide(label, [rows_in, w], &window)?;
         // Circular padding along W written out first (node `{label}:wrapped`) where
-        // that copy is small: every column then takes the kernel's interior path,
+        // the copy is cheap beside the convolution (at least as many output channels
+        // as columns, and small): every column then takes the kernel's interior path,
         // where the border columns would map each pixel through the padding with
         // scalar loads (at 8x16, two of a row's four segments).
         let pw = window.pad[1];
@@ -374,6 +375,7 @@ impl Graph {
         let (x, w, window) = if window.mode[1] == PadMode::Circular
             && pw > 0
             && !depthwise
+            && cout >= w
             && n * c * h * (w + 2 * pw) <= WRAP_MAX_ELEMS
         {
             let wrapped = self.wrap_columns(&format!("{label}:wrapped"), x, pw)?;

@@ -1,17 +1,21 @@
-//! The shipped default network (weights/slicenet_synth_256x512.safetensors, trained by
-//! weights/train/) on the shipped example panorama, which `pano-gpu synth` made: its
-//! depth against the scene's ground truth, regenerated here from the scene's seed.
+//! The shipped default networks (weights/slicenet_synth_256x512.safetensors and
+//! weights/layout_synth_256x512.safetensors, trained by weights/train/) on the shipped
+//! example panorama, which `pano-gpu synth` made: their depth and room mesh against the
+//! scene's ground truth, regenerated here from the scene's seed.
 
 use std::path::Path;
 
+use pano_gpu::Weights;
 use pano_gpu::io::RgbImage;
+use pano_gpu::metrics::layout::{LayoutParams, layout_metrics};
+use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::synth;
 
 use crate::device::gpu;
 
-#[test]
-fn the_default_network_predicts_the_example_room() {
+/// The example panorama and its scene, checked to be the same.
+fn example_scene() -> (std::path::PathBuf, synth::Sample) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let example = root.join("examples/synthetic_room.png");
     let scene = synth::generate(synth::scene_seed(2026, 3), [256, 512]).unwrap();
@@ -20,6 +24,13 @@ fn the_default_network_predicts_the_example_room() {
         image.into_raw() == scene.rgb,
         "the example is scene 3 of --seed 2026"
     );
+    (example, scene)
+}
+
+#[test]
+fn the_default_network_predicts_the_example_room() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (example, scene) = example_scene();
 
     let net = SliceNet::load(
         gpu(),
@@ -48,4 +59,25 @@ fn the_default_network_predicts_the_example_room() {
     // Measured 0.120 m and 0.980 (weights/slicenet_synth_256x512.md); the training
     // set's mean depth map scores 0.56 m MAE on the held-out rooms.
     assert!(mae < 0.2 && delta1 > 0.95, "MAE {mae} m, delta1 {delta1}");
+}
+
+#[test]
+fn the_default_layout_network_meshes_the_example_room() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (example, scene) = example_scene();
+    let w = Weights::load(&root.join("weights/layout_synth_256x512.safetensors")).unwrap();
+    let (size, level) = Deep3DLayout::config_of(&w).unwrap();
+    assert_eq!((size, level), ([256, 512], 3));
+    let net = Deep3DLayout::build_for(gpu(), &w, size, level).unwrap();
+    let rgb = RgbImage::read(&example).unwrap().to_tensor(size);
+    let mesh = net.predict(&rgb).unwrap();
+    let metrics = layout_metrics(&mesh, &scene.layout, &LayoutParams::default()).unwrap();
+    let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
+    let (iou3d, fscore) = (get("iou3d"), get("fscore_0.5"));
+    // Measured 0.461 and 0.719 (weights/layout_synth_256x512.md); the training set's
+    // mean box scores 0.341 and 0.453 on this room.
+    assert!(
+        iou3d > 0.40 && fscore > 0.62,
+        "3D IoU {iou3d}, F-score@0.5 {fscore}"
+    );
 }
