@@ -107,6 +107,7 @@ import torch.nn.functional as F
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
+from training import atomic_save, device_shims, log, lr_at, make_optimizer  # noqa: E402
 import generate as reference  # noqa: E402  (the SliceNet and DPC definitions)
 
 RECIPE = "weights/train/train_depth.py"
@@ -129,14 +130,8 @@ SIFT_MAX = 8000
 BERHU_C = 0.2
 SSIM_WEIGHT = 0.5
 SSIM_C1, SSIM_C2 = 0.01 ** 2, 0.03 ** 2
-WEIGHT_DECAY = 0.01
 CLIP_NORM = 1.0
-MIN_LR_FRACTION = 0.01
 KINDS = ("none", "lidar", "bernoulli", "features")  # "none": no sparse input (DPC: 0 beams)
-
-
-def log(msg):
-    print(msg, flush=True)
 
 
 def parse_size(text, model):
@@ -407,25 +402,6 @@ def ssim_term(pred, gt, mask):
 # --- model and checkpoints -------------------------------------------------------------
 
 
-def device_shims(device):
-    """The reference builds two constant tensors on the CPU inside forward() (ImageNet
-    mean/std, DPC's position encoding); on another device they are made there instead.
-    Same values; the reference is left as it is on the CPU."""
-    if device.type == "cpu":
-        return
-    mean = torch.tensor(reference.IMAGENET_MEAN, device=device).view(1, 3, 1, 1)
-    std = torch.tensor(reference.IMAGENET_STD, device=device).view(1, 3, 1, 1)
-    reference.Normalize.forward = lambda self, rgb: (rgb - mean.to(rgb.dtype)) / std.to(rgb.dtype)
-    encode, cache = reference.sinusoidal_encoding, {}
-
-    def on_device(length, d):
-        if (length, d) not in cache:
-            cache[(length, d)] = encode(length, d).to(device)
-        return cache[(length, d)]
-
-    reference.sinusoidal_encoding = on_device
-
-
 def build_model(name, cfg):
     if name == "slicenet":
         return reference.SliceNet(reference.resnet_encoder(cfg["backbone"]), cfg["height"], hidden=cfg["hidden"])
@@ -455,16 +431,6 @@ def check_vertical(pred):
     return spread
 
 
-def atomic_save(obj, path):
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
 def checkpoint_kwargs(name, cfg, step, elapsed, data):
     h, w = int(cfg["height"]), int(cfg["width"])
     if name == "slicenet":
@@ -482,29 +448,6 @@ def save(out, name, model, cfg, step, elapsed, opt, rng, data):
     atomic_save({"model": name, "step": int(step), "elapsed_s": float(elapsed), "optimizer": opt.state_dict(),
                  "config": cfg, "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()},
                 out + ".resume")
-
-
-def param_groups(model):
-    decay = [p for n, p in model.named_parameters() if p.ndim >= 2]
-    rest = [p for n, p in model.named_parameters() if p.ndim < 2]
-    return [{"params": decay, "weight_decay": WEIGHT_DECAY}, {"params": rest, "weight_decay": 0.0}]
-
-
-def make_optimizer(model, lr):
-    groups = param_groups(model)
-    try:  # one fused kernel for all parameters (CPU and CUDA, PyTorch >= 2.4)
-        return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.999), fused=True)
-    except (RuntimeError, TypeError):
-        return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.999))
-
-
-def lr_at(step, elapsed, args):
-    progress = elapsed / (args.minutes * 60)
-    if args.max_steps:
-        progress = max(progress, step / args.max_steps)
-    warm = min(1.0, (step + 1) / max(1, args.warmup_steps))
-    cos = MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
-    return args.lr * warm * cos
 
 
 def resolve_config(args):
@@ -579,7 +522,7 @@ def main(argv=None):
     cv2.setNumThreads(1)
     device = torch.device("cuda" if args.device == "auto" and torch.cuda.is_available() else
                           "cpu" if args.device == "auto" else args.device)
-    device_shims(device)
+    device_shims(reference, device)
     if device.type == "cuda":
         torch.backends.cudnn.benchmark = True
 
@@ -664,7 +607,7 @@ def main(argv=None):
             # uint8 NHWC -> float NCHW in [0, 1], contiguous (channels-last activations measured no faster on CPU).
             rgb = rgb8.to(device, non_blocking=non_blocking).permute(0, 3, 1, 2).float().div_(255).contiguous()
             gt = gt.to(device, non_blocking=non_blocking)
-            lr = lr_at(step, elapsed, args)
+            lr = lr_at(step, elapsed, args.lr, args.minutes, args.max_steps, args.warmup_steps)
             for g in opt.param_groups:
                 g["lr"] = lr
             with torch.autocast(device.type, dtype=torch.bfloat16, enabled=args.amp):

@@ -114,6 +114,7 @@ from PIL import Image
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
+from training import atomic_save, device_shims, log, lr_at, make_optimizer  # noqa: E402
 import generate as reference  # noqa: E402  (the Deep3DLayout definition)
 
 RECIPE = "weights/train/train_layout.py"
@@ -124,13 +125,7 @@ F16_BUDGET_BYTES = 30e6
 # --- the recipe's constants (the docstring states them) ------------------------------
 CREASE_DEG = 30.0
 NEAR_CREASE_M = 0.1
-WEIGHT_DECAY = 0.01
-MIN_LR_FRACTION = 0.01
 TERMS = ("chamfer", "normal", "sharp", "edge", "smooth")
-
-
-def log(msg):
-    print(msg, flush=True)
 
 
 def parse_size(text):
@@ -382,25 +377,6 @@ def run_stages(model, rgb, sphere):
     return out
 
 
-def device_shims(device):
-    """The reference builds two constant tensors on the CPU inside forward() (ImageNet
-    mean/std, the position encoding); on another device they are made there instead.
-    Same values; the reference is left as it is on the CPU."""
-    if device.type == "cpu":
-        return
-    mean = torch.tensor(reference.IMAGENET_MEAN, device=device).view(1, 3, 1, 1)
-    std = torch.tensor(reference.IMAGENET_STD, device=device).view(1, 3, 1, 1)
-    reference.Normalize.forward = lambda self, rgb: (rgb - mean.to(rgb.dtype)) / std.to(rgb.dtype)
-    encode, cache = reference.sinusoidal_encoding, {}
-
-    def on_device(length, d):
-        if (length, d) not in cache:
-            cache[(length, d)] = encode(length, d).to(device)
-        return cache[(length, d)]
-
-    reference.sinusoidal_encoding = on_device
-
-
 def to_input(images, device):
     """uint8 (H, W, 3) images -> float (B, 3, H, W) in [0, 1]."""
     x = torch.from_numpy(np.stack(images)).to(device)
@@ -408,16 +384,6 @@ def to_input(images, device):
 
 
 # --- checkpoints and schedule --------------------------------------------------------------
-
-
-def atomic_save(obj, path):
-    tmp = f"{path}.tmp{os.getpid()}"
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def checkpoint_kwargs(cfg, step, elapsed, data):
@@ -432,24 +398,6 @@ def save(out, model, cfg, step, elapsed, opt, rng, data):
     atomic_save({"kwargs": checkpoint_kwargs(cfg, step, elapsed, data), "state_dict": state}, out)
     atomic_save({"step": int(step), "elapsed_s": float(elapsed), "optimizer": opt.state_dict(), "config": cfg,
                  "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, out + ".resume")
-
-
-def make_optimizer(model, lr):
-    groups = [{"params": [p for p in model.parameters() if p.ndim >= 2], "weight_decay": WEIGHT_DECAY},
-              {"params": [p for p in model.parameters() if p.ndim < 2], "weight_decay": 0.0}]
-    try:  # one fused kernel for all parameters (CPU and CUDA, PyTorch >= 2.4)
-        return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.999), fused=True)
-    except (RuntimeError, TypeError):
-        return torch.optim.AdamW(groups, lr=lr, betas=(0.9, 0.999))
-
-
-def lr_at(step, elapsed, args):
-    progress = elapsed / (args.minutes * 60)
-    if args.steps:
-        progress = max(progress, step / args.steps)
-    warm = min(1.0, (step + 1) / max(1, args.warmup_steps))
-    cos = MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
-    return args.lr * warm * cos
 
 
 def resolve_config(args):
@@ -657,7 +605,7 @@ def main(argv=None):
     if not args.data:
         raise SystemExit("--data: give the synth folder(s) to train on (or --self-check)")
     device = torch.device(args.device)
-    device_shims(device)
+    device_shims(reference, device)
 
     cfg, resumed, sidecar = resolve_config(args)
     h, w = cfg["height"], cfg["width"]
@@ -741,7 +689,7 @@ def main(argv=None):
             truths.append({k: t.to(device) for k, t in gt.items()})
         rgb = to_input(images, device)
         data_s += time.perf_counter() - t0
-        lr = lr_at(step, elapsed, args)
+        lr = lr_at(step, elapsed, args.lr, args.minutes, args.steps, args.warmup_steps)
         for g in opt.param_groups:
             g["lr"] = lr
         loss = 0.0
