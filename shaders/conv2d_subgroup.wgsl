@@ -4,17 +4,7 @@
 // eight (measured 2x on llvmpipe, whose subgroups are 8 wide).
 
 fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
-    let mine = w[wi + sid % 8u];
-    return array<vec4<f32>, 8>(
-        subgroupBroadcast(mine, 0u),
-        subgroupBroadcast(mine, 1u),
-        subgroupBroadcast(mine, 2u),
-        subgroupBroadcast(mine, 3u),
-        subgroupBroadcast(mine, 4u),
-        subgroupBroadcast(mine, 5u),
-        subgroupBroadcast(mine, 6u),
-        subgroupBroadcast(mine, 7u),
-    );
+    return broadcast8(w[wi + sid % 8u]);
 }
 
 // True where `b` holds for the whole subgroup, so that lanes skip work together and

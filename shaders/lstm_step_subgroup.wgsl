@@ -3,17 +3,7 @@
 
 // The vec4s `at .. at+7` of `seq`, indices clamped to `last`.
 fn load_h(at: u32, last: u32, sid: u32) -> array<vec4<f32>, 8> {
-    let mine = seq[min(at + sid % 8u, last)];
-    return array<vec4<f32>, 8>(
-        subgroupBroadcast(mine, 0u),
-        subgroupBroadcast(mine, 1u),
-        subgroupBroadcast(mine, 2u),
-        subgroupBroadcast(mine, 3u),
-        subgroupBroadcast(mine, 4u),
-        subgroupBroadcast(mine, 5u),
-        subgroupBroadcast(mine, 6u),
-        subgroupBroadcast(mine, 7u),
-    );
+    return broadcast8(seq[min(at + sid % 8u, last)]);
 }
 
 @compute @workgroup_size(64)

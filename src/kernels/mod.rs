@@ -35,6 +35,7 @@ const COMMON: &str = include_str!("../../shaders/common.wgsl");
 const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
 const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl");
 const CONV2D_WITHOUT_SUBGROUPS: &str = include_str!("../../shaders/conv2d_without_subgroups.wgsl");
+const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl");
 const LSTM_STEP_SUBGROUP: &str = include_str!("../../shaders/lstm_step_subgroup.wgsl");
 const LSTM_STEP_WITHOUT_SUBGROUPS: &str =
     include_str!("../../shaders/lstm_step_without_subgroups.wgsl");
@@ -90,10 +91,10 @@ impl Kernel {
     /// variant for devices with subgroup operations on subgroups of at least 8 lanes.
     pub fn source(self, subgroups: bool) -> String {
         let preludes: &[&str] = match (self, subgroups) {
-            (Kernel::Conv2d, true) => &[VEC4_LOADS, CONV2D_SUBGROUP],
+            (Kernel::Conv2d, true) => &[VEC4_LOADS, BROADCAST8, CONV2D_SUBGROUP],
             (Kernel::Conv2d, false) => &[VEC4_LOADS, CONV2D_WITHOUT_SUBGROUPS],
             (Kernel::DepthwiseConv2d, _) => &[VEC4_LOADS],
-            (Kernel::LstmStep, true) => &[LSTM_STEP_SUBGROUP],
+            (Kernel::LstmStep, true) => &[BROADCAST8, LSTM_STEP_SUBGROUP],
             (Kernel::LstmStep, false) => &[LSTM_STEP_WITHOUT_SUBGROUPS],
             _ => &[],
         };

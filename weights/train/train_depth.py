@@ -107,7 +107,7 @@ import torch.nn.functional as F
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
-from training import atomic_save, device_shims, log, lr_at, make_optimizer  # noqa: E402
+from training import atomic_save, device_shims, log, lr_at, make_optimizer, restore  # noqa: E402
 import generate as reference  # noqa: E402  (the SliceNet and DPC definitions)
 
 RECIPE = "weights/train/train_depth.py"
@@ -552,21 +552,13 @@ def main(argv=None):
         msg += f"; SIFT keypoints on valid depth: {mean_kp:.0f} per image (contrast thresholds used: {thresholds})"
     log(msg)
 
-    step, elapsed_before = 0, 0.0
     if resumed:
         model.load_state_dict(resumed["state_dict"])
     else:
         init_output_scale(name, model, data.median_depth, data.std_depth)
     model.to(device).train()
     opt = make_optimizer(model, args.lr)
-    if sidecar:
-        opt.load_state_dict(sidecar["optimizer"])
-        step, elapsed_before = sidecar["step"], sidecar["elapsed_s"]
-        rng.bit_generator.state = sidecar["numpy_rng"]
-        torch.set_rng_state(sidecar["torch_rng"])
-        log(f"resumed {args.resume} at step {step}, {elapsed_before / 60:.2f} min trained")
-    elif resumed:
-        log(f"loaded weights from {args.resume} (no {args.resume}.resume: new optimizer and schedule)")
+    step, elapsed_before = restore(opt, rng, resumed, sidecar, args.resume)
     log(f"device {device}, {torch.get_num_threads()} threads, batch {args.batch}, lr {args.lr}, "
         f"budget {args.minutes} min" + (f", at most {args.max_steps} steps" if args.max_steps else "")
         + f"; writing {out}")

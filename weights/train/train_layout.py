@@ -114,7 +114,7 @@ from PIL import Image
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
-from training import atomic_save, device_shims, log, lr_at, make_optimizer  # noqa: E402
+from training import atomic_save, device_shims, log, lr_at, make_optimizer, restore  # noqa: E402
 import generate as reference  # noqa: E402  (the Deep3DLayout definition)
 
 RECIPE = "weights/train/train_layout.py"
@@ -628,7 +628,6 @@ def main(argv=None):
     log(f"{len(scenes)} scenes in {data_label}, {len(val)} for validation; meshes read in {time.time() - t0:.1f} s "
         f"({np.mean([len(s.faces) for s in scenes]):.0f} triangles, {n_creases:.1f} crease edges on average)")
 
-    step, elapsed_before = 0, 0.0
     if resumed:
         model.load_state_dict(resumed["state_dict"])
     else:
@@ -637,14 +636,7 @@ def main(argv=None):
     model.to(device).train()
     sphere = Sphere(cfg["level"], device)
     opt = make_optimizer(model, args.lr)
-    if sidecar:
-        opt.load_state_dict(sidecar["optimizer"])
-        step, elapsed_before = sidecar["step"], sidecar["elapsed_s"]
-        rng.bit_generator.state = sidecar["numpy_rng"]
-        torch.set_rng_state(sidecar["torch_rng"])
-        log(f"resumed {args.resume} at step {step}, {elapsed_before / 60:.2f} min trained")
-    elif resumed:
-        log(f"loaded weights from {args.resume} (no {args.resume}.resume: new optimizer and schedule)")
+    step, elapsed_before = restore(opt, rng, resumed, sidecar, args.resume)
     log(f"device {device}, {torch.get_num_threads()} threads, batch {args.batch}, lr {args.lr}, "
         f"budget {args.minutes} min" + (f", at most {args.steps} steps" if args.steps else "") + f"; writing {out}")
 

@@ -64,3 +64,17 @@ def lr_at(step, elapsed, lr, minutes, max_steps, warmup_steps):
     warm = min(1.0, (step + 1) / max(1, warmup_steps))
     cos = MIN_LR_FRACTION + (1 - MIN_LR_FRACTION) * 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
     return lr * warm * cos
+
+
+def restore(opt, rng, resumed, sidecar, path):
+    """Puts back the optimizer, progress and random states that OUT.resume (`sidecar`)
+    holds; returns (step, seconds trained): (0, 0) for a new run or weights alone."""
+    if sidecar:
+        opt.load_state_dict(sidecar["optimizer"])
+        rng.bit_generator.state = sidecar["numpy_rng"]
+        torch.set_rng_state(sidecar["torch_rng"])
+        log(f"resumed {path} at step {sidecar['step']}, {sidecar['elapsed_s'] / 60:.2f} min trained")
+        return sidecar["step"], sidecar["elapsed_s"]
+    if resumed:
+        log(f"loaded weights from {path} (no {path}.resume: new optimizer and schedule)")
+    return 0, 0.0
