@@ -7,7 +7,7 @@
 //! reduction lengths (<= 450); 1e-5 leaves margin without hiding an indexing bug, which
 //! shows as errors of order 1. Exact ops (pooling, copies, nearest) are compared exactly.
 
-use pano_gpu::{Activation, BatchNorm, Conv2d, HostTensor, PadMode, ResizeMode};
+use pano_gpu::{Activation, BatchNorm, Conv2d, Graph, HostTensor, PadMode, ResizeMode};
 
 use crate::common::{assert_close, random, run_graph, run_one};
 
@@ -50,6 +50,7 @@ fn activate(x: f64, act: &Activation, c: usize) -> f64 {
     }
 }
 
+#[derive(Clone)]
 struct ConvCase {
     shape: [usize; 4],
     cout: usize,
@@ -171,6 +172,86 @@ fn check_conv(name: &str, c: ConvCase) {
     });
     assert_eq!(got.shape, out_shape, "{name}: shape");
     assert_close(name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+}
+
+/// `conv2d_upsampled_rows` against the CPU convolution of the input with every row
+/// repeated (nearest x2 along H); `c.shape` is the input before upsampling.
+fn check_upsampled_rows_conv(name: &str, c: ConvCase) {
+    let [n, cin, h, wd] = c.shape;
+    let x = HostTensor::new(&c.shape, random(1, n * cin * h * wd));
+    let up: Vec<f32> = x
+        .data
+        .chunks_exact(wd)
+        .flat_map(|row| row.iter().chain(row).copied())
+        .collect();
+    let tall = ConvCase {
+        shape: [n, cin, 2 * h, wd],
+        ..c.clone()
+    };
+    let w = random(2, c.cout * cin * c.kernel[0] * c.kernel[1]);
+    let b = random(3, c.cout);
+    let (_, out_shape) = conv_cpu(&tall, &up, &w, Some(&b), (None, None));
+    let res = random(4, out_shape.iter().product());
+    let (want, _) = conv_cpu(&tall, &up, &w, Some(&b), (Some(&res), None));
+    let r = HostTensor::new(&out_shape, res.clone());
+    let got = run_graph(&[("x", &x), ("r", &r)], |g, ids| {
+        let spec = Conv2d {
+            weight: &w,
+            weight_shape: [c.cout, cin, c.kernel[0], c.kernel[1]],
+            bias: Some(&b),
+            padding: c.padding,
+            pad_mode: c.mode,
+            activation: c.activation.clone(),
+            residual: Some(ids[1]),
+            ..Default::default()
+        };
+        g.conv2d_upsampled_rows("y", ids[0], &spec).unwrap()
+    });
+    assert_eq!(got.shape, out_shape, "{name}: shape");
+    assert_close(name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+}
+
+#[test]
+fn conv_on_upsampled_rows_folds_the_kernel_exactly() {
+    // SliceNet's decoder block: 3x3, zeros along H, circular along W; one input row.
+    check_upsampled_rows_conv(
+        "upsampled rows 3x3, one row, 40 out channels",
+        ConvCase {
+            shape: [1, 5, 1, 12],
+            cout: 40,
+            mode: [PadMode::Zeros, PadMode::Circular],
+            activation: Activation::Prelu(random(9, 40)),
+            ..Default::default()
+        },
+    );
+    check_upsampled_rows_conv(
+        "upsampled rows 5x3, odd height",
+        ConvCase {
+            shape: [2, 3, 5, 9],
+            cout: 7,
+            kernel: [5, 3],
+            padding: [2, 1],
+            mode: [PadMode::Zeros, PadMode::Zeros],
+            activation: Activation::Elu { alpha: 1.0 },
+            ..Default::default()
+        },
+    );
+    // Reflection along H does not commute with the folding: refused, not approximated.
+    let mut g = Graph::new();
+    let x = g.input("x", &[1, 2, 3, 4]).unwrap();
+    let w = random(2, 2 * 2 * 9);
+    let spec = Conv2d {
+        weight: &w,
+        weight_shape: [2, 2, 3, 3],
+        padding: [1, 1],
+        pad_mode: [PadMode::Reflect, PadMode::Circular],
+        ..Default::default()
+    };
+    let err = g
+        .conv2d_upsampled_rows("y", x, &spec)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("zero padding of half of it"), "{err}");
 }
 
 #[test]
