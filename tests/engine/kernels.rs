@@ -64,6 +64,8 @@ struct ConvCase {
     /// Multiply the activated output by a tensor (gated convolutions).
     gate: bool,
     bias: bool,
+    /// The input upsampled x2 along H (nearest) first, by `conv2d_upsampled_rows`.
+    upsample_rows: bool,
 }
 
 impl Default for ConvCase {
@@ -80,6 +82,7 @@ impl Default for ConvCase {
             residual: false,
             gate: false,
             bias: true,
+            upsample_rows: false,
         }
     }
 }
@@ -134,13 +137,30 @@ fn conv_cpu(
     (out, [n, c.cout, oh, ow])
 }
 
+/// The engine's convolution of `c` against `conv_cpu`; with `upsample_rows`, against
+/// the CPU convolution of the input with every row repeated (`c.shape` is the input
+/// before upsampling).
 fn check_conv(name: &str, c: ConvCase) {
     let [n, cin, h, wd] = c.shape;
     let x = HostTensor::new(&c.shape, random(1, n * cin * h * wd));
+    let (cpu_case, cpu_x) = if c.upsample_rows {
+        let up = x
+            .data
+            .chunks_exact(wd)
+            .flat_map(|row| row.iter().chain(row).copied())
+            .collect();
+        let tall = ConvCase {
+            shape: [n, cin, 2 * h, wd],
+            ..c.clone()
+        };
+        (tall, up)
+    } else {
+        (c.clone(), x.data.clone())
+    };
     let w = random(2, c.cout * cin / c.groups * c.kernel[0] * c.kernel[1]);
     let b = random(3, c.cout);
     let bias = c.bias.then_some(b.as_slice());
-    let (_, out_shape) = conv_cpu(&c, &x.data, &w, bias, (None, None));
+    let (_, out_shape) = conv_cpu(&cpu_case, &cpu_x, &w, bias, (None, None));
     let res = random(4, out_shape.iter().product());
     let other = (c.residual || c.gate).then_some(res.as_slice());
     let combine = if c.residual {
@@ -148,7 +168,7 @@ fn check_conv(name: &str, c: ConvCase) {
     } else {
         (None, other)
     };
-    let (want, _) = conv_cpu(&c, &x.data, &w, bias, combine);
+    let (want, _) = conv_cpu(&cpu_case, &cpu_x, &w, bias, combine);
     let r = HostTensor::new(&out_shape, res.clone());
     let mut inputs = vec![("x", &x)];
     if other.is_some() {
@@ -168,44 +188,11 @@ fn check_conv(name: &str, c: ConvCase) {
             gate: ids.get(1).copied().filter(|_| c.gate),
             ..Default::default()
         };
-        g.conv2d("y", ids[0], &spec).unwrap()
-    });
-    assert_eq!(got.shape, out_shape, "{name}: shape");
-    assert_close(name, &got.data, &want, CONV_ATOL, CONV_RTOL);
-}
-
-/// `conv2d_upsampled_rows` against the CPU convolution of the input with every row
-/// repeated (nearest x2 along H); `c.shape` is the input before upsampling.
-fn check_upsampled_rows_conv(name: &str, c: ConvCase) {
-    let [n, cin, h, wd] = c.shape;
-    let x = HostTensor::new(&c.shape, random(1, n * cin * h * wd));
-    let up: Vec<f32> = x
-        .data
-        .chunks_exact(wd)
-        .flat_map(|row| row.iter().chain(row).copied())
-        .collect();
-    let tall = ConvCase {
-        shape: [n, cin, 2 * h, wd],
-        ..c.clone()
-    };
-    let w = random(2, c.cout * cin * c.kernel[0] * c.kernel[1]);
-    let b = random(3, c.cout);
-    let (_, out_shape) = conv_cpu(&tall, &up, &w, Some(&b), (None, None));
-    let res = random(4, out_shape.iter().product());
-    let (want, _) = conv_cpu(&tall, &up, &w, Some(&b), (Some(&res), None));
-    let r = HostTensor::new(&out_shape, res.clone());
-    let got = run_graph(&[("x", &x), ("r", &r)], |g, ids| {
-        let spec = Conv2d {
-            weight: &w,
-            weight_shape: [c.cout, cin, c.kernel[0], c.kernel[1]],
-            bias: Some(&b),
-            padding: c.padding,
-            pad_mode: c.mode,
-            activation: c.activation.clone(),
-            residual: Some(ids[1]),
-            ..Default::default()
-        };
-        g.conv2d_upsampled_rows("y", ids[0], &spec).unwrap()
+        if c.upsample_rows {
+            g.conv2d_upsampled_rows("y", ids[0], &spec).unwrap()
+        } else {
+            g.conv2d("y", ids[0], &spec).unwrap()
+        }
     });
     assert_eq!(got.shape, out_shape, "{name}: shape");
     assert_close(name, &got.data, &want, CONV_ATOL, CONV_RTOL);
@@ -214,17 +201,19 @@ fn check_upsampled_rows_conv(name: &str, c: ConvCase) {
 #[test]
 fn conv_on_upsampled_rows_folds_the_kernel_exactly() {
     // SliceNet's decoder block: 3x3, zeros along H, circular along W; one input row.
-    check_upsampled_rows_conv(
+    check_conv(
         "upsampled rows 3x3, one row, 40 out channels",
         ConvCase {
             shape: [1, 5, 1, 12],
             cout: 40,
             mode: [PadMode::Zeros, PadMode::Circular],
             activation: Activation::Prelu(random(9, 40)),
+            residual: true,
+            upsample_rows: true,
             ..Default::default()
         },
     );
-    check_upsampled_rows_conv(
+    check_conv(
         "upsampled rows 5x3, odd height",
         ConvCase {
             shape: [2, 3, 5, 9],
@@ -233,6 +222,8 @@ fn conv_on_upsampled_rows_folds_the_kernel_exactly() {
             padding: [2, 1],
             mode: [PadMode::Zeros, PadMode::Zeros],
             activation: Activation::Elu { alpha: 1.0 },
+            residual: true,
+            upsample_rows: true,
             ..Default::default()
         },
     );
