@@ -1,8 +1,9 @@
 //! DPC (Pintore, Almansa et al., Computational Visual Media 2023; our definition in
 //! ../shared/design/dpc.md): RGB plus optional sparse depth to dense depth. Gated
 //! convolutions with a lightweight depthwise gate, spherical padding (circular along
-//! W, reflect along H), a residual gated encoder, asymmetric compression widened to
-//! W/4 tokens, one pre-norm transformer layer and an upsampling decoder.
+//! W; along H reflect in the encoder and the compression, zeros in the decoder and the
+//! head), a residual gated encoder, asymmetric compression widened to W/4 tokens, one
+//! pre-norm transformer layer and an upsampling decoder.
 
 use crate::error::{Error, Result};
 use crate::graph::{Graph, ResizeMode, TensorId};
@@ -13,7 +14,11 @@ use crate::models::resnet;
 use crate::models::slicenet::widen;
 use crate::weights::Weights;
 
+/// The encoder's and the compression's padding (`encoder.*`, `compress.*`).
 const SPHERICAL: [PadMode; 2] = [PadMode::Reflect, PadMode::Circular];
+/// The decoder's and the head's: zeros along H, so that the top and bottom rows differ
+/// from the rest (reflection of a map that starts one row high keeps every row equal).
+const DECODER_PADDING: [PadMode; 2] = [PadMode::Zeros, PadMode::Circular];
 const ELU: Activation = Activation::Elu { alpha: 1.0 };
 
 /// A conv at `path` with bias, spherical padding of k/2, fused `activation`.
@@ -134,29 +139,39 @@ pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, sparse: TensorId) -> Res
     let mut y = g.reshape("decoder:input", by_feature, &[1, l, 1, tokens])?;
     let blocks = h.ilog2() as usize;
     for j in 0..blocks {
-        let scale = if j + 2 >= blocks {
-            [2.0, 2.0]
-        } else {
-            [2.0, 1.0]
+        let path = format!("decoder.{j}");
+        // Nearest x2 along H is folded into the convolution (no upsampled map is
+        // written); the last two blocks double the width first.
+        if j + 2 >= blocks {
+            y = g.resize(
+                &format!("{path}:wider"),
+                y,
+                [0, 0],
+                Some([1.0, 2.0]),
+                ResizeMode::Nearest,
+            )?;
+        }
+        let spec = resnet::ConvSpec {
+            path: &path,
+            bn: None,
+            stride: [1, 1],
+            activation: ELU,
+            residual: None,
+            gate: None,
+            upsample_rows: true,
         };
-        let up = g.resize(
-            &format!("decoder.{j}:upsample"),
-            y,
-            [0, 0],
-            Some(scale),
-            ResizeMode::Nearest,
-        )?;
-        y = conv(
-            g,
-            w,
-            &format!("decoder.{j}"),
-            &format!("decoder.{j}"),
-            up,
-            [1, 1],
-            ELU,
-        )?;
+        y = resnet::conv_with_modes(g, w, &path, y, spec, DECODER_PADDING)?;
     }
-    let depth = conv(g, w, "head", "head", y, [1, 1], Activation::Identity)?;
+    let depth = resnet::conv_padded(
+        g,
+        w,
+        "head",
+        y,
+        "head",
+        [1, 1],
+        DECODER_PADDING,
+        Activation::Identity,
+    )?;
     g.reshape("output", depth, &[1, 1, h, width])
 }
 

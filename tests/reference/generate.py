@@ -50,15 +50,18 @@ class CircularPadW(nn.Module):
 
 
 class SphericalPad(nn.Module):
-    """DPC's spherical padding: circular along W, reflect along H (PyTorch F.pad)."""
+    """DPC's spherical padding: circular along W; along H reflect (the encoder and the
+    compression) or zeros (`height="zeros"`: the decoder and the head), PyTorch F.pad."""
 
-    def __init__(self, pad):
+    def __init__(self, pad, height="reflect"):
         super().__init__()
         self.pad = pad
+        self.height = height
 
     def forward(self, x):
         x = F.pad(x, (self.pad, self.pad, 0, 0), mode="circular")
-        return F.pad(x, (0, 0, self.pad, self.pad), mode="reflect")
+        mode = "constant" if self.height == "zeros" else self.height
+        return F.pad(x, (0, 0, self.pad, self.pad), mode=mode)
 
 
 class Named(nn.Module):
@@ -316,12 +319,17 @@ def widen(x, out_w):
 
 
 class DPCConv(nn.Conv2d):
-    """nn.Conv2d with DPC's spherical padding of k//2 when k > 1."""
+    """nn.Conv2d with DPC's spherical padding of k//2 when k > 1; `height` is its mode
+    along H (dpc.md, "Spherical padding")."""
+
+    def __init__(self, *args, height="reflect", **kwargs):
+        super().__init__(*args, **kwargs)
+        self.height = height
 
     def forward(self, x):
         p = self.kernel_size[0] // 2
         if p:
-            x = SphericalPad(p)(x)
+            x = SphericalPad(p, self.height)(x)
         return super().forward(x)
 
 
@@ -379,7 +387,7 @@ class Compress(nn.Sequential):
 
 class DPCDecoderBlock(DPCConv):
     def __init__(self, cin, cout, scale):
-        super().__init__(cin, cout, 3)
+        super().__init__(cin, cout, 3, height="zeros")
         self.scale = scale
 
     def forward(self, x):
@@ -405,7 +413,7 @@ class DPC(nn.Module):
         self.decoder = nn.ModuleList(
             [DPCDecoderBlock(chans[j], chans[j + 1], (2, 2) if j >= n - 2 else (2, 1)) for j in range(n)]
         )
-        self.head = DPCConv(chans[-1], 1, 3)
+        self.head = DPCConv(chans[-1], 1, 3, height="zeros")
 
     def forward(self, rgb, sparse):
         x = torch.cat([self.normalize(rgb), sparse], dim=1)
@@ -757,8 +765,9 @@ def network_cases(gen, full):
                           {"backbone": "resnet50", "height": h, "width": w, "hidden": 512}))
         cases.append(("deep3dlayout_512x1024", Deep3DLayout(resnet_encoder("resnet18")), {"rgb": rgb(512, 1024)},
                       {"backbone": "resnet18", "height": 512, "width": 1024, "hidden": 128, "ff": 2048, "level": 3}))
-        cases.append(("dpc_512x1024", DPC(512), {"rgb": rgb(512, 1024), "sparse": sparse_depth(gen, 512, 1024)},
-                      {"height": 512, "width": 1024, "base": 64, "ff": 2048, "heads": 4}))
+        for h, w in ((256, 512), (512, 1024)):
+            cases.append((f"dpc_{h}x{w}", DPC(h), {"rgb": rgb(h, w), "sparse": sparse_depth(gen, h, w)},
+                          {"height": h, "width": w, "base": 64, "ff": 2048, "heads": 4}))
     else:
         from torchvision.models.resnet import Bottleneck
 

@@ -240,7 +240,7 @@ fn dpc_tiny_dump() {
 
 #[test]
 #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
-fn full_size_dumps() {
+fn slicenet_full_size_dumps() {
     for (size, params) in [("256x512", 75_317_100), ("512x1024", 79_511_672)] {
         let dump = Dump::load_from(&format!("full/slicenet_resnet50_{size}"));
         check_slicenet(&dump, [256, 512, 1024, 2048]);
@@ -250,19 +250,35 @@ fn full_size_dumps() {
             "SliceNet resnet50 {size} (slicenet.md: 75.3 M / 79.5 M)"
         );
     }
+}
+
+#[test]
+#[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
+fn deep3dlayout_full_size_dump() {
     let dump = Dump::load_from("full/deep3dlayout_512x1024");
     check_deep3dlayout(&dump, 960);
     assert_eq!(parameter_count(&dump), 29_863_528, "deep3dlayout.md");
-    let dump = Dump::load_from("full/dpc_512x1024");
-    check_dpc(&dump);
-    assert_eq!(parameter_count(&dump), 22_295_897, "dpc.md: 22.30 M");
+}
+
+#[test]
+#[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
+fn dpc_full_size_dumps() {
+    for (size, params) in [("256x512", 12_329_305), ("512x1024", 22_295_897)] {
+        let dump = Dump::load_from(&format!("full/dpc_{size}"));
+        check_dpc(&dump);
+        assert_eq!(
+            parameter_count(&dump),
+            params,
+            "DPC {size} (dpc.md: 12.33 M / 22.30 M)"
+        );
+    }
 }
 
 /// Whole networks, layer by layer. Errors grow with depth (float sums in another order
 /// at every layer, batch norm folded, the LSTM's recurrence). Measured worst layer
 /// errors (max|a-b| / max|ref|, `PANO_REPORT_ERRORS=1`): SliceNet tiny 3.0e-3, ResNet-50
 /// at 256x512 / 512x1024 6.1e-4 / 5.9e-4; Deep3DLayout tiny 2.6e-5, 512x1024 9.3e-5;
-/// DPC tiny 3.8e-6, 512x1024 1.8e-5 — each within the bound below.
+/// DPC tiny 2.7e-6, 256x512 5.2e-6, 512x1024 1.2e-5 — each within the bound below.
 mod layer_by_layer {
     use crate::compare::{Dump, Tolerance, check, report};
 
@@ -325,12 +341,14 @@ mod layer_by_layer {
 
     #[test]
     #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
-    fn dpc_full_size() {
-        let dump = Dump::load_from("full/dpc_512x1024");
-        let worst = check(&dump, NETWORK, |g, ids| {
-            pano_gpu::models::dpc::build(g, &dump.tensors, ids[0], ids[1]).unwrap();
-        });
-        report(&dump.name, worst);
+    fn dpc_full_sizes() {
+        for size in ["256x512", "512x1024"] {
+            let dump = Dump::load_from(&format!("full/dpc_{size}"));
+            let worst = check(&dump, NETWORK, |g, ids| {
+                pano_gpu::models::dpc::build(g, &dump.tensors, ids[0], ids[1]).unwrap();
+            });
+            report(&dump.name, worst);
+        }
     }
 
     #[test]
@@ -340,5 +358,100 @@ mod layer_by_layer {
             pano_gpu::models::slicenet::build(g, &dump.tensors, ids[0]).unwrap();
         });
         report("slicenet_tiny", worst);
+    }
+}
+
+/// DPC's depth must vary down the columns: the decoder starts from a map one row high,
+/// and only its zero padding along H (dpc.md, "Spherical padding") tells the rows apart.
+/// Under the earlier definition (reflection along H) every row was equal and both
+/// figures below were exactly 0.
+mod vertical {
+    use pano_gpu::HostTensor;
+    use pano_gpu::models::dpc::{self, Dpc};
+    use rand::{Rng, SeedableRng, rngs::StdRng};
+
+    use crate::compare::Dump;
+    use crate::device::gpu;
+
+    /// (smallest range max - min down a column, mean within-column variance over the
+    /// map's variance) of a depth map `[H, W]`.
+    fn column_spread(depth: &[f32], [h, w]: [usize; 2]) -> (f64, f64) {
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let variance = |v: &[f64]| {
+            let m = mean(v);
+            v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64
+        };
+        let all: Vec<f64> = depth.iter().map(|&v| f64::from(v)).collect();
+        let (mut min_range, mut within) = (f64::INFINITY, 0.0);
+        for x in 0..w {
+            let column: Vec<f64> = (0..h).map(|y| all[y * w + x]).collect();
+            let (lo, hi) = column
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+                    (lo.min(v), hi.max(v))
+                });
+            min_range = min_range.min(hi - lo);
+            within += variance(&column) / w as f64;
+        }
+        (min_range, within / variance(&all))
+    }
+
+    fn assert_varies(what: &str, depth: &[f32], size: [usize; 2], min_range: f64, share: f64) {
+        assert!(
+            depth.iter().all(|v| v.is_finite()),
+            "{what}: non-finite depth"
+        );
+        let (range, within) = column_spread(depth, size);
+        eprintln!("{what}: smallest column range {range:.3}, within-column variance {within:.3}");
+        assert!(
+            range > min_range && within > share,
+            "{what}: the depth hardly varies down the columns (smallest column range {range:.3e}, \
+             within-column share of the variance {within:.3e}): is the decoder padded by \
+             reflection along H?"
+        );
+    }
+
+    /// Measured (smallest column range, within-column share of the variance): the tiny
+    /// dump's PyTorch output 1.869 m / 0.768, the engine's the same; seeded random
+    /// weights at 256x512 (seed 7, random RGB, 2% samples) 0.765 / 0.909. A
+    /// column-constant map gives 0 / 0; the bounds leave a wide margin below the
+    /// measured figures.
+    #[test]
+    fn dpc_depth_varies_down_the_columns() {
+        let dump = Dump::load_from("dumps/dpc_tiny");
+        let size = [dump.config_usize("height"), dump.config_usize("width")];
+        assert_varies(
+            "dpc_tiny (PyTorch)",
+            &dump.get("output").data,
+            size,
+            1.0,
+            0.3,
+        );
+        let net = Dpc::build_for(gpu(), &dump.tensors, size).unwrap();
+        let depth = net
+            .predict(dump.get("input.rgb"), dump.get("input.sparse"))
+            .unwrap();
+        assert_varies("dpc_tiny (pano-gpu)", &depth.data, size, 1.0, 0.3);
+
+        let size = [256, 512];
+        let mut rng = StdRng::seed_from_u64(7);
+        let rgb: Vec<f32> = (0..3 * size[0] * size[1]).map(|_| rng.random()).collect();
+        let sparse: Vec<f32> = (0..size[0] * size[1])
+            .map(|_| {
+                if rng.random::<f32>() < 0.02 {
+                    rng.random_range(1.0..5.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let net = Dpc::build_for(gpu(), &dpc::random_weights(size, 7), size).unwrap();
+        let depth = net
+            .predict(
+                &HostTensor::new(&[1, 3, size[0], size[1]], rgb),
+                &HostTensor::new(&[1, 1, size[0], size[1]], sparse),
+            )
+            .unwrap();
+        assert_varies("random DPC 256x512", &depth.data, size, 0.1, 0.3);
     }
 }

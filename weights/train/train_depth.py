@@ -14,9 +14,10 @@ Models.
               Sizes: the published 256x512 and 512x1024 only (the decoder has log2 H
               blocks, and the checkpoint's `full_size` names one of the two).
     dpc       DPC(H, base=--base, ff=--ff), RGB + a sparse depth map drawn per sample
-              (below). Sizes: W = 2H, H a power of two >= 256. As dpc.md defines it, its
-              decoder makes a prediction that is constant down every column (README.md,
-              "DPC: blocked"); the recipe warns when it sees that.
+              (below). Sizes: W = 2H, H a power of two >= 256. Its decoder pads zeros
+              along the height (dpc.md, revised 2026-12-15: reflection there made every
+              prediction constant down the columns); the recipe still warns if the first
+              prediction is column-constant.
 
 Data. Each folder holds, per sample `STEM`: `STEM.png` (8-bit sRGB RGB panorama, 2:1)
 and `STEM_depth.exr` (float metres along each pixel's ray, channel Y, read with the
@@ -419,15 +420,15 @@ def init_output_scale(name, model, median, std):
 
 
 def check_vertical(pred):
-    """Warns when the prediction is the same down every column. With reflect padding
-    along the height in the decoder (dpc.md as of this writing), a decoder that starts
-    from height 1 and upsamples by nearest neighbours can only make column-constant
-    maps: every row sees the same values. SliceNet pads its decoder with zeros along the
-    height, which is where its vertical structure comes from."""
+    """Warns when the prediction is the same down every column. A decoder that starts
+    from height 1, upsamples by nearest neighbours and pads by reflection along the
+    height (DPC before dpc.md's revision of 2026-12-15) can only make column-constant
+    maps: every row sees the same values. Zero padding along the height (SliceNet's
+    decoder, and DPC's since the revision) is where the vertical structure comes from."""
     spread = (pred - pred[:, :, :1]).abs().amax().item()
     if spread < 1e-6:
         log("WARNING: the network's output is constant down every column (max deviation "
-            f"{spread:.1e} m): DPC as defined cannot fit a room's depth; see check_vertical() in {RECIPE}")
+            f"{spread:.1e} m): it cannot fit a room's depth; see check_vertical() in {RECIPE}")
     return spread
 
 
