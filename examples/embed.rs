@@ -39,8 +39,7 @@ fn main(@builtin(local_invocation_index) lane: u32) {
 
 fn main() -> anyhow::Result<()> {
     // The host application's device (any adapter; lavapipe on machines without a GPU).
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let instance = wgpu::Instance::new(pano_gpu::instance_descriptor());
     let adapter = pollster::block_on(instance.request_adapter(&Default::default()))?;
     let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
         label: Some("host"),

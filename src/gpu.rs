@@ -7,6 +7,17 @@ use std::sync::{Arc, Mutex};
 use crate::error::{Error, Result};
 use crate::kernels::Kernel;
 
+/// The instance pano-gpu opens its devices from: the primary backends (Vulkan, Metal,
+/// DX12), or those `WGPU_BACKEND` names (`gl` only when asked: probing EGL logs errors
+/// on headless machines, and no kernel needs GL).
+pub fn instance_descriptor() -> wgpu::InstanceDescriptor {
+    wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::PRIMARY,
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    }
+    .with_env()
+}
+
 /// What every kernel needs from a device. Checked for host devices too.
 fn required_limits() -> wgpu::Limits {
     wgpu::Limits {
@@ -28,7 +39,8 @@ pub struct Gpu {
 }
 
 impl Gpu {
-    /// A headless device. `WGPU_BACKEND` (e.g. `vulkan`) restricts the backends,
+    /// A headless device. `WGPU_BACKEND` (e.g. `vulkan`, `gl`) picks the backends
+    /// (default: the primary ones, [`instance_descriptor`]),
     /// `WGPU_ADAPTER_NAME` picks the first adapter whose name contains it
     /// (case-insensitive, e.g. `llvmpipe`); otherwise the default adapter, CPU
     /// adapters included. The device gets the adapter's real limits.
@@ -37,9 +49,10 @@ impl Gpu {
     }
 
     async fn from_env_async() -> Result<Self> {
-        let instance =
-            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapters = instance.enumerate_adapters(wgpu::Backends::all()).await;
+        let descriptor = instance_descriptor();
+        let backends = descriptor.backends;
+        let instance = wgpu::Instance::new(descriptor);
+        let adapters = instance.enumerate_adapters(backends).await;
         let names: Vec<String> = adapters
             .iter()
             .map(|a| format!("{} ({:?})", a.get_info().name, a.get_info().backend))

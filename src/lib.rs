@@ -21,7 +21,7 @@ pub mod tensor;
 pub mod weights;
 
 pub use error::{Error, Result};
-pub use gpu::Gpu;
+pub use gpu::{Gpu, instance_descriptor};
 pub use graph::{
     BatchNorm, Conv2d, Executable, Graph, LstmLayer, MemoryReport, NodeTime, ResizeMode,
     RunOptions, RunOutput, TensorId,

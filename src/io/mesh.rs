@@ -215,30 +215,24 @@ impl TriangleMesh {
                 hi[k] = hi[k].max(v[k]);
             }
         }
-        let json = format!(
-            concat!(
-                r#"{{"asset":{{"version":"2.0","generator":"pano-gpu","extras":{{"frame":{:?}}}}},"scene":0,"scenes":[{{"nodes":[0]}}],"#,
-                r#""nodes":[{{"mesh":0}}],"meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],"#,
-                r#""buffers":[{{"byteLength":{}}}],"#,
-                r#""bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{},"target":34962}},"#,
-                r#"{{"buffer":0,"byteOffset":{},"byteLength":{},"target":34963}}],"#,
-                r#""accessors":[{{"bufferView":0,"componentType":5126,"count":{},"type":"VEC3","min":[{},{},{}],"max":[{},{},{}]}},"#,
-                r#"{{"bufferView":1,"componentType":5125,"count":{},"type":"SCALAR"}}]}}"#
-            ),
-            frame,
-            bin.len(),
-            positions_len,
-            positions_len,
-            indices_len,
-            self.verts.len(),
-            lo[0],
-            lo[1],
-            lo[2],
-            hi[0],
-            hi[1],
-            hi[2],
-            3 * self.faces.len()
-        );
+        let gltf = serde_json::json!({
+            "asset": {"version": "2.0", "generator": "pano-gpu", "extras": {"frame": frame}},
+            "scene": 0,
+            "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+            "buffers": [{"byteLength": bin.len()}],
+            "bufferViews": [
+                {"buffer": 0, "byteOffset": 0, "byteLength": positions_len, "target": 34962},
+                {"buffer": 0, "byteOffset": positions_len, "byteLength": indices_len, "target": 34963},
+            ],
+            "accessors": [
+                {"bufferView": 0, "componentType": 5126, "count": self.verts.len(), "type": "VEC3",
+                 "min": lo, "max": hi},
+                {"bufferView": 1, "componentType": 5125, "count": 3 * self.faces.len(), "type": "SCALAR"},
+            ],
+        });
+        let json = gltf.to_string();
         let mut json = json.into_bytes();
         json.resize(json.len().next_multiple_of(4), b' ');
         bin.resize(bin.len().next_multiple_of(4), 0);

@@ -16,10 +16,13 @@ use crate::error::{Error, Result};
 use crate::models::Model;
 use crate::tensor::HostTensor;
 
-/// All tensors of one safetensors file, as f32 (f16 and bf16 are widened).
+/// The floating-point tensors of one safetensors file, as f32 (f16 and bf16 widened,
+/// f64 rounded); integer and boolean ones are set aside.
 pub struct Weights {
     source: String,
     tensors: HashMap<String, HostTensor>,
+    /// Integer and boolean tensors of the file, by name, which no layer takes.
+    ignored: HashMap<String, Dtype>,
     metadata: HashMap<String, String>,
     /// The keys a model builder has looked up, so that conversion can refuse tensors
     /// that are part of no layer.
@@ -48,6 +51,7 @@ impl Weights {
         let (_, header) =
             SafeTensors::read_metadata(bytes).map_err(|e| bad(format!("bad header: {e}")))?;
         let mut tensors = HashMap::new();
+        let mut ignored = HashMap::new();
         for (name, view) in st.tensors() {
             let raw = view.data();
             let data: Vec<f32> = match view.dtype() {
@@ -60,9 +64,32 @@ impl Weights {
                     .into_iter()
                     .map(|b| half::bf16::from_bits(b).to_f32())
                     .collect(),
+                Dtype::F64 => bytemuck::pod_collect_to_vec::<u8, f64>(raw)
+                    .into_iter()
+                    .map(|v| v as f32)
+                    .collect(),
+                // Integer and boolean buffers (BatchNorm's num_batches_tracked in a
+                // plain state dict) are no layer's weights: set aside, and named if a
+                // layer asks for one.
+                Dtype::BOOL
+                | Dtype::U8
+                | Dtype::I8
+                | Dtype::U16
+                | Dtype::I16
+                | Dtype::U32
+                | Dtype::I32
+                | Dtype::U64
+                | Dtype::I64 => {
+                    log::debug!(
+                        "{source}: {name} ({:?}) ignored: not floating point",
+                        view.dtype()
+                    );
+                    ignored.insert(name, view.dtype());
+                    continue;
+                }
                 other => {
                     return Err(bad(format!(
-                        "tensor {name} has dtype {other:?}; expected F32, F16 or BF16"
+                        "tensor {name} has dtype {other:?}; expected F32, F16, BF16 or F64"
                     )));
                 }
             };
@@ -71,6 +98,7 @@ impl Weights {
         Ok(Self {
             source: source.to_string(),
             tensors,
+            ignored,
             metadata: header.metadata().clone().unwrap_or_default(),
             used: Mutex::default(),
         })
@@ -90,6 +118,7 @@ impl Weights {
         Self {
             source: source.to_string(),
             tensors,
+            ignored: HashMap::new(),
             metadata,
             used: Mutex::default(),
         }
@@ -100,7 +129,12 @@ impl Weights {
         let t = self
             .tensors
             .get(key)
-            .ok_or_else(|| self.error(format!("no tensor {key}")))?;
+            .ok_or_else(|| match self.ignored.get(key) {
+                Some(dtype) => self.error(format!(
+                    "{key} holds {dtype:?} values; network weights are floating point"
+                )),
+                None => self.error(format!("no tensor {key}")),
+            })?;
         self.used
             .lock()
             .expect("no panics while holding the lock")

@@ -183,8 +183,7 @@ fn sizes_a_graph_cannot_take_fail_when_it_is_built() {
 #[test]
 fn host_devices_are_checked_up_front() {
     let info = gpu().info().clone();
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let instance = wgpu::Instance::new(pano_gpu::instance_descriptor());
     let adapter = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
         .into_iter()
         .find(|a| a.get_info().name == info.name)

@@ -309,3 +309,81 @@ fn convert_refuses_bad_files_and_keeps_existing_outputs() {
     succeeded(&run);
     assert!(Weights::load(&out).is_ok());
 }
+
+/// What `safetensors.torch.save_file(model.state_dict())` writes: BatchNorm's
+/// `num_batches_tracked` as I64 beside the float weights, and here one weight in f64.
+/// The integer buffers are set aside (named if a layer asked for one); the network
+/// predicts exactly what it does from the dump's own tensors.
+#[test]
+fn plain_state_dicts_with_integer_buffers_load() {
+    use pano_gpu::models::slicenet::SliceNet;
+    use safetensors::{Dtype, tensor::TensorView};
+
+    let state = dump_state_dict("slicenet_tiny");
+    let mut bytes: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    let mut keys: Vec<&String> = state.keys().collect();
+    keys.sort();
+    let wide = keys[0].clone();
+    for k in keys {
+        let t = &state[k];
+        if *k == wide {
+            let data: Vec<f64> = t.data.iter().map(|&v| f64::from(v)).collect();
+            bytes.push((
+                k.clone(),
+                Dtype::F64,
+                t.shape.clone(),
+                bytemuck::cast_slice(&data).to_vec(),
+            ));
+        } else {
+            bytes.push((
+                k.clone(),
+                Dtype::F32,
+                t.shape.clone(),
+                bytemuck::cast_slice(&t.data).to_vec(),
+            ));
+        }
+        if let Some(bn) = k.strip_suffix(".running_mean") {
+            let n: i64 = 1234;
+            bytes.push((
+                format!("{bn}.num_batches_tracked"),
+                Dtype::I64,
+                vec![],
+                n.to_le_bytes().to_vec(),
+            ));
+        }
+    }
+    let tracked = bytes.iter().filter(|b| b.1 == Dtype::I64).count();
+    assert!(tracked > 10, "the tiny SliceNet has batch norms");
+    let views = bytes.iter().map(|(k, dtype, shape, data)| {
+        (
+            k.clone(),
+            TensorView::new(*dtype, shape.clone(), data).unwrap(),
+        )
+    });
+    let file = safetensors::serialize(views, None).unwrap();
+    let dir = scratch_dir("plain-state-dict");
+    let path = dir.join("slicenet_plain.safetensors");
+    std::fs::write(&path, &file).unwrap();
+
+    let plain = Weights::load(&path).unwrap();
+    let key = "feature_extractor.encoder.bn1.num_batches_tracked";
+    let err = plain
+        .get(key)
+        .expect_err("an integer buffer is no weight")
+        .to_string();
+    assert!(err.contains(key) && err.contains("I64"), "{err}");
+    let dump = Dump::load_from("dumps/slicenet_tiny");
+    let rgb = dump.get("input.rgb");
+    let from_file = SliceNet::load(crate::device::gpu(), &path)
+        .unwrap()
+        .predict(rgb)
+        .unwrap();
+    let size = [rgb.shape[2], rgb.shape[3]];
+    let reference = Weights::from_tensors("dump", state);
+    let from_dump = SliceNet::build_for(crate::device::gpu(), &reference, size)
+        .unwrap()
+        .predict(rgb)
+        .unwrap();
+    assert_eq!(from_file.data, from_dump.data);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -508,15 +508,13 @@ fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A metric of the first file in `eval --json`'s report.
 fn json_number(json: &str, key: &str) -> f64 {
-    let at = json
-        .find(&format!("\"{key}\": "))
-        .unwrap_or_else(|| panic!("{key} in {json}"));
-    let rest = &json[at + key.len() + 4..];
-    rest[..rest.find([',', '}']).unwrap()]
-        .trim()
-        .parse()
-        .unwrap()
+    let report: serde_json::Value =
+        serde_json::from_str(json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+    report["files"][0][key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} in {json}"))
 }
 
 #[test]
@@ -797,4 +795,87 @@ fn synth_writes_the_scenes_the_library_generates_and_keeps_existing_ones() {
     assert_eq!(std::fs::read(dir.join("room_000000.png")).unwrap(), before);
     succeeded(&run(&["--start", "2"]));
     assert!(dir.join("room_000003.json").exists());
+}
+
+/// A healthy run prints no "error:" line: GL/EGL, whose probe complains about
+/// XDG_RUNTIME_DIR on headless machines, is opened only with `WGPU_BACKEND=gl`.
+#[test]
+fn a_healthy_run_prints_no_errors() {
+    let out = Command::new(env!("CARGO_BIN_EXE_pano-gpu"))
+        .arg("info")
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("WAYLAND_DISPLAY")
+        .env_remove("WGPU_BACKEND")
+        .output()
+        .expect("the binary runs");
+    succeeded(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.to_lowercase().contains("error"),
+        "pano-gpu info printed: {stderr}"
+    );
+}
+
+/// Reports are JSON and CSV whatever the file names: quotes, backslashes, commas and
+/// control characters are escaped by the writers, not pasted in.
+#[test]
+fn eval_reports_escape_file_names() {
+    let dir = scratch_dir("eval-names");
+    let (pred_dir, gt_dir) = (dir.join("pred"), dir.join("gt"));
+    std::fs::create_dir_all(&pred_dir).unwrap();
+    std::fs::create_dir_all(&gt_dir).unwrap();
+    let name = "a\"b\\c\u{1}d,e";
+    let depth = DepthMap {
+        width: 32,
+        height: 16,
+        metres: (0..512).map(|i| 1.0 + (i % 5) as f32).collect(),
+    };
+    depth
+        .write_exr(&pred_dir.join(format!("{name}.exr")))
+        .unwrap();
+    depth
+        .write_exr(&gt_dir.join(format!("{name}.exr")))
+        .unwrap();
+    let run = |format: &str| {
+        let out = pano_gpu(&[
+            "eval",
+            "depth",
+            "--pred",
+            pred_dir.to_str().unwrap(),
+            "--gt",
+            gt_dir.to_str().unwrap(),
+            format,
+        ]);
+        succeeded(&out);
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let json = run("--json");
+    let report: serde_json::Value =
+        serde_json::from_str(&json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+    assert_eq!(report["files"][0]["file"], name, "{json}");
+    assert_eq!(report["mean"]["mae"], 0.0, "{json}");
+    let csv = run("--csv");
+    let mut reader = csv::Reader::from_reader(csv.as_bytes());
+    assert_eq!(&reader.headers().unwrap()[0], "file", "{csv}");
+    let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+    assert_eq!(&rows[0][0], name, "{csv}");
+    assert_eq!(&rows[0][1], "0", "{csv}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `bench --json` is JSON, with a size a model cannot take reported in its row.
+#[test]
+fn bench_json_reports_a_size_a_model_cannot_take() {
+    let out = pano_gpu(&[
+        "bench", "--model", "dpc", "--res", "64x96", "--runs", "1", "--json",
+    ]);
+    succeeded(&out);
+    let json = String::from_utf8(out.stdout).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+    let row = &report["models"][0];
+    assert_eq!(row["model"], "DPC", "{json}");
+    assert_eq!(row["res"], "64x96", "{json}");
+    let error = row["error"].as_str().unwrap_or_else(|| panic!("{json}"));
+    assert!(error.contains("multiple of 32"), "{json}");
 }

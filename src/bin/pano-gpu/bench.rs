@@ -1,6 +1,7 @@
 //! `pano-gpu bench --model`: each model's figures, as a table or JSON.
 
 use pano_gpu::Gpu;
+use serde_json::{Value, json};
 
 /// Runs each model's benchmark and prints it; a model that cannot run at `size` is
 /// reported with the reason and the others still run.
@@ -25,50 +26,42 @@ pub fn bench_models(
         match result {
             Ok(b) if json => rows.push(model_bench_json(&b)),
             Ok(b) => print_model_bench(&b, nodes),
-            Err(e) if json => rows.push(format!(
-                "{{\"model\": {:?}, \"res\": \"{h}x{w}\", \"error\": {:?}}}",
-                m.name(),
-                e.to_string()
-            )),
+            Err(e) if json => rows.push(json!({
+                "model": m.name(),
+                "res": format!("{h}x{w}"),
+                "error": e.to_string(),
+            })),
             Err(e) => println!("{} cannot run at {h}x{w}: {e}", m.name()),
         }
     }
     if json {
+        let report = json!({"adapter": adapter, "models": rows});
         println!(
-            "{{\"adapter\": {adapter:?}, \"models\": [\n  {}\n]}}",
-            rows.join(",\n  ")
+            "{}",
+            serde_json::to_string_pretty(&report).expect("JSON of strings and numbers")
         );
     }
 }
 
-fn model_bench_json(b: &pano_gpu::bench::ModelBench) -> String {
-    let parts: Vec<String> = b
+fn model_bench_json(b: &pano_gpu::bench::ModelBench) -> Value {
+    let parts: Vec<Value> = b
         .parts
         .iter()
-        .map(|p| {
-            format!(
-                "{{\"part\": {:?}, \"gpu_s\": {:.6}, \"gflop\": {:.3}}}",
-                p.name,
-                p.seconds,
-                p.flops as f64 / 1e9
-            )
-        })
+        .map(|p| json!({"part": p.name, "gpu_s": p.seconds, "gflop": p.flops as f64 / 1e9}))
         .collect();
-    format!(
-        "{{\"model\": {:?}, \"res\": \"{}x{}\", \"gflop\": {:.3}, \"gpu_s\": {:.6}, \"wall_s\": {:.6}, \"build_s\": {:.3}, \"parts\": [{}], \"peak_gpu_bytes\": {}, \"activation_bytes\": {}, \"weight_bytes\": {}, \"scratch_bytes\": {}}}",
-        b.name,
-        b.size[0],
-        b.size[1],
-        b.flops as f64 / 1e9,
-        b.seconds,
-        b.wall_seconds,
-        b.build_seconds,
-        parts.join(", "),
-        b.peak_bytes(),
-        b.peak_activation_bytes,
-        b.weight_bytes,
-        b.scratch_bytes
-    )
+    json!({
+        "model": b.name,
+        "res": format!("{}x{}", b.size[0], b.size[1]),
+        "gflop": b.flops as f64 / 1e9,
+        "gpu_s": b.seconds,
+        "wall_s": b.wall_seconds,
+        "build_s": b.build_seconds,
+        "parts": parts,
+        "peak_gpu_bytes": b.peak_bytes(),
+        "activation_bytes": b.peak_activation_bytes,
+        "weight_bytes": b.weight_bytes,
+        "scratch_bytes": b.scratch_bytes,
+    })
 }
 
 fn print_model_bench(b: &pano_gpu::bench::ModelBench, nodes: usize) {

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
+use serde_json::{Value, json};
 
 use pano_gpu::io::DepthMap;
 
@@ -228,8 +229,7 @@ pub fn evaluate(what: Eval) -> Result<()> {
         }
     }
     anyhow::ensure!(!rows.is_empty(), "no pair could be evaluated");
-    print_report(&rows, &report);
-    Ok(())
+    print_report(&rows, &report)
 }
 
 /// A mask image: pixels that are not black are evaluated.
@@ -240,42 +240,47 @@ fn read_mask(path: &Path) -> Result<Vec<bool>> {
     Ok(img.as_raw().iter().map(|&v| v > 0).collect())
 }
 
-fn print_report(rows: &[(String, Vec<(String, f64)>)], report: &Report) {
+fn print_report(rows: &[(String, Vec<(String, f64)>)], report: &Report) -> Result<()> {
     let names: Vec<&str> = rows[0].1.iter().map(|(k, _)| k.as_str()).collect();
     let mean: Vec<f64> = (0..names.len())
         .map(|j| rows.iter().map(|r| r.1[j].1).sum::<f64>() / rows.len() as f64)
         .collect();
-    let object = |values: &mut dyn Iterator<Item = f64>| {
+    let object = |values: &mut dyn Iterator<Item = f64>| -> serde_json::Map<String, Value> {
         names
             .iter()
             .zip(values)
-            .map(|(k, v)| format!("{k:?}: {v}"))
-            .collect::<Vec<_>>()
-            .join(", ")
+            .map(|(k, v)| (k.to_string(), json!(v)))
+            .collect()
     };
     if report.json {
-        let files: Vec<String> = rows
+        let files: Vec<Value> = rows
             .iter()
             .map(|(f, m)| {
-                format!(
-                    "{{\"file\": {f:?}, {}}}",
-                    object(&mut m.iter().map(|x| x.1))
-                )
+                let mut o = serde_json::Map::from_iter([("file".to_string(), json!(f))]);
+                o.extend(object(&mut m.iter().map(|x| x.1)));
+                Value::Object(o)
             })
             .collect();
+        let report = json!({"files": files, "mean": object(&mut mean.iter().copied())});
         println!(
-            "{{\"files\": [\n  {}\n], \"mean\": {{{}}}}}",
-            files.join(",\n  "),
-            object(&mut mean.iter().copied())
+            "{}",
+            serde_json::to_string_pretty(&report).expect("JSON of strings and numbers")
         );
     } else if report.csv {
-        println!("file,{}", names.join(","));
+        let mut csv = csv::Writer::from_writer(std::io::stdout().lock());
+        let record = |csv: &mut csv::Writer<_>,
+                      first: &str,
+                      values: &mut dyn Iterator<Item = f64>| {
+            let fields = std::iter::once(first.to_string()).chain(values.map(|x| x.to_string()));
+            csv.write_record(fields.collect::<Vec<_>>())
+        };
+        let header = std::iter::once("file").chain(names.iter().copied());
+        csv.write_record(header).context("writing CSV")?;
         for (f, m) in rows {
-            let v: Vec<String> = m.iter().map(|x| x.1.to_string()).collect();
-            println!("{f},{}", v.join(","));
+            record(&mut csv, f, &mut m.iter().map(|x| x.1)).context("writing CSV")?;
         }
-        let v: Vec<String> = mean.iter().map(f64::to_string).collect();
-        println!("mean,{}", v.join(","));
+        record(&mut csv, "mean", &mut mean.iter().copied()).context("writing CSV")?;
+        csv.flush().context("writing CSV")?;
     } else {
         let width = rows.iter().map(|r| r.0.len()).max().unwrap_or(4).max(4);
         let header: Vec<String> = names.iter().map(|n| format!("{n:>10}")).collect();
@@ -291,4 +296,5 @@ fn print_report(rows: &[(String, Vec<(String, f64)>)], report: &Report) {
             line("mean", &mut mean.iter().copied());
         }
     }
+    Ok(())
 }

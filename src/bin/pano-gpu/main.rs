@@ -300,7 +300,21 @@ enum Command {
     },
 }
 
+/// Mesa's Vulkan device-select layer connects to the desktop's Wayland display to
+/// order the GPUs, and libwayland prints "error: XDG_RUNTIME_DIR is invalid or not set"
+/// where there is none (headless machines, CI). pano-gpu picks its adapter itself, so
+/// without a desktop session the layer is turned off, unless the user asked for it
+/// (`MESA_VK_DEVICE_SELECT`) or said otherwise (`NODEVICE_SELECT`).
+fn quiet_headless_vulkan() {
+    let set = |k: &str| std::env::var_os(k).is_some();
+    if !set("XDG_RUNTIME_DIR") && !set("NODEVICE_SELECT") && !set("MESA_VK_DEVICE_SELECT") {
+        // SAFETY: first thing in main, before any other thread exists.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+}
+
 fn main() -> Result<()> {
+    quiet_headless_vulkan();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     match cli.command {
@@ -614,24 +628,24 @@ fn main() -> Result<()> {
                     .context("kernel benchmark")?;
             let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
             if json {
-                let rows: Vec<String> = results
+                let rows: Vec<serde_json::Value> = results
                     .iter()
                     .map(|r| {
-                        format!(
-                            "    {{\"name\": {:?}, \"gflop\": {:.3}, \"median_s\": {:.6}, \"best_s\": {:.6}, \"median_gflops\": {:.2}, \"best_gflops\": {:.2}, \"timer\": {:?}}}",
-                            r.name,
-                            r.flops as f64 / 1e9,
-                            r.seconds,
-                            r.best_seconds,
-                            r.gflops(),
-                            r.best_gflops(),
-                            r.timer
-                        )
+                        serde_json::json!({
+                            "name": r.name,
+                            "gflop": r.flops as f64 / 1e9,
+                            "median_s": r.seconds,
+                            "best_s": r.best_seconds,
+                            "median_gflops": r.gflops(),
+                            "best_gflops": r.best_gflops(),
+                            "timer": r.timer,
+                        })
                     })
                     .collect();
+                let report = serde_json::json!({"adapter": adapter, "kernels": rows});
                 println!(
-                    "{{\n  \"adapter\": {adapter:?},\n  \"kernels\": [\n{}\n  ]\n}}",
-                    rows.join(",\n")
+                    "{}",
+                    serde_json::to_string_pretty(&report).expect("JSON of strings and numbers")
                 );
             } else {
                 println!("adapter: {adapter}");
