@@ -3,22 +3,15 @@
 //! opposite directions).
 
 use std::collections::HashMap;
-use std::io::Write;
 use std::path::Path;
 
-use crate::error::{Error, Result};
+use super::{io_error, write_file};
+use crate::error::Result;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct TriangleMesh {
     pub verts: Vec<[f32; 3]>,
     pub faces: Vec<[u32; 3]>,
-}
-
-fn io_error(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Input {
-        name: path.display().to_string(),
-        message: e.to_string(),
-    }
 }
 
 /// The six faces of a box whose vertex `i` has bit `axis` of `i` set where it lies on
@@ -161,7 +154,7 @@ impl TriangleMesh {
         for f in &self.faces {
             text += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
         }
-        std::fs::write(path, text).map_err(|e| io_error(path, e))
+        write_file(path, text.as_bytes())
     }
 
     fn write_ply(&self, path: &Path, frame: &str) -> Result<()> {
@@ -184,10 +177,7 @@ impl TriangleMesh {
                 body.extend_from_slice(&i.to_le_bytes());
             }
         }
-        let mut file = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
-        file.write_all(header.as_bytes())
-            .and_then(|_| file.write_all(&body))
-            .map_err(|e| io_error(path, e))
+        write_file(path, &[header.as_bytes(), &body].concat())
     }
 }
 
@@ -247,7 +237,7 @@ impl TriangleMesh {
         out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
         out.extend_from_slice(b"BIN\0");
         out.extend_from_slice(&bin);
-        std::fs::write(path, out).map_err(|e| io_error(path, e))
+        write_file(path, &out)
     }
 }
 

@@ -17,6 +17,43 @@ fn io_error(path: &Path, e: impl std::fmt::Display) -> Error {
     }
 }
 
+/// `bytes` to `path` through [`write_atomically`].
+pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomically(path, |temp| {
+        std::fs::write(temp, bytes).map_err(|e| io_error(path, e))
+    })
+}
+
+/// Writes `path` by `write` into a temporary file beside it (`.NAME.partial-PID.EXT`,
+/// keeping the extension that encoders go by), synced, then renamed over `path`: a
+/// run killed midway leaves no half-written file under the requested name, and a file
+/// already there stays whole until its replacement is complete. On failure the
+/// temporary file is removed.
+pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let name = path
+        .file_name()
+        .ok_or_else(|| io_error(path, "not a file name"))?;
+    let stem = Path::new(name).file_stem().unwrap_or(name);
+    let mut temp = std::ffi::OsString::from(".");
+    temp.push(stem);
+    temp.push(format!(".partial-{}", std::process::id()));
+    if let Some(ext) = path.extension() {
+        temp.push(".");
+        temp.push(ext);
+    }
+    let temp = path.with_file_name(temp);
+    let written = write(&temp).and_then(|()| {
+        std::fs::File::open(&temp)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| io_error(path, e))?;
+        std::fs::rename(&temp, path).map_err(|e| io_error(path, e))
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&temp);
+    }
+    written
+}
+
 /// An RGB image as floats in [0, 1], any bit depth the file has (8 or 16 bits).
 pub struct RgbImage {
     pub width: usize,
@@ -250,10 +287,12 @@ impl DepthMap {
             Encoding::FAST_LOSSLESS,
             AnyChannels::sort(SmallVec::from_vec(vec![channel])),
         );
-        Image::from_layer(layer)
-            .write()
-            .to_file(path)
-            .map_err(|e| io_error(path, e))
+        write_atomically(path, |temp| {
+            Image::from_layer(layer)
+                .write()
+                .to_file(temp)
+                .map_err(|e| io_error(path, e))
+        })
     }
 
     /// Reads a float EXR depth map: the channel named Y, Z, depth or R (the names
@@ -299,7 +338,7 @@ impl DepthMap {
             raw,
         )
         .expect("sizes match");
-        img.save(path).map_err(|e| io_error(path, e))
+        write_atomically(path, |temp| img.save(temp).map_err(|e| io_error(path, e)))
     }
 
     /// A colour-mapped 8-bit preview (near = warm, far = cool), scaled to the 2nd-98th
@@ -328,7 +367,7 @@ impl DepthMap {
             };
             *p = image::Rgb(colormap(t));
         }
-        img.save(path).map_err(|e| io_error(path, e))
+        write_atomically(path, |temp| img.save(temp).map_err(|e| io_error(path, e)))
     }
 
     /// A binary PLY point cloud: each pixel unprojected along its ray (geometry module
@@ -336,7 +375,6 @@ impl DepthMap {
     /// The coloured point cloud of the depth (every valid pixel unprojected along its
     /// ray), binary PLY in `axes`.
     pub fn write_ply(&self, path: &Path, colour: &RgbImage, axes: Axes) -> Result<()> {
-        use std::io::Write;
         let mut body = Vec::new();
         let mut count = 0usize;
         for y in 0..self.height {
@@ -359,10 +397,7 @@ impl DepthMap {
              property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
             axes.describe()
         );
-        let mut f = std::fs::File::create(path).map_err(|e| io_error(path, e))?;
-        f.write_all(header.as_bytes())
-            .and_then(|_| f.write_all(&body))
-            .map_err(|e| io_error(path, e))
+        write_file(path, &[header.as_bytes(), &body].concat())
     }
 }
 

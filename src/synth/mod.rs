@@ -141,14 +141,14 @@ impl Sample {
             path: path.display().to_string(),
             source: std::io::Error::other(e.to_string()),
         };
-        image::RgbImage::from_raw(self.width as u32, self.height as u32, self.rgb.clone())
-            .expect("w x h RGB triples")
-            .save(&png)
-            .map_err(|e| io(&png, &e))?;
+        let image =
+            image::RgbImage::from_raw(self.width as u32, self.height as u32, self.rgb.clone())
+                .expect("w x h RGB triples");
+        crate::io::write_atomically(&png, |temp| image.save(temp).map_err(|e| io(&png, &e)))?;
         self.depth.write_exr(&exr)?;
         self.layout.write(&obj, Axes::Network)?;
         let text = serde_json::to_string_pretty(&self.params).map_err(|e| io(&params, &e))?;
-        std::fs::write(&params, text).map_err(|e| io(&params, &e))
+        crate::io::write_file(&params, text.as_bytes())
     }
 }
 

@@ -409,17 +409,11 @@ pub fn convert(input: &Path, output: &Path, storage: Storage) -> Result<Conversi
             .map_err(|e| weights.error(format!("{name}: {e}")))?;
         views.push((*name, view));
     }
-    let io = |source| Error::Io {
-        path: output.display().to_string(),
-        source,
-    };
-    let mut partial = output.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = std::path::PathBuf::from(partial);
     let meta: HashMap<String, String> = meta.into_iter().collect();
-    safetensors::serialize_to_file(views, Some(meta), &partial)
-        .map_err(|e| weights.error(format!("writing {}: {e}", partial.display())))?;
-    std::fs::rename(&partial, output).map_err(io)?;
+    crate::io::write_atomically(output, |temp| {
+        safetensors::serialize_to_file(views, Some(meta), temp)
+            .map_err(|e| weights.error(format!("writing {}: {e}", output.display())))
+    })?;
     Ok(Conversion {
         identity,
         tensors: names.len(),

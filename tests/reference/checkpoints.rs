@@ -296,7 +296,12 @@ fn convert_refuses_bad_files_and_keeps_existing_outputs() {
         assert!(!run.status.success());
         let stderr = String::from_utf8_lossy(&run.stderr);
         assert!(stderr.contains(expected), "{stderr}");
-        assert!(!fresh.exists() && !dir.join("fresh.safetensors.partial").exists());
+        let written: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .filter(|n| n.to_string_lossy().contains("fresh"))
+            .collect();
+        assert!(written.is_empty(), "nothing left behind: {written:?}");
     }
 
     let run = pano_gpu(&[

@@ -879,3 +879,58 @@ fn bench_json_reports_a_size_a_model_cannot_take() {
     let error = row["error"].as_str().unwrap_or_else(|| panic!("{json}"));
     assert!(error.contains("multiple of 32"), "{json}");
 }
+
+/// A run killed while it writes leaves no half-written file under a requested name:
+/// `synth` is killed the moment its large panorama's name appears (without the write
+/// through a temporary file and a rename, the name appears when the encoder starts).
+#[test]
+fn a_killed_run_leaves_no_half_written_file() {
+    let dir = scratch_dir("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pano-gpu"))
+        .args([
+            "synth",
+            "--count",
+            "1",
+            "--res",
+            "1024x2048",
+            "--seed",
+            "5",
+            "-o",
+        ])
+        .arg(&dir)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("the binary runs");
+    let png = dir.join("room_000000.png");
+    let start = std::time::Instant::now();
+    while !png.exists() {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("synth ended ({status}) before writing {}", png.display());
+        }
+        assert!(
+            start.elapsed().as_secs() < 300,
+            "synth wrote nothing in 5 minutes"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let image = image::open(&png).expect("the panorama is whole");
+    assert_eq!((image.width(), image.height()), (2048, 1024));
+    // Whatever else got its name is whole too; only hidden temporary files may remain.
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if name.starts_with('.') {
+            assert!(name.contains(".partial-"), "{name}");
+        } else if name.ends_with(".exr") {
+            DepthMap::read_exr(&path).expect("a whole EXR");
+        } else if name.ends_with(".obj") {
+            pano_gpu::io::mesh::TriangleMesh::read_obj(&path).expect("a whole OBJ");
+        } else if name.ends_with(".json") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            serde_json::from_str::<serde_json::Value>(&text).expect("whole JSON");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
