@@ -17,6 +17,49 @@ fn io_error(path: &Path, e: impl std::fmt::Display) -> Error {
     }
 }
 
+/// The most pixels an image or EXR may claim (a 16384x8192 panorama); larger claims
+/// are refused from the header, before anything is allocated for the pixels.
+pub const MAX_PIXELS: u64 = 16384 * 8192;
+
+/// The most channels an EXR layer may claim (depth maps have one; RGBA plus depth five).
+const MAX_EXR_CHANNELS: usize = 16;
+
+fn check_pixels(path: &Path, width: u64, height: u64) -> Result<()> {
+    if width.saturating_mul(height) > MAX_PIXELS {
+        return Err(io_error(
+            path,
+            format!(
+                "claims {width}x{height} pixels; pano-gpu reads images of at most {MAX_PIXELS} pixels (16384x8192)"
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Decodes a PNG or JPEG (`what` names it in errors) after checking the size its
+/// header claims against [`MAX_PIXELS`].
+pub fn decode_image(path: &Path, what: &str) -> Result<image::DynamicImage> {
+    let open = || {
+        image::ImageReader::open(path)
+            .map_err(|e| io_error(path, e))?
+            .with_guessed_format()
+            .map_err(|e| io_error(path, e))
+    };
+    let (width, height) = open()?
+        .into_dimensions()
+        .map_err(|e| io_error(path, format!("cannot decode the {what}: {e}")))?;
+    check_pixels(path, width.into(), height.into())?;
+    let mut reader = open()?;
+    let mut limits = image::Limits::default();
+    // The pixel check above bounds the decoded image; this bounds the decoder's
+    // own buffers (16 bits x 4 channels of the largest image).
+    limits.max_alloc = Some(MAX_PIXELS * 8);
+    reader.limits(limits);
+    reader
+        .decode()
+        .map_err(|e| io_error(path, format!("cannot decode the {what}: {e}")))
+}
+
 /// `bytes` to `path` through [`write_atomically`].
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomically(path, |temp| {
@@ -65,12 +108,7 @@ pub struct RgbImage {
 impl RgbImage {
     /// Decodes a PNG or JPEG; a missing, unreadable or corrupt file is an error naming it.
     pub fn read(path: &Path) -> Result<Self> {
-        let img = image::ImageReader::open(path)
-            .map_err(|e| io_error(path, e))?
-            .with_guessed_format()
-            .map_err(|e| io_error(path, e))?
-            .decode()
-            .map_err(|e| io_error(path, format!("cannot decode the image: {e}")))?;
+        let img = decode_image(path, "image")?;
         Ok(Self::from_pixels(img.to_rgb32f()))
     }
 
@@ -224,12 +262,7 @@ impl DepthMap {
         if is_exr {
             return Self::read_exr(path);
         }
-        let img = image::ImageReader::open(path)
-            .map_err(|e| io_error(path, e))?
-            .with_guessed_format()
-            .map_err(|e| io_error(path, e))?
-            .decode()
-            .map_err(|e| io_error(path, format!("cannot decode the depth image: {e}")))?;
+        let img = decode_image(path, "depth image")?;
         if !matches!(img.color(), image::ColorType::L16 | image::ColorType::La16) {
             return Err(io_error(
                 path,
@@ -298,6 +331,20 @@ impl DepthMap {
     /// Reads a float EXR depth map: the channel named Y, Z, depth or R (the names
     /// datasets use), else the first one; samples in metres.
     pub fn read_exr(path: &Path) -> Result<Self> {
+        let meta =
+            exr::meta::MetaData::read_from_file(path, false).map_err(|e| io_error(path, e))?;
+        for header in &meta.headers {
+            check_pixels(path, header.layer_size.0 as u64, header.layer_size.1 as u64)?;
+            let channels = header.channels.list.len();
+            if channels > MAX_EXR_CHANNELS {
+                return Err(io_error(
+                    path,
+                    format!(
+                        "claims {channels} channels; pano-gpu reads EXRs of at most {MAX_EXR_CHANNELS}"
+                    ),
+                ));
+            }
+        }
         let image =
             exr::prelude::read_first_flat_layer_from_file(path).map_err(|e| io_error(path, e))?;
         let layer = &image.layer_data;

@@ -234,9 +234,7 @@ pub fn evaluate(what: Eval) -> Result<()> {
 
 /// A mask image: pixels that are not black are evaluated.
 fn read_mask(path: &Path) -> Result<Vec<bool>> {
-    let img = image::open(path)
-        .with_context(|| format!("{}: cannot read the mask", path.display()))?
-        .into_luma8();
+    let img = pano_gpu::io::decode_image(path, "mask")?.into_luma8();
     Ok(img.as_raw().iter().map(|&v| v > 0).collect())
 }
 
