@@ -25,6 +25,14 @@ pub enum Error {
     UnknownTensor(String),
     #[error("GPU error: {0}")]
     Gpu(String),
+    #[error("the GPU device on {adapter} was lost ({reason}); open a new one")]
+    DeviceLost { adapter: String, reason: String },
+    #[error("{adapter} is out of GPU memory: {what} asked for {bytes} bytes ({} MiB)", bytes >> 20)]
+    OutOfMemory {
+        adapter: String,
+        what: &'static str,
+        bytes: u64,
+    },
     #[error("{path}: {source}")]
     Io {
         path: String,

@@ -36,6 +36,44 @@ pub struct Gpu {
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     pipelines: Mutex<HashMap<Kernel, Arc<wgpu::ComputePipeline>>>,
+    health: DeviceHealth,
+}
+
+/// What a failed wgpu call is reported with: the adapter, and why the device was
+/// lost once it is (known for devices pano-gpu opened; a host application's device
+/// keeps its own device-lost callback).
+#[derive(Clone)]
+pub(crate) struct DeviceHealth {
+    adapter: String,
+    lost: Arc<Mutex<Option<String>>>,
+}
+
+impl DeviceHealth {
+    /// An error if the device is known to be lost.
+    pub(crate) fn check(&self) -> Result<()> {
+        match self.lost.lock().unwrap_or_else(|e| e.into_inner()).as_ref() {
+            Some(reason) => Err(Error::DeviceLost {
+                adapter: self.adapter.clone(),
+                reason: reason.clone(),
+            }),
+            None => Ok(()),
+        }
+    }
+
+    /// `error` of a block of wgpu calls that allocated `bytes` for `what`, named.
+    pub(crate) fn error(&self, error: wgpu::Error, what: &'static str, bytes: u64) -> Error {
+        if let Err(lost) = self.check() {
+            return lost;
+        }
+        match error {
+            wgpu::Error::OutOfMemory { .. } => Error::OutOfMemory {
+                adapter: self.adapter.clone(),
+                what,
+                bytes,
+            },
+            other => Error::Gpu(format!("{} ({what}): {other}", self.adapter)),
+        }
+    }
 }
 
 impl Gpu {
@@ -101,7 +139,13 @@ impl Gpu {
                 trace: wgpu::Trace::Off,
             })
             .await?;
-        Ok(Self::new(device, queue, adapter.get_info()))
+        let gpu = Self::new(device, queue, adapter.get_info());
+        let lost = gpu.health.lost.clone();
+        gpu.device.set_device_lost_callback(move |reason, message| {
+            *lost.lock().unwrap_or_else(|e| e.into_inner()) =
+                Some(format!("{reason:?}: {message}"));
+        });
+        Ok(gpu)
     }
 
     /// Builds on a host application's device and queue. Its limits are checked now, so
@@ -116,12 +160,21 @@ impl Gpu {
     }
 
     fn new(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+        let health = DeviceHealth {
+            adapter: format!("{} ({:?})", info.name, info.backend),
+            lost: Arc::default(),
+        };
         Self {
             device,
             queue,
             info,
             pipelines: Mutex::new(HashMap::new()),
+            health,
         }
+    }
+
+    pub(crate) fn health(&self) -> &DeviceHealth {
+        &self.health
     }
 
     pub fn device(&self) -> &wgpu::Device {

@@ -6,7 +6,6 @@ use std::collections::HashMap;
 use std::num::NonZeroU64;
 use std::sync::{Arc, mpsc};
 
-use wgpu::util::DeviceExt;
 
 use super::{Graph, Op, TensorId};
 use crate::error::{Error, Result};
@@ -83,6 +82,7 @@ pub struct Executable {
     query_sets: Vec<wgpu::QuerySet>,
     timestamp_period: f32,
     memory: MemoryReport,
+    health: crate::gpu::DeviceHealth,
 }
 
 /// Most queries in one query set (wgpu's limit).
@@ -91,6 +91,7 @@ const QUERIES_PER_SET: usize = 4096;
 impl Executable {
     /// Plans memory, uploads the weights and records the bind groups of every pass.
     pub fn new(gpu: &Gpu, mut graph: Graph) -> Result<Self> {
+        gpu.health().check()?;
         let device = gpu.device();
         let limits = Limits {
             max_binding: gpu.max_binding(),
@@ -130,12 +131,9 @@ impl Executable {
             .map(|values| {
                 let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
                 bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
-                device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("weights"),
-                    contents: &bytes,
-                    // COPY_SRC: constant tensors can be tapped.
-                    usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-                })
+                // COPY_SRC: constant tensors can be tapped.
+                let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+                uploaded(gpu, "weights", &bytes, usage)
             })
             .collect();
         let weight_bytes = constants.iter().map(wgpu::Buffer::size).sum();
@@ -210,11 +208,12 @@ impl Executable {
             }
         }
         params_bytes.resize(params_bytes.len().max(16).next_multiple_of(16), 0);
-        let params_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("kernel params"),
-            contents: &params_bytes,
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
+        let params_buffer = uploaded(
+            gpu,
+            "kernel params",
+            &params_bytes,
+            wgpu::BufferUsages::UNIFORM,
+        );
 
         let mut params_iter = params_at.into_iter();
         let nodes =
@@ -303,7 +302,8 @@ impl Executable {
             scratch_bytes: scratch.iter().flatten().map(wgpu::Buffer::size).sum(),
             buffers: slot_sizes.len(),
         };
-        scope.pop()?;
+        let allocated = memory.activation_bytes + memory.weight_bytes + memory.scratch_bytes;
+        scope.pop(gpu.health(), "the graph's buffers", allocated)?;
         Ok(Self {
             device: device.clone(),
             queue: gpu.queue().clone(),
@@ -313,6 +313,7 @@ impl Executable {
             query_sets,
             timestamp_period: gpu.queue().get_timestamp_period(),
             memory,
+            health: gpu.health().clone(),
         })
     }
 
@@ -363,6 +364,7 @@ impl Executable {
             tap_ids.push(id);
         }
         let profile = options.profile && !self.query_sets.is_empty();
+        self.health.check()?;
         let scope = ErrorScope::push(&self.device);
         for (id, data) in uploads {
             let buffer = self.buffer_of[id.0].as_ref().expect("inputs have buffers");
@@ -480,10 +482,11 @@ impl Executable {
             pending.push((map_read(&staging), name, id, staging, is_tap));
         }
         let ts_pending = timestamps.map(|b| (map_read(&b), b));
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(format!("waiting for the run: {e}")))?;
-        scope.pop()?;
+        let polled = self.device.poll(wgpu::PollType::wait_indefinitely());
+        self.health.check()?;
+        polled.map_err(|e| Error::Gpu(format!("waiting for the run: {e}")))?;
+        let read_back_bytes = pending.iter().map(|p| p.3.size()).sum();
+        scope.pop(&self.health, "the run's read-back buffers", read_back_bytes)?;
         for (rx, name, id, staging, is_tap) in pending {
             let data = read_mapped(rx, &staging)?;
             let tensor = HostTensor::new(
@@ -539,6 +542,20 @@ fn storage_entry<'a>(
 
 type MapResult = mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>;
 
+/// A buffer holding `bytes`, written through the queue: unlike a buffer mapped at
+/// creation, a failed allocation (out of memory, a lost device) then surfaces in the
+/// error scope instead of panicking in wgpu.
+fn uploaded(gpu: &Gpu, label: &str, bytes: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    let buffer = gpu.device().create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: bytes.len() as u64,
+        usage: usage | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    gpu.queue().write_buffer(&buffer, 0, bytes);
+    buffer
+}
+
 fn map_read(buffer: &wgpu::Buffer) -> MapResult {
     let (tx, rx) = mpsc::channel();
     buffer.slice(..).map_async(wgpu::MapMode::Read, move |r| {
@@ -578,11 +595,13 @@ impl ErrorScope {
         }
     }
 
-    fn pop(self) -> Result<()> {
+    /// The first error of the block, named with the adapter and, for running out of
+    /// memory, the `bytes` the block allocated for `what`; a lost device says so.
+    fn pop(self, health: &crate::gpu::DeviceHealth, what: &'static str, bytes: u64) -> Result<()> {
         let validation = pollster::block_on(self.validation.pop());
         let oom = pollster::block_on(self.out_of_memory.pop());
-        match validation.or(oom) {
-            Some(e) => Err(Error::Gpu(e.to_string())),
+        match oom.or(validation) {
+            Some(e) => Err(health.error(e, what, bytes)),
             None => Ok(()),
         }
     }

@@ -247,3 +247,26 @@ fn host_devices_are_checked_up_front() {
     assert_eq!(got, again.outputs["e"].data);
     assert_ne!(got, want, "the buffer holds the new run's result");
 }
+
+/// A lost device (here destroyed) makes the next run an error naming the adapter and
+/// the loss, not a panic or a hang; so does building on it.
+#[test]
+fn a_lost_device_is_an_error() {
+    let gpu = Gpu::from_env().unwrap();
+    let (g, x, _) = chain();
+    let exe = Executable::new(&gpu, g).unwrap();
+    gpu.device().destroy();
+    for err in [
+        exe.run(&[("x", &x)], &RunOptions::default()).unwrap_err(),
+        Executable::new(&gpu, chain().0)
+            .err()
+            .expect("no graph on a lost device"),
+    ] {
+        assert!(matches!(err, Error::DeviceLost { .. }), "{err:?}");
+        let text = err.to_string();
+        assert!(
+            text.contains(&gpu.info().name) && text.contains("Destroyed"),
+            "{text}"
+        );
+    }
+}
