@@ -6,7 +6,6 @@ use std::collections::HashMap;
 use std::num::NonZeroU64;
 use std::sync::{Arc, mpsc};
 
-
 use super::{Graph, Op, TensorId};
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;

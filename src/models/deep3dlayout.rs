@@ -178,6 +178,7 @@ impl Deep3DLayout {
         let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
         let verts = build(&mut g, w, rgb, level)?;
         g.output(verts);
+        w.check_all_used(crate::models::Model::Layout)?;
         Ok(Self {
             exe: crate::graph::Executable::new(gpu, g)?,
             size,

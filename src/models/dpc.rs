@@ -207,6 +207,7 @@ impl Dpc {
         let sparse = g.input("sparse", &[1, 1, size[0], size[1]])?;
         let depth = build(&mut g, w, rgb, sparse)?;
         g.output(depth);
+        w.check_all_used(crate::models::Model::Dpc)?;
         Ok(Self {
             exe: crate::graph::Executable::new(gpu, g)?,
             size,

@@ -177,6 +177,7 @@ impl SliceNet {
         let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
         let depth = build(&mut g, w, rgb)?;
         g.output(depth);
+        w.check_all_used(Model::SliceNet)?;
         Ok(Self {
             exe: Executable::new(gpu, g)?,
             size,

@@ -280,13 +280,7 @@ pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Ident
             icosphere_level.unwrap_or(deep3dlayout::LEVEL),
         )?,
     };
-    if let Some(key) = w.unused().first() {
-        return Err(w.error(format!(
-            "{key} {:?} is part of no {} layer",
-            w.get(key)?.shape,
-            model.name()
-        )));
-    }
+    w.check_all_used(model)?;
     Ok(Identity {
         model,
         backbone,

@@ -172,6 +172,21 @@ impl Weights {
         self.tensors.keys().map(String::as_str)
     }
 
+    /// Refuses weights holding a (floating-point) tensor that no [`Weights::get`] has
+    /// asked for, once `model`'s graph is built: such weights are for another
+    /// configuration, and running without the tensor would silently give another
+    /// network.
+    pub fn check_all_used(&self, model: Model) -> Result<()> {
+        match self.unused().first() {
+            Some(key) => Err(self.error(format!(
+                "{key} {:?} is part of no {} layer",
+                self.tensors[*key].shape,
+                model.name()
+            ))),
+            None => Ok(()),
+        }
+    }
+
     /// The keys no [`Weights::get`] has asked for yet, sorted.
     pub fn unused(&self) -> Vec<&str> {
         let used = self.used.lock().expect("no panics while holding the lock");

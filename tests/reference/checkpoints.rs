@@ -25,18 +25,6 @@ fn checkpoint_path(file: &str) -> PathBuf {
 
 /// The state-dict entries of a dump: neither inputs nor module outputs, nor batch
 /// norm's step counters.
-fn state_dict_keys(dump: &Dump) -> Vec<String> {
-    let mut keys: Vec<String> = dump
-        .tensors
-        .keys()
-        .filter(|k| !k.starts_with("input.") && !dump.order.iter().any(|o| o == k))
-        .filter(|k| !k.ends_with("num_batches_tracked"))
-        .map(str::to_string)
-        .collect();
-    keys.sort();
-    keys
-}
-
 fn sha256_hex(path: &Path) -> String {
     let mut bytes = Vec::new();
     std::fs::File::open(path)
@@ -78,7 +66,7 @@ fn converts_bit_identically(file: &str, case: &str, model: Model, input_size: &s
     converted.sort();
     assert_eq!(
         converted,
-        state_dict_keys(&dump),
+        dump.state_dict_keys(),
         "{case}: the converted keys"
     );
     for name in &converted {
@@ -187,14 +175,7 @@ fn zip_format_dataparallel_checkpoint_converts_bit_identically() {
 
 /// The dump's state dict as the converter would hold it.
 fn dump_state_dict(case: &str) -> HashMap<String, HostTensor> {
-    let dump = Dump::load_from(&format!("dumps/{case}"));
-    state_dict_keys(&dump)
-        .into_iter()
-        .map(|k| {
-            let t = dump.get(&k).clone();
-            (k, t)
-        })
-        .collect()
+    Dump::load_from(&format!("dumps/{case}")).state_dict()
 }
 
 fn refusal(tensors: HashMap<String, HostTensor>, kwargs: Option<serde_json::Value>) -> String {
@@ -384,6 +365,24 @@ fn plain_state_dicts_with_integer_buffers_load() {
         .predict(rgb)
         .unwrap();
     let size = [rgb.shape[2], rgb.shape[3]];
+    // A float tensor no layer takes is refused, named: the weights are for another network.
+    let mut extra = state.clone();
+    extra.insert(
+        "decoder.extra.weight".into(),
+        HostTensor::new(&[2, 2], vec![0.0; 4]),
+    );
+    let err = SliceNet::build_for(
+        crate::device::gpu(),
+        &Weights::from_tensors("extra", extra),
+        size,
+    )
+    .err()
+    .expect("refused")
+    .to_string();
+    assert!(
+        err.contains("decoder.extra.weight [2, 2] is part of no SliceNet layer"),
+        "{err}"
+    );
     let reference = Weights::from_tensors("dump", state);
     let from_dump = SliceNet::build_for(crate::device::gpu(), &reference, size)
         .unwrap()

@@ -23,8 +23,14 @@ fn asset(name: &str) -> PathBuf {
     path
 }
 
+/// The weights of a tiny dump (`slicenet_tiny`) as a safetensors file (a dump itself
+/// also holds its inputs and module outputs, which no layer takes).
+fn tiny_weights_of(case: &str) -> PathBuf {
+    crate::compare::Dump::load_from(&format!("dumps/{case}")).weights_file()
+}
+
 fn tiny_weights() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/dumps/slicenet_tiny.safetensors")
+    tiny_weights_of("slicenet_tiny")
 }
 
 pub(crate) fn scratch_dir(name: &str) -> PathBuf {
@@ -214,8 +220,7 @@ fn depth_refuses_bad_input_and_keeps_existing_files() {
 fn layout_writes_the_mesh_the_library_predicts() {
     let dir = scratch_dir("layout");
     let image = asset("pano3dlayout_apartment1.jpg");
-    let weights = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/reference/dumps/deep3dlayout_tiny.safetensors");
+    let weights = tiny_weights_of("deep3dlayout_tiny");
     let layout = |extra: &[&str]| {
         let mut args = vec![
             "layout",
@@ -304,8 +309,7 @@ fn layout_writes_the_mesh_the_library_predicts() {
 fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
     let dir = scratch_dir("complete");
     let image = asset("pano3dlayout_apartment1.jpg");
-    let weights =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/dumps/dpc_tiny.safetensors");
+    let weights = tiny_weights_of("dpc_tiny");
     let rgb = RgbImage::read(&image).unwrap();
     // A sparse map at the image's size: a few samples, 0 elsewhere.
     let mut metres = vec![0.0f32; rgb.width * rgb.height];

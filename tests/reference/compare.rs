@@ -65,6 +65,57 @@ impl Dump {
         }
     }
 
+    /// The keys of the case's state dict: neither inputs nor module outputs, sorted.
+    pub fn state_dict_keys(&self) -> Vec<String> {
+        let mut keys: Vec<String> = self
+            .tensors
+            .keys()
+            .filter(|k| !k.starts_with("input.") && !self.order.iter().any(|o| o == k))
+            .filter(|k| !k.ends_with("num_batches_tracked"))
+            .map(str::to_string)
+            .collect();
+        keys.sort();
+        keys
+    }
+
+    /// The case's state dict: its weights without the inputs and module outputs.
+    pub fn state_dict(&self) -> HashMap<String, HostTensor> {
+        self.state_dict_keys()
+            .into_iter()
+            .map(|k| {
+                let t = self.get(&k).clone();
+                (k, t)
+            })
+            .collect()
+    }
+
+    /// The state dict as the safetensors file a user would pass with `--weights`,
+    /// written once per test process.
+    pub fn weights_file(&self) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("pano-gpu-test-weights-{}", std::process::id()));
+        let path = dir.join(format!("{}.safetensors", self.name));
+        if !path.exists() {
+            std::fs::create_dir_all(&dir).unwrap();
+            let state = self.state_dict();
+            let views = state.iter().map(|(k, t)| {
+                let bytes: &[u8] = bytemuck::cast_slice(&t.data);
+                (
+                    k.clone(),
+                    safetensors::tensor::TensorView::new(
+                        safetensors::Dtype::F32,
+                        t.shape.clone(),
+                        bytes,
+                    )
+                    .unwrap(),
+                )
+            });
+            let bytes = safetensors::serialize(views, None).unwrap();
+            pano_gpu::io::write_file(&path, &bytes).unwrap();
+        }
+        path
+    }
+
     pub fn get(&self, key: &str) -> &HostTensor {
         self.tensors.get(key).unwrap_or_else(|e| panic!("{e}"))
     }

@@ -427,7 +427,8 @@ mod vertical {
             1.0,
             0.3,
         );
-        let net = Dpc::build_for(gpu(), &dump.tensors, size).unwrap();
+        let weights = pano_gpu::Weights::from_tensors("dpc_tiny", dump.state_dict());
+        let net = Dpc::build_for(gpu(), &weights, size).unwrap();
         let depth = net
             .predict(dump.get("input.rgb"), dump.get("input.sparse"))
             .unwrap();
