@@ -73,6 +73,18 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 /// already there stays whole until its replacement is complete. On failure the
 /// temporary file is removed.
 pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    // A link is followed, so the rename replaces its target, not the link; a device or
+    // a pipe (`/dev/stdout`) is written in place, as nothing can be renamed over it.
+    let is_link = std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink());
+    let resolved = if is_link {
+        std::fs::canonicalize(path).ok()
+    } else {
+        None
+    };
+    let path = resolved.as_deref().unwrap_or(path);
+    if path.exists() && !path.is_file() {
+        return write(path);
+    }
     let name = path
         .file_name()
         .ok_or_else(|| io_error(path, "not a file name"))?;
@@ -463,4 +475,57 @@ fn colormap(t: f32) -> [u8; 3] {
     let f = s - i as f32;
     let c = |k: usize| ((STOPS[i][k] * (1.0 - f) + STOPS[i + 1][k] * f) * 255.0).round() as u8;
     [c(0), c(1), c(2)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn listing(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    /// Replaces a file whole, leaves nothing beside it, keeps the old file when the
+    /// writer fails, and writes through a link to its target, the link kept.
+    #[test]
+    fn atomic_writes_replace_whole_files_only() {
+        let dir = std::env::temp_dir().join(format!("pano-gpu-atomic-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("out.txt");
+        write_file(&path, b"first").unwrap();
+        write_file(&path, b"second").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"second");
+        assert_eq!(listing(&dir), ["out.txt"]);
+        let failed = write_atomically(&path, |temp| {
+            std::fs::write(temp, b"half").unwrap();
+            Err(io_error(temp, "the encoder failed"))
+        });
+        assert!(failed.is_err());
+        assert_eq!(
+            std::fs::read(&path).unwrap(),
+            b"second",
+            "the old file is kept"
+        );
+        assert_eq!(listing(&dir), ["out.txt"], "the temporary file is removed");
+        #[cfg(unix)]
+        {
+            let link = dir.join("link.txt");
+            std::os::unix::fs::symlink(&path, &link).unwrap();
+            write_file(&link, b"third").unwrap();
+            assert!(
+                std::fs::symlink_metadata(&link)
+                    .unwrap()
+                    .file_type()
+                    .is_symlink()
+            );
+            assert_eq!(std::fs::read(&path).unwrap(), b"third");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
