@@ -4,7 +4,8 @@
 //! no hang (a watchdog per case), and bounded memory (the peak a case allocates, by a
 //! counting allocator, per thread). No GPU is needed.
 //!
-//! `PANO_MUTATIONS=N` runs N cases per seed file instead of the default (for long runs).
+//! `PANO_MUTATIONS=N` runs N cases per seed file instead of the default (for long runs),
+//! `PANO_MUTATION_SEED=S` another series of cases.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -161,7 +162,11 @@ fn fuzz(
         matches!(read(&path), Outcome::Read),
         "{name}: the seed itself must read"
     );
-    let mut rng = StdRng::seed_from_u64(seed.len() as u64 ^ 0x9e37_79b9);
+    let run: u64 = std::env::var("PANO_MUTATION_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    let mut rng = StdRng::seed_from_u64(seed.len() as u64 ^ 0x9e37_79b9 ^ run.rotate_left(32));
     let (mut ok, mut refused) = (0, 0);
     for case in 0..cases {
         let mut bytes = mutate(&seed, header, &mut rng);
