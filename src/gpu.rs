@@ -60,7 +60,8 @@ impl DeviceHealth {
         }
     }
 
-    /// `error` of a block of wgpu calls that allocated `bytes` for `what`, named.
+    /// `error` of a block of wgpu calls, with the adapter; running out of memory also
+    /// names the `bytes` the block allocated for `what`.
     pub(crate) fn error(&self, error: wgpu::Error, what: &'static str, bytes: u64) -> Error {
         if let Err(lost) = self.check() {
             return lost;
@@ -71,7 +72,7 @@ impl DeviceHealth {
                 what,
                 bytes,
             },
-            other => Error::Gpu(format!("{} ({what}): {other}", self.adapter)),
+            other => Error::Gpu(format!("{}: {other}", self.adapter)),
         }
     }
 }

@@ -301,6 +301,9 @@ impl Executable {
             scratch_bytes: scratch.iter().flatten().map(wgpu::Buffer::size).sum(),
             buffers: slot_sizes.len(),
         };
+        // The uploads leave the host now, so their staging copies are freed (and fail,
+        // if they do, in this scope rather than in the first run's).
+        gpu.queue().submit([]);
         let allocated = memory.activation_bytes + memory.weight_bytes + memory.scratch_bytes;
         scope.pop(gpu.health(), "the graph's buffers", allocated)?;
         Ok(Self {
@@ -594,8 +597,9 @@ impl ErrorScope {
         }
     }
 
-    /// The first error of the block, named with the adapter and, for running out of
-    /// memory, the `bytes` the block allocated for `what`; a lost device says so.
+    /// The block's error, named with the adapter: running out of memory first (the
+    /// validation errors that follow it are its consequences), with the `bytes` the
+    /// block allocated for `what`; a lost device says so.
     fn pop(self, health: &crate::gpu::DeviceHealth, what: &'static str, bytes: u64) -> Result<()> {
         let validation = pollster::block_on(self.validation.pop());
         let oom = pollster::block_on(self.out_of_memory.pop());

@@ -60,15 +60,24 @@ pub fn decode_image(path: &Path, what: &str) -> Result<image::DynamicImage> {
         .map_err(|e| io_error(path, format!("cannot decode the {what}: {e}")))
 }
 
+/// A failure to write `path` (an output, not an input).
+fn write_error(path: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Io {
+        path: path.display().to_string(),
+        source: std::io::Error::other(e.to_string()),
+    }
+}
+
 /// `bytes` to `path` through [`write_atomically`].
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomically(path, |temp| {
-        std::fs::write(temp, bytes).map_err(|e| io_error(path, e))
+        std::fs::write(temp, bytes).map_err(|e| write_error(path, e))
     })
 }
 
-/// Writes `path` by `write` into a temporary file beside it (`.NAME.partial-PID.EXT`,
-/// keeping the extension that encoders go by), synced, then renamed over `path`: a
+/// Writes `path` by `write` into a temporary file beside it (`.NAME.partial-PID-N.EXT`,
+/// unique per call, keeping the extension that encoders go by), synced, given the
+/// permissions of the file it replaces, then renamed over `path`: a
 /// run killed midway leaves no half-written file under the requested name, and a file
 /// already there stays whole until its replacement is complete. On failure the
 /// temporary file is removed.
@@ -91,17 +100,30 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) ->
     let stem = Path::new(name).file_stem().unwrap_or(name);
     let mut temp = std::ffi::OsString::from(".");
     temp.push(stem);
-    temp.push(format!(".partial-{}", std::process::id()));
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    temp.push(format!(".partial-{}-{call}", std::process::id()));
     if let Some(ext) = path.extension() {
         temp.push(".");
         temp.push(ext);
     }
     let temp = path.with_file_name(temp);
     let written = write(&temp).and_then(|()| {
-        std::fs::File::open(&temp)
-            .and_then(|f| f.sync_all())
-            .map_err(|e| io_error(path, e))?;
-        std::fs::rename(&temp, path).map_err(|e| io_error(path, e))
+        let io = |source| Error::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        // Opened for writing: Windows flushes only handles that may write.
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&temp)
+            .map_err(io)?;
+        file.sync_all().map_err(io)?;
+        if let Ok(old) = std::fs::metadata(path) {
+            file.set_permissions(old.permissions()).map_err(io)?;
+        }
+        drop(file);
+        std::fs::rename(&temp, path).map_err(io)
     });
     if written.is_err() {
         let _ = std::fs::remove_file(&temp);
@@ -336,7 +358,7 @@ impl DepthMap {
             Image::from_layer(layer)
                 .write()
                 .to_file(temp)
-                .map_err(|e| io_error(path, e))
+                .map_err(|e| write_error(path, e))
         })
     }
 
@@ -397,7 +419,9 @@ impl DepthMap {
             raw,
         )
         .expect("sizes match");
-        write_atomically(path, |temp| img.save(temp).map_err(|e| io_error(path, e)))
+        write_atomically(path, |temp| {
+            img.save(temp).map_err(|e| write_error(path, e))
+        })
     }
 
     /// A colour-mapped 8-bit preview (near = warm, far = cool), scaled to the 2nd-98th
@@ -426,7 +450,9 @@ impl DepthMap {
             };
             *p = image::Rgb(colormap(t));
         }
-        write_atomically(path, |temp| img.save(temp).map_err(|e| io_error(path, e)))
+        write_atomically(path, |temp| {
+            img.save(temp).map_err(|e| write_error(path, e))
+        })
     }
 
     /// A binary PLY point cloud: each pixel unprojected along its ray (geometry module
@@ -504,7 +530,7 @@ mod tests {
         assert_eq!(listing(&dir), ["out.txt"]);
         let failed = write_atomically(&path, |temp| {
             std::fs::write(temp, b"half").unwrap();
-            Err(io_error(temp, "the encoder failed"))
+            Err(write_error(temp, "the encoder failed"))
         });
         assert!(failed.is_err());
         assert_eq!(

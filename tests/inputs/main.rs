@@ -2,7 +2,8 @@
 //! 16-bit), JPEG, 16-bit PNG depth, EXR, safetensors, PyTorch checkpoints (zip and
 //! legacy), OBJ and `label_cor`. Each case must end in a value or an error: no panic,
 //! no hang (a watchdog per case), and bounded memory (the peak a case allocates, by a
-//! counting allocator, per thread). No GPU is needed.
+//! counting allocator, on the thread that reads; worker threads a decoder spawns are
+//! not counted). No GPU is needed.
 //!
 //! `PANO_MUTATIONS=N` runs N cases per seed file instead of the default (for long runs),
 //! `PANO_MUTATION_SEED=S` another series of cases.

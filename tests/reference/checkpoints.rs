@@ -23,8 +23,6 @@ fn checkpoint_path(file: &str) -> PathBuf {
         .join(format!("{file}.pth"))
 }
 
-/// The state-dict entries of a dump: neither inputs nor module outputs, nor batch
-/// norm's step counters.
 fn sha256_hex(path: &Path) -> String {
     let mut bytes = Vec::new();
     std::fs::File::open(path)

@@ -23,7 +23,7 @@ fn asset(name: &str) -> PathBuf {
     path
 }
 
-/// The weights of a tiny dump (`slicenet_tiny`) as a safetensors file (a dump itself
+/// The weights of a tiny dump (e.g. `slicenet_tiny`) as a safetensors file (a dump itself
 /// also holds its inputs and module outputs, which no layer takes).
 fn tiny_weights_of(case: &str) -> PathBuf {
     crate::compare::Dump::load_from(&format!("dumps/{case}")).weights_file()
@@ -821,7 +821,9 @@ fn a_healthy_run_prints_no_errors() {
 }
 
 /// Reports are JSON and CSV whatever the file names: quotes, backslashes, commas and
-/// control characters are escaped by the writers, not pasted in.
+/// control characters are escaped by the writers, not pasted in. (Such names cannot
+/// be made on Windows.)
+#[cfg(unix)]
 #[test]
 fn eval_reports_escape_file_names() {
     let dir = scratch_dir("eval-names");
@@ -909,7 +911,12 @@ fn a_killed_run_leaves_no_half_written_file() {
     let start = std::time::Instant::now();
     while !png.exists() {
         if let Some(status) = child.try_wait().unwrap() {
-            panic!("synth ended ({status}) before writing {}", png.display());
+            assert!(
+                png.exists(),
+                "synth ended ({status}) before writing {}",
+                png.display()
+            );
+            break;
         }
         assert!(
             start.elapsed().as_secs() < 300,

@@ -65,7 +65,8 @@ impl Dump {
         }
     }
 
-    /// The keys of the case's state dict: neither inputs nor module outputs, sorted.
+    /// The keys of the case's state dict: neither inputs nor module outputs nor
+    /// `num_batches_tracked`, sorted.
     pub fn state_dict_keys(&self) -> Vec<String> {
         let mut keys: Vec<String> = self
             .tensors
@@ -90,8 +91,10 @@ impl Dump {
     }
 
     /// The state dict as the safetensors file a user would pass with `--weights`,
-    /// written once per test process.
+    /// written once per test process (tests asking at once wait for the first).
     pub fn weights_file(&self) -> PathBuf {
+        static WRITING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _one_at_a_time = WRITING.lock().unwrap_or_else(|e| e.into_inner());
         let dir =
             std::env::temp_dir().join(format!("pano-gpu-test-weights-{}", std::process::id()));
         let path = dir.join(format!("{}.safetensors", self.name));
