@@ -39,25 +39,21 @@ fn check_pixels(path: &Path, width: u64, height: u64) -> Result<()> {
 /// Decodes a PNG or JPEG (`what` names it in errors) after checking the size its
 /// header claims against [`MAX_PIXELS`].
 pub fn decode_image(path: &Path, what: &str) -> Result<image::DynamicImage> {
-    let open = || {
-        image::ImageReader::open(path)
-            .map_err(|e| io_error(path, e))?
-            .with_guessed_format()
-            .map_err(|e| io_error(path, e))
-    };
-    let (width, height) = open()?
-        .into_dimensions()
-        .map_err(|e| io_error(path, format!("cannot decode the {what}: {e}")))?;
-    check_pixels(path, width.into(), height.into())?;
-    let mut reader = open()?;
+    use image::ImageDecoder;
+    let cannot = |e: image::ImageError| io_error(path, format!("cannot decode the {what}: {e}"));
+    let mut reader = image::ImageReader::open(path)
+        .map_err(|e| io_error(path, e))?
+        .with_guessed_format()
+        .map_err(|e| io_error(path, e))?;
     let mut limits = image::Limits::default();
-    // The pixel check above bounds the decoded image; this bounds the decoder's
-    // own buffers (16 bits x 4 channels of the largest image).
+    // The pixel check below bounds the decoded image; this bounds the decoder's own
+    // buffers (16 bits x 4 channels of the largest image).
     limits.max_alloc = Some(MAX_PIXELS * 8);
     reader.limits(limits);
-    reader
-        .decode()
-        .map_err(|e| io_error(path, format!("cannot decode the {what}: {e}")))
+    let decoder = reader.into_decoder().map_err(cannot)?;
+    let (width, height) = decoder.dimensions();
+    check_pixels(path, width.into(), height.into())?;
+    image::DynamicImage::from_decoder(decoder).map_err(cannot)
 }
 
 /// A failure to write `path` (an output, not an input).
@@ -72,6 +68,18 @@ fn write_error(path: &Path, e: impl std::fmt::Display) -> Error {
 pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomically(path, |temp| {
         std::fs::write(temp, bytes).map_err(|e| write_error(path, e))
+    })
+}
+
+/// Encodes `image` by the extension of `path` through [`write_atomically`].
+pub fn write_image<P, C>(path: &Path, image: &image::ImageBuffer<P, C>) -> Result<()>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+    C: std::ops::Deref<Target = [P::Subpixel]>,
+{
+    write_atomically(path, |temp| {
+        image.save(temp).map_err(|e| write_error(path, e))
     })
 }
 
@@ -419,9 +427,7 @@ impl DepthMap {
             raw,
         )
         .expect("sizes match");
-        write_atomically(path, |temp| {
-            img.save(temp).map_err(|e| write_error(path, e))
-        })
+        write_image(path, &img)
     }
 
     /// A colour-mapped 8-bit preview (near = warm, far = cool), scaled to the 2nd-98th
@@ -450,9 +456,7 @@ impl DepthMap {
             };
             *p = image::Rgb(colormap(t));
         }
-        write_atomically(path, |temp| {
-            img.save(temp).map_err(|e| write_error(path, e))
-        })
+        write_image(path, &img)
     }
 
     /// A binary PLY point cloud: each pixel unprojected along its ray (geometry module

@@ -144,7 +144,7 @@ impl Sample {
         let image =
             image::RgbImage::from_raw(self.width as u32, self.height as u32, self.rgb.clone())
                 .expect("w x h RGB triples");
-        crate::io::write_atomically(&png, |temp| image.save(temp).map_err(|e| io(&png, &e)))?;
+        crate::io::write_image(&png, &image)?;
         self.depth.write_exr(&exr)?;
         self.layout.write(&obj, Axes::Network)?;
         let text = serde_json::to_string_pretty(&self.params).map_err(|e| io(&params, &e))?;

@@ -36,10 +36,7 @@ pub fn bench_models(
     }
     if json {
         let report = json!({"adapter": adapter, "models": rows});
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).expect("JSON of strings and numbers")
-        );
+        crate::print_json(&report);
     }
 }
 

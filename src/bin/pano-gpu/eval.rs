@@ -260,10 +260,7 @@ fn print_report(rows: &[(String, Vec<(String, f64)>)], report: &Report) -> Resul
             })
             .collect();
         let report = json!({"files": files, "mean": object(&mut mean.iter().copied())});
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).expect("JSON of strings and numbers")
-        );
+        crate::print_json(&report);
     } else if report.csv {
         let mut csv = csv::Writer::from_writer(std::io::stdout().lock());
         let record = |csv: &mut csv::Writer<_>,

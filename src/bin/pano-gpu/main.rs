@@ -313,6 +313,12 @@ fn quiet_headless_vulkan() {
     }
 }
 
+/// A report on stdout as indented JSON (every `--json` of the commands).
+fn print_json(report: &serde_json::Value) {
+    let text = serde_json::to_string_pretty(report).expect("a Value always serialises");
+    println!("{text}");
+}
+
 fn main() -> Result<()> {
     quiet_headless_vulkan();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
@@ -643,10 +649,7 @@ fn main() -> Result<()> {
                     })
                     .collect();
                 let report = serde_json::json!({"adapter": adapter, "kernels": rows});
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&report).expect("JSON of strings and numbers")
-                );
+                print_json(&report);
             } else {
                 println!("adapter: {adapter}");
                 println!(
