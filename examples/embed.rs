@@ -6,9 +6,11 @@
 //!     cargo run --release --example embed
 //!
 //! DPC runs with seeded random weights at 256x512 (no file needed); with real weights
-//! use `pano_gpu::Weights::load` and `Dpc::size_of`.
+//! use `pano_gpu::Weights::load` and `Dpc::config_of`.
 
-use pano_gpu::models::dpc::{self, Dpc};
+use pano_gpu::WeightSource;
+use pano_gpu::models::Network;
+use pano_gpu::models::dpc::Dpc;
 use pano_gpu::wgpu;
 use pano_gpu::{Gpu, HostTensor, RunOptions};
 
@@ -51,7 +53,7 @@ fn main() -> anyhow::Result<()> {
     // pano-gpu on the host's device; the device stays usable by the host.
     let gpu = Gpu::from_device(device.clone(), queue.clone(), adapter.get_info())?;
     let size = [256, 512];
-    let net = Dpc::build_for(&gpu, &dpc::random_weights(size, 1), size)?;
+    let net = Dpc::new(&gpu, &WeightSource::random(1), &Dpc::published(size)?)?;
     let [h, w] = size;
     let rgb = HostTensor::new(&[1, 3, h, w], vec![0.5; 3 * h * w]);
     let sparse = HostTensor::new(&[1, 1, h, w], vec![0.0; h * w]);

@@ -8,8 +8,12 @@ use crate::error::Result;
 use crate::gpu::Gpu;
 use crate::graph::{Conv2d, Executable, Graph, RunOptions};
 use crate::kernels::{Activation, PadMode};
-use crate::models::Model;
-use crate::tensor::HostTensor;
+use crate::models::deep3dlayout::Deep3DLayout;
+use crate::models::dpc::Dpc;
+use crate::models::slicenet::SliceNet;
+use crate::models::{self, Model, Network};
+use crate::tensor::{HostTensor, seeded_values};
+use crate::weights::WeightSource;
 
 /// One measured kernel.
 #[derive(Clone, Debug)]
@@ -34,21 +38,6 @@ impl KernelBench {
     pub fn best_gflops(&self) -> f64 {
         self.flops as f64 / self.best_seconds / 1e9
     }
-}
-
-/// Deterministic pseudo-random values in [-1, 1) (no RNG dependency needed here).
-pub(crate) fn seeded_values(seed: u64, n: usize) -> Vec<f32> {
-    let mut s = seed
-        .wrapping_mul(6364136223846793005)
-        .wrapping_add(1442695040888963407);
-    (0..n)
-        .map(|_| {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        })
-        .collect()
 }
 
 struct ConvShape {
@@ -176,56 +165,22 @@ fn time_graph(
     })
 }
 
-impl Model {
-    /// The parts a run is split into, in graph order.
-    pub fn parts(self) -> &'static [&'static str] {
-        match self {
-            Model::SliceNet => &["encoder", "slicing", "lstm", "decoder"],
-            Model::Dpc => &["encoder", "compress", "attention", "decoder"],
-            Model::Layout => &["encoder", "gaf", "stage0", "stage1"],
-        }
-    }
-
-    /// The part of a node, from its label (a module path or `{path}:{step}`).
-    fn part_of(self, label: &str) -> &'static str {
-        let p = self.parts();
-        let starts = |prefixes: &[&str]| prefixes.iter().any(|x| label.starts_with(x));
-        match self {
-            Model::SliceNet if starts(&["slicing_module"]) => p[1],
-            Model::SliceNet if starts(&["bi_rnn"]) => p[2],
-            Model::SliceNet if starts(&["decoder", "output"]) => p[3],
-            Model::Dpc if starts(&["compress"]) => p[1],
-            Model::Dpc if starts(&["attention"]) => p[2],
-            Model::Dpc if starts(&["decoder", "head", "output"]) => p[3],
-            Model::Layout if starts(&["slicing_module"]) => p[1],
-            Model::Layout if starts(&["p2m.stages.0", "p2m:icosphere"]) => p[2],
-            Model::Layout if starts(&["p2m", "output"]) => p[3],
-            _ => p[0],
-        }
-    }
-
-    /// The graph at `size` with seeded random weights of the right shapes, and its
-    /// inputs (the speed does not depend on the values).
-    fn graph(self, size: [usize; 2]) -> Result<(Graph, Vec<(&'static str, HostTensor)>)> {
-        let [h, w] = size;
-        let mut g = Graph::new();
-        let rgb = g.input("rgb", &[1, 3, h, w])?;
-        let pixels: Vec<f32> = seeded_values(11, 3 * h * w)
-            .iter()
-            .map(|v| v.abs())
-            .collect();
-        let mut inputs = vec![("rgb", HostTensor::new(&[1, 3, h, w], pixels))];
-        let out = match self {
-            Model::SliceNet => {
-                let weights = crate::models::slicenet::random_weights(size, 7);
-                crate::models::slicenet::build(&mut g, &weights, rgb)?
-            }
-            Model::Dpc => {
-                let weights = crate::models::dpc::random_weights(size, 7);
-                let sparse = g.input("sparse", &[1, 1, h, w])?;
-                // About 2% of the pixels with a sample.
-                let depth = seeded_values(12, h * w)
-                    .iter()
+/// The published network `N` at `size` with seeded random weights, and seeded inputs:
+/// RGB in [0, 1], sparse depth at about 2% of the pixels (the speed does not depend on
+/// the values).
+fn random_network<N: Network>(
+    size: [usize; 2],
+) -> Result<(Graph, Vec<(&'static str, HostTensor)>)> {
+    let config = N::published(size)?;
+    let graph = models::graph::<N>(&WeightSource::random(7), &config)?;
+    let inputs = N::inputs(&config)
+        .into_iter()
+        .enumerate()
+        .map(|(i, (name, shape))| {
+            let n = shape.iter().product();
+            let values = seeded_values(11 + i as u64, n).into_iter();
+            let values = match name {
+                "sparse" => values
                     .map(|v| {
                         if v.abs() < 0.02 {
                             1.0 + 4.0 * v.abs()
@@ -233,19 +188,13 @@ impl Model {
                             0.0
                         }
                     })
-                    .collect();
-                inputs.push(("sparse", HostTensor::new(&[1, 1, h, w], depth)));
-                crate::models::dpc::build(&mut g, &weights, rgb, sparse)?
-            }
-            Model::Layout => {
-                let weights = crate::models::deep3dlayout::random_weights(7);
-                let level = crate::models::deep3dlayout::LEVEL;
-                crate::models::deep3dlayout::build(&mut g, &weights, rgb, level)?
-            }
-        };
-        g.output(out);
-        Ok((g, inputs))
-    }
+                    .collect(),
+                _ => values.map(f32::abs).collect(),
+            };
+            (name, HostTensor::new(&shape, values))
+        })
+        .collect();
+    Ok((graph, inputs))
 }
 
 /// GPU time and work of one part of a model.
@@ -291,11 +240,24 @@ pub fn model(
     model: Model,
     size: [usize; 2],
     runs: usize,
+    progress: impl FnMut(&str),
+) -> Result<ModelBench> {
+    match model {
+        Model::SliceNet => network::<SliceNet>(gpu, size, runs, progress),
+        Model::Dpc => network::<Dpc>(gpu, size, runs, progress),
+        Model::Layout => network::<Deep3DLayout>(gpu, size, runs, progress),
+    }
+}
+
+fn network<N: Network>(
+    gpu: &Gpu,
+    size: [usize; 2],
+    runs: usize,
     mut progress: impl FnMut(&str),
 ) -> Result<ModelBench> {
     let start = Instant::now();
     progress("building with random weights");
-    let (graph, inputs) = model.graph(size)?;
+    let (graph, inputs) = random_network::<N>(size)?;
     let exe = Executable::new(gpu, graph)?;
     let build_seconds = start.elapsed().as_secs_f64();
     let inputs: Vec<(&str, &HostTensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
@@ -318,17 +280,16 @@ pub fn model(
         let start = Instant::now();
         let out = exe.run(&inputs, &options)?;
         let wall = start.elapsed().as_secs_f64();
-        let mut parts: Vec<PartTime> = model
-            .parts()
+        let mut parts: Vec<PartTime> = N::PARTS
             .iter()
-            .map(|p| PartTime {
+            .map(|(p, _)| PartTime {
                 name: p.to_string(),
                 seconds: 0.0,
                 flops: 0,
             })
             .collect();
         for t in &out.node_times {
-            let p = model.part_of(&t.label);
+            let p = N::part_of(&t.label);
             let part = parts.iter_mut().find(|x| x.name == p).expect("known part");
             part.seconds += t.seconds;
             part.flops += t.flops;
@@ -353,7 +314,7 @@ pub fn model(
     let median = samples.swap_remove(samples.len() / 2);
     let memory = exe.memory();
     Ok(ModelBench {
-        name: model.name().to_string(),
+        name: N::MODEL.name().to_string(),
         size,
         flops: exe.graph().flops(),
         parts: median.parts,

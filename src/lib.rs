@@ -6,6 +6,7 @@
 //! that plans memory, records a run into one submission and reads back named taps.
 
 pub mod bench;
+pub mod checkpoint;
 pub mod error;
 pub mod geometry;
 pub mod gpu;
@@ -28,6 +29,6 @@ pub use graph::{
 };
 pub use kernels::{Activation, Kernel, PadMode};
 pub use tensor::HostTensor;
-pub use weights::Weights;
+pub use weights::{Vars, WeightSource, Weights};
 /// The wgpu this crate is built on, for host applications that share their device.
 pub use wgpu;

@@ -5,17 +5,12 @@ use super::linear;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
-use crate::weights::Weights;
+use crate::weights::{Init, Vars};
 
-/// Self-attention of `x` `[L, E]` with `heads` heads; weights `{prefix}.in_proj_weight`
-/// `(3E, E)`, `{prefix}.in_proj_bias`, `{prefix}.out_proj.{weight,bias}`.
-pub fn self_attention(
-    g: &mut Graph,
-    w: &Weights,
-    prefix: &str,
-    x: TensorId,
-    heads: usize,
-) -> Result<TensorId> {
+/// Self-attention of `x` `[L, E]` with `heads` heads, module `vs`: `in_proj_weight`
+/// `(3E, E)`, `in_proj_bias`, `out_proj.{weight,bias}`.
+pub fn self_attention(g: &mut Graph, vs: &Vars, x: TensorId, heads: usize) -> Result<TensorId> {
+    let prefix = vs.path();
     let [len, e] = match *g.shape(x) {
         [l, e] => [l, e],
         ref s => {
@@ -32,10 +27,10 @@ pub fn self_attention(
         ));
     }
     let dh = e / heads;
-    let in_w = w.get_shaped(&format!("{prefix}.in_proj_weight"), &[3 * e, e])?;
-    let in_b = w.get_shaped(&format!("{prefix}.in_proj_bias"), &[3 * e])?;
+    let in_w = vs.get("in_proj_weight", &[3 * e, e])?;
+    let in_b = vs.get_with("in_proj_bias", &[3 * e], Init::FanIn(e))?;
     let qkv = g.linear(
-        &format!("{prefix}:in_proj"),
+        &vs.step("in_proj"),
         x,
         &in_w.data,
         Some(&in_b.data),
@@ -43,58 +38,56 @@ pub fn self_attention(
     )?;
     // [L, E] slices -> [heads, L, dh]
     let split = |g: &mut Graph, i: usize, name: &str| -> Result<TensorId> {
-        let part = g.slice(&format!("{prefix}:{name}"), qkv, 1, i * e, e)?;
-        let view = g.reshape(&format!("{prefix}:{name}_heads"), part, &[len, heads, dh])?;
-        g.permute(&format!("{prefix}:{name}_by_head"), view, &[1, 0, 2])
+        let part = g.slice(&vs.step(name), qkv, 1, i * e, e)?;
+        let view = g.reshape(&vs.step(&format!("{name}_heads")), part, &[len, heads, dh])?;
+        g.permute(&vs.step(&format!("{name}_by_head")), view, &[1, 0, 2])
     };
     let q = split(g, 0, "q")?;
     let k = split(g, 1, "k")?;
     let v = split(g, 2, "v")?;
-    let scores = g.matmul(
-        &format!("{prefix}:scores"),
-        q,
-        k,
-        true,
-        1.0 / (dh as f32).sqrt(),
-    )?;
-    let probs = g.softmax(&format!("{prefix}:softmax"), scores)?;
-    let ctx = g.matmul(&format!("{prefix}:context"), probs, v, false, 1.0)?;
-    let by_token = g.permute(&format!("{prefix}:context_by_token"), ctx, &[1, 0, 2])?;
-    let merged = g.reshape(&format!("{prefix}:context_merged"), by_token, &[len, e])?;
+    let scores = g.matmul(&vs.step("scores"), q, k, true, 1.0 / (dh as f32).sqrt())?;
+    let probs = g.softmax(&vs.step("softmax"), scores)?;
+    let ctx = g.matmul(&vs.step("context"), probs, v, false, 1.0)?;
+    let by_token = g.permute(&vs.step("context_by_token"), ctx, &[1, 0, 2])?;
+    let merged = g.reshape(&vs.step("context_merged"), by_token, &[len, e])?;
+    let out_proj = vs.pp("out_proj");
     let out = linear(
         g,
-        w,
-        &format!("{prefix}.out_proj"),
+        &out_proj,
+        out_proj.path(),
         merged,
+        e,
         Activation::Identity,
     )?;
     g.reshape(prefix, out, &[len, e])
 }
 
-/// `x = x + MHA(LN1(x)); x = x + Linear2(ReLU(Linear1(LN2(x))))` over `x` `[L, E]`;
-/// weights `{prefix}.{norm1,self_attn,norm2,linear1,linear2}.*`.
+/// `x = x + MHA(LN1(x)); x = x + Linear2(ReLU(Linear1(LN2(x))))` over `x` `[L, E]`,
+/// feed-forward width `ff`; module `vs` with `norm1`, `self_attn`, `norm2`, `linear1`,
+/// `linear2`.
 pub fn prenorm_encoder_layer(
     g: &mut Graph,
-    w: &Weights,
-    prefix: &str,
+    vs: &Vars,
     x: TensorId,
     heads: usize,
+    ff: usize,
 ) -> Result<TensorId> {
     let e = *g.shape(x).last().expect("shapes are non-empty");
     let norm = |g: &mut Graph, name: &str, x: TensorId| -> Result<TensorId> {
-        let p = format!("{prefix}.{name}");
-        let weight = w.get_shaped(&format!("{p}.weight"), &[e])?;
-        let bias = w.get_shaped(&format!("{p}.bias"), &[e])?;
-        g.layer_norm(&p, x, Some((&weight.data, &bias.data)), 1e-5)
+        let n = vs.pp(name);
+        let weight = n.get_with("weight", &[e], Init::Ones)?;
+        let bias = n.get("bias", &[e])?;
+        g.layer_norm(n.path(), x, Some((&weight.data, &bias.data)), 1e-5)
     };
     let n1 = norm(g, "norm1", x)?;
-    let attn = self_attention(g, w, &format!("{prefix}.self_attn"), n1, heads)?;
-    let x1 = g.add(&format!("{prefix}:attention_residual"), x, attn)?;
+    let attn = self_attention(g, &vs.pp("self_attn"), n1, heads)?;
+    let x1 = g.add(&vs.step("attention_residual"), x, attn)?;
     let n2 = norm(g, "norm2", x1)?;
-    let h = linear(g, w, &format!("{prefix}.linear1"), n2, Activation::Identity)?;
-    let r = g.activation(&format!("{prefix}:relu"), h, Activation::Relu)?;
-    let f = linear(g, w, &format!("{prefix}.linear2"), r, Activation::Identity)?;
-    g.add(prefix, x1, f)
+    let (l1, l2) = (vs.pp("linear1"), vs.pp("linear2"));
+    let h = linear(g, &l1, l1.path(), n2, ff, Activation::Identity)?;
+    let r = g.activation(&vs.step("relu"), h, Activation::Relu)?;
+    let f = linear(g, &l2, l2.path(), r, e, Activation::Identity)?;
+    g.add(vs.path(), x1, f)
 }
 
 /// The sinusoidal position encoding `[len, d]` of pytorch-semantics.md, computed with

@@ -1,74 +1,79 @@
-//! Building blocks made of kernels, each built under its PyTorch module path: the
-//! block's weights are read from `{prefix}.*` and its output node is labelled
-//! `{prefix}`. Nodes that are not PyTorch modules get `{prefix}:{step}` labels.
+//! Building blocks made of graph operations, each built from its PyTorch module (a
+//! [`Vars`] scope): the block's weights are read from `{path}.*` and its output node is
+//! labelled `{path}`. Nodes that are not PyTorch modules get `{path}:{step}` labels.
+//! No block knows which network it is part of.
 
 pub mod attention;
+pub mod conv;
+pub mod gated;
+pub mod graph_conv;
+pub mod resnet;
+pub mod slicing;
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::graph::{Graph, LstmLayer, TensorId};
 use crate::kernels::Activation;
-use crate::weights::Weights;
+use crate::weights::{Init, Vars};
 
-/// `nn.Linear` at module path `path`: weight `{path}.weight` `(out, in)`, bias
-/// `{path}.bias` (optional in the file as in PyTorch).
+/// `nn.Linear` module `vs` to `out` features over the last axis of `x`: weight
+/// `(out, in)`, bias `(out)`; node `label` (the module path unless a fused activation
+/// makes the node's output differ from the module's).
 pub fn linear(
     g: &mut Graph,
-    w: &Weights,
-    path: &str,
-    x: TensorId,
-    activation: Activation,
-) -> Result<TensorId> {
-    linear_as(g, w, path, path, x, activation)
-}
-
-/// [`linear`] labelled `label`: where a fused activation makes the node's output
-/// differ from the module's.
-pub fn linear_as(
-    g: &mut Graph,
-    w: &Weights,
-    path: &str,
+    vs: &Vars,
     label: &str,
     x: TensorId,
+    out: usize,
     activation: Activation,
 ) -> Result<TensorId> {
-    let weight = w.get(&format!("{path}.weight"))?;
-    let bias_key = format!("{path}.bias");
-    let bias = if w.contains(&bias_key) {
-        Some(w.get(&bias_key)?.data.as_slice())
-    } else {
-        None
-    };
-    g.linear(label, x, &weight.data, bias, activation)
+    let input = *g.shape(x).last().expect("shapes are non-empty");
+    let weight = vs.get("weight", &[out, input])?;
+    let bias = vs.get_with("bias", &[out], Init::FanIn(input))?;
+    g.linear(label, x, &weight.data, Some(&bias.data), activation)
 }
 
-/// A `layers`-deep bidirectional `nn.LSTM` (batch 1, sequence first) at module path
-/// `path` over `x` `[T, in]`: layer k reads `{path}.weight_ih_l{k}[_reverse]` etc.
-/// The last layer's output `[T, 2H]` is labelled `{path}`, earlier ones `{path}:l{k}`.
+/// A `layers`-deep bidirectional `nn.LSTM` (batch 1, sequence first) of `hidden`
+/// units, module `vs`, over `x` `[T, in]`: layer k reads `weight_ih_l{k}[_reverse]`
+/// etc. The last layer's output `[T, 2H]` is labelled with the module path, earlier
+/// ones `{path}:l{k}`.
 pub fn bidirectional_lstm(
     g: &mut Graph,
-    w: &Weights,
-    path: &str,
+    vs: &Vars,
     x: TensorId,
+    hidden: usize,
     layers: usize,
 ) -> Result<TensorId> {
     let mut h = x;
     for k in 0..layers {
-        let key = |name: &str, dir: usize| format!("{path}.{name}_l{k}{}", ["", "_reverse"][dir]);
-        let get = |name: &str, dir: usize| w.get(&key(name, dir));
-        let hidden = *get("weight_hh", 0)?.shape.last().unwrap_or(&0);
-        let pair =
-            |name: &str| -> Result<[&[f32]; 2]> { Ok([&get(name, 0)?.data, &get(name, 1)?.data]) };
+        let input = match *g.shape(h) {
+            [_, f] => f,
+            ref s => {
+                return Err(Error::shape(
+                    vs.path(),
+                    format!("an LSTM takes a [T, features] sequence, got {s:?}"),
+                ));
+            }
+        };
+        let pair = |name: &str, shape: &[usize], fan_in: usize| {
+            let get =
+                |dir: &str| vs.get_with(&format!("{name}_l{k}{dir}"), shape, Init::FanIn(fan_in));
+            Ok::<_, Error>([get("")?, get("_reverse")?])
+        };
+        let weight_ih = pair("weight_ih", &[4 * hidden, input], input)?;
+        let weight_hh = pair("weight_hh", &[4 * hidden, hidden], hidden)?;
+        let bias_ih = pair("bias_ih", &[4 * hidden], hidden)?;
+        let bias_hh = pair("bias_hh", &[4 * hidden], hidden)?;
         let layer = LstmLayer {
             hidden,
-            weight_ih: pair("weight_ih")?,
-            weight_hh: pair("weight_hh")?,
-            bias_ih: pair("bias_ih")?,
-            bias_hh: pair("bias_hh")?,
+            weight_ih: [&weight_ih[0].data, &weight_ih[1].data],
+            weight_hh: [&weight_hh[0].data, &weight_hh[1].data],
+            bias_ih: [&bias_ih[0].data, &bias_ih[1].data],
+            bias_hh: [&bias_hh[0].data, &bias_hh[1].data],
         };
         let label = if k + 1 == layers {
-            path.to_string()
+            vs.path().to_string()
         } else {
-            format!("{path}:l{k}")
+            vs.step(&format!("l{k}"))
         };
         h = g.lstm_bidirectional(&label, h, &layer)?;
     }

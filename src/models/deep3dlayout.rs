@@ -7,12 +7,17 @@
 
 use crate::error::{Error, Result};
 use crate::geometry::icosphere::{Mesh, ico_sphere};
-use crate::graph::{Graph, TensorId};
+use crate::gpu::Gpu;
+use crate::graph::{Executable, Graph, RunOptions, TensorId};
+use crate::io::mesh::TriangleMesh;
 use crate::kernels::Activation;
-use crate::layers::{self, attention};
-use crate::models::random::RandomWeights;
-use crate::models::resnet::{self, ConvSpec};
-use crate::weights::Weights;
+use crate::layers::conv::{Conv, LR_PAD};
+use crate::layers::graph_conv::graph_conv;
+use crate::layers::resnet::{self, ResNetConfig};
+use crate::layers::{attention, linear};
+use crate::models::{Network, Part, check_model, stated_size, width_of};
+use crate::tensor::HostTensor;
+use crate::weights::{Vars, WeightSource, Weights};
 
 /// The published icosphere level (642 vertices, then 2562).
 pub const LEVEL: usize = 3;
@@ -20,120 +25,185 @@ pub const LEVEL: usize = 3;
 /// mesh, whose scores grow as its vertex count squared (level 4: 4 x 10242^2 floats).
 pub const MAX_LEVEL: usize = 4;
 const ENCODER: &str = "feature_extractor.encoder";
+const TRANSFORMER: &str = "projection.mhsa.encoder.transen.layers.0";
 const HEADS: usize = 4;
+const GRAPH_CONVS: usize = 6;
+
+/// What fixes Deep3DLayout's shapes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LayoutConfig {
+    /// (H, W): the weights fix none; the published 512x1024.
+    pub size: [usize; 2],
+    /// The icosphere's level (the output mesh is one level finer).
+    pub level: usize,
+    pub encoder: ResNetConfig,
+    /// The graph convolutions' width (published: 128).
+    pub hidden: usize,
+    /// The transformers' feed-forward width (published: 2048).
+    pub ff: usize,
+}
+
+/// Deep3DLayout compiled for one input size: load once, predict many.
+pub struct Deep3DLayout {
+    exe: Executable,
+    size: [usize; 2],
+    faces: Vec<[u32; 3]>,
+}
+
+impl Network for Deep3DLayout {
+    type Config = LayoutConfig;
+    const MODEL: crate::models::Model = crate::models::Model::Layout;
+    const PARTS: [Part; 4] = [
+        ("encoder", &[]),
+        ("gaf", &["slicing_module"]),
+        ("stage0", &["p2m.stages.0", "p2m:icosphere"]),
+        ("stage1", &["p2m", "output"]),
+    ];
+
+    /// The size and level are the metadata's, else the published ones.
+    fn config_of(w: &Weights) -> Result<LayoutConfig> {
+        check_model(w, Self::MODEL)?;
+        let level = match w.metadata("icosphere_level") {
+            Some(l) => l
+                .parse()
+                .map_err(|_| w.error(format!("metadata icosphere_level {l:?} is not a number")))?,
+            None => LEVEL,
+        };
+        Ok(LayoutConfig {
+            size: stated_size(w)?.unwrap_or(Self::SIZE),
+            level,
+            encoder: ResNetConfig::of(w, ENCODER)?,
+            hidden: width_of(w, "p2m.stages.0.bottleneck.weight")?,
+            ff: width_of(w, &format!("p2m.stages.0.{TRANSFORMER}.linear1.weight"))?,
+        })
+    }
+
+    fn published(size: [usize; 2]) -> Result<LayoutConfig> {
+        Ok(LayoutConfig {
+            size,
+            level: LEVEL,
+            encoder: ResNetConfig::RESNET18,
+            hidden: 128,
+            ff: 2048,
+        })
+    }
+
+    fn inputs(config: &LayoutConfig) -> Vec<(&'static str, Vec<usize>)> {
+        let [h, w] = config.size;
+        vec![("rgb", vec![1, 3, h, w])]
+    }
+
+    /// Deep3DLayout on `rgb` `[1, 3, H, W]`: the stage-1 vertices `[n, 3]` (the stage-0
+    /// ones are node `p2m.stages.0`), camera at the origin, Z up, PyTorch3D order.
+    fn build(
+        g: &mut Graph,
+        vs: &Vars,
+        config: &LayoutConfig,
+        inputs: &[TensorId],
+    ) -> Result<TensorId> {
+        let level = config.level;
+        if level > MAX_LEVEL {
+            return Err(Error::shape(
+                "p2m:icosphere",
+                format!("icosphere level {level}: levels 0 to {MAX_LEVEL} are supported"),
+            ));
+        }
+        let maps = gravity_aligned_features(g, vs, config, inputs[0])?;
+        let sphere = ico_sphere(level);
+        let coords: Vec<f32> = sphere.verts.iter().flat_map(|v| v.to_array()).collect();
+        let verts = g.constant("p2m:icosphere", &[sphere.verts.len(), 3], coords)?;
+        let stages = vs.pp("p2m").pp("stages");
+        let (moved, features) = stage(g, &stages.pp(0), config, &maps, (verts, &sphere), None)?;
+        let (fine, table) = sphere.subdivide();
+        let verts1 = g.gather_rows("p2m:subdivided_vertices", moved, None, &table)?;
+        let features1 = g.gather_rows("p2m:subdivided_features", features, None, &table)?;
+        let stage1 = stages.pp(1);
+        let out = stage(g, &stage1, config, &maps, (verts1, &fine), Some(features1))?.0;
+        g.reshape("output", out, &[fine.verts.len(), 3])
+    }
+}
 
 /// Normalised RGB `[1, 3, H, W]` in [0, 1] to the four GAF maps G0..G3: per encoder
 /// level of c channels, three Conv2d 3x3 stride (2,1) + bias + ELU blocks,
 /// c -> c/2 -> c/4 -> c (`slicing_module.slc_lst.{i}.layer.{j}.layers.0.1.*`).
-pub fn image_features(g: &mut Graph, w: &Weights, rgb: TensorId) -> Result<[TensorId; 4]> {
+fn gravity_aligned_features(
+    g: &mut Graph,
+    vs: &Vars,
+    config: &LayoutConfig,
+    rgb: TensorId,
+) -> Result<[TensorId; 4]> {
     let x = resnet::normalize(g, rgb)?;
-    let levels = resnet::encoder(g, w, ENCODER, x)?;
-    let mut maps = Vec::new();
+    let levels = config.encoder.encoder(g, &vs.pp(ENCODER), x)?;
+    let mut maps = levels;
     for (i, level) in levels.into_iter().enumerate() {
+        let module = vs.pp("slicing_module").pp("slc_lst").pp(i);
+        let c = g.shape(level)[1];
         let mut y = level;
-        for j in 0..3 {
-            let path = format!("slicing_module.slc_lst.{i}.layer.{j}");
-            let spec = ConvSpec {
-                path: &format!("{path}.layers.0.1"),
-                bn: None,
-                stride: [2, 1],
-                activation: Activation::Elu { alpha: 1.0 },
-                residual: None,
-                gate: None,
-                upsample_rows: false,
-            };
-            y = resnet::conv(g, w, &path, y, spec)?;
+        for (j, out) in [c / 2, c / 4, c].into_iter().enumerate() {
+            let block = module.pp("layer").pp(j);
+            y = Conv::new(out, 3, LR_PAD)
+                .stride([2, 1])
+                .with_bias()
+                .activation(Activation::Elu { alpha: 1.0 })
+                .build(g, &block.pp("layers.0.1"), block.path(), y)?;
         }
         // The level's module output is its last block's.
         let shape = g.shape(y).to_vec();
-        maps.push(g.reshape(&format!("slicing_module.slc_lst.{i}"), y, &shape)?);
+        maps[i] = g.reshape(module.path(), y, &shape)?;
     }
-    Ok([maps[0], maps[1], maps[2], maps[3]])
+    Ok(maps)
 }
 
-/// One refinement stage `p2m.stages.{s}` on vertices `verts` `[n, 3]` of `mesh`'s
-/// topology; returns the moved vertices (node `p2m.stages.{s}`) and the last features.
+/// One refinement stage (module `vs`, `p2m.stages.{s}`) on vertices `verts` `[n, 3]`
+/// of `mesh`'s topology; returns the moved vertices (node `{path}`) and the last
+/// features.
 fn stage(
     g: &mut Graph,
-    w: &Weights,
-    s: usize,
+    vs: &Vars,
+    config: &LayoutConfig,
     maps: &[TensorId; 4],
     (verts, mesh): (TensorId, &Mesh),
     previous: Option<TensorId>,
 ) -> Result<(TensorId, TensorId)> {
-    let p = format!("p2m.stages.{s}");
     let n = mesh.verts.len();
     let mut pooled = Vec::new();
     for (i, &map) in maps.iter().enumerate() {
-        pooled.push(g.grid_sample(&format!("{p}:pool{i}"), map, verts, true)?);
+        pooled.push(g.grid_sample(&vs.step(&format!("pool{i}")), map, verts, true)?);
     }
-    let features = g.concat(&format!("{p}:pooled"), &pooled, 1)?;
+    let features = g.concat(&vs.step("pooled"), &pooled, 1)?;
     let d = g.shape(features)[1];
     let pe = g.constant(
-        &format!("{p}:position_encoding"),
+        &vs.step("position_encoding"),
         &[n, d],
         attention::sinusoidal_encoding(n, d),
     )?;
-    let x = g.add(&format!("{p}:encoded"), features, pe)?;
-    let x = attention::prenorm_encoder_layer(
-        g,
-        w,
-        &format!("{p}.projection.mhsa.encoder.transen.layers.0"),
-        x,
-        HEADS,
-    )?;
+    let x = g.add(&vs.step("encoded"), features, pe)?;
+    let x = attention::prenorm_encoder_layer(g, &vs.pp(TRANSFORMER), x, HEADS, config.ff)?;
     // Fused with its ReLU, so not the bottleneck module's own output.
-    let b = layers::linear_as(
+    let relu = vs.step("bottleneck_relu");
+    let b = linear(
         g,
-        w,
-        &format!("{p}.bottleneck"),
-        &format!("{p}:bottleneck_relu"),
+        &vs.pp("bottleneck"),
+        &relu,
         x,
+        config.hidden,
         Activation::Relu,
     )?;
     let mut parts = vec![b, verts];
     parts.extend(previous);
-    let mut h = g.concat(&format!("{p}:gconv_input0"), &parts, 1)?;
+    let mut h = g.concat(&vs.step("gconv_input0"), &parts, 1)?;
     let neighbours = mesh.neighbours();
     let mut f = h;
-    for k in 0..6 {
-        let c = format!("{p}.gconvs.{k}");
-        let own = layers::linear(g, w, &format!("{c}.w0"), h, Activation::Identity)?;
-        let sent = layers::linear(g, w, &format!("{c}.w1"), h, Activation::Identity)?;
-        let y = g.gather_rows(&c, sent, Some(own), &neighbours)?;
-        f = g.activation(&format!("{c}:relu"), y, Activation::Relu)?;
-        h = g.concat(&format!("{p}:gconv_input{}", k + 1), &[f, verts], 1)?;
+    for k in 0..GRAPH_CONVS {
+        let conv = vs.pp("gconvs").pp(k);
+        let y = graph_conv(g, &conv, h, &neighbours, config.hidden)?;
+        f = g.activation(&conv.step("relu"), y, Activation::Relu)?;
+        h = g.concat(&vs.step(&format!("gconv_input{}", k + 1)), &[f, verts], 1)?;
     }
-    let offset = layers::linear(g, w, &format!("{p}.vert_offset"), h, Activation::Identity)?;
-    let moved = g.add(&p, verts, offset)?;
+    let offset = vs.pp("vert_offset");
+    let offset = linear(g, &offset, offset.path(), h, 3, Activation::Identity)?;
+    let moved = g.add(vs.path(), verts, offset)?;
     Ok((moved, f))
-}
-
-/// Builds Deep3DLayout on `rgb` `[1, 3, H, W]`: returns the stage-1 vertices `[n, 3]`
-/// (node "output"; the stage-0 ones are node `p2m.stages.0`), camera at the origin,
-/// Z up, PyTorch3D order. `level` is the icosphere's (published: [`LEVEL`]).
-pub fn build(g: &mut Graph, w: &Weights, rgb: TensorId, level: usize) -> Result<TensorId> {
-    if level > MAX_LEVEL {
-        return Err(Error::shape(
-            "p2m:icosphere",
-            format!("icosphere level {level}: levels 0 to {MAX_LEVEL} are supported"),
-        ));
-    }
-    let maps = image_features(g, w, rgb)?;
-    let sphere = ico_sphere(level);
-    let coords: Vec<f32> = sphere.verts.iter().flat_map(|v| v.to_array()).collect();
-    let verts = g.constant("p2m:icosphere", &[sphere.verts.len(), 3], coords)?;
-    let (moved, features) = stage(g, w, 0, &maps, (verts, &sphere), None)?;
-    let (fine, table) = sphere.subdivide();
-    let verts1 = g.gather_rows("p2m:subdivided_vertices", moved, None, &table)?;
-    let features1 = g.gather_rows("p2m:subdivided_features", features, None, &table)?;
-    let out = stage(g, w, 1, &maps, (verts1, &fine), Some(features1))?.0;
-    g.reshape("output", out, &[fine.verts.len(), 3])
-}
-
-/// The backbone's name (`resnet18`).
-pub fn backbone(w: &Weights) -> Result<String> {
-    resnet::backbone_name(w, ENCODER)
 }
 
 /// The faces of the output mesh (stage 1) for `level`.
@@ -141,48 +211,23 @@ pub fn output_faces(level: usize) -> Vec<[u32; 3]> {
     ico_sphere(level).subdivide().0.faces
 }
 
-/// Deep3DLayout compiled for one input size: load once, predict many.
-pub struct Deep3DLayout {
-    exe: crate::graph::Executable,
-    size: [usize; 2],
-    faces: Vec<[u32; 3]>,
-}
-
 impl Deep3DLayout {
     /// The published input size.
     pub const SIZE: [usize; 2] = [512, 1024];
 
-    /// The input size and icosphere level `w` was trained for: its metadata's, else
-    /// the published [`Deep3DLayout::SIZE`] and [`LEVEL`] (the weights fix neither).
-    pub fn config_of(w: &Weights) -> Result<([usize; 2], usize)> {
-        let size = w.input_size()?.unwrap_or(Self::SIZE);
-        let level = match w.metadata("icosphere_level") {
-            Some(l) => l
-                .parse()
-                .map_err(|_| w.error(format!("metadata icosphere_level {l:?} is not a number")))?,
-            None => LEVEL,
-        };
-        Ok((size, level))
+    /// Loads weights (safetensors, the authors' key names) and compiles the network
+    /// for the input size and level they were made for.
+    pub fn load(gpu: &Gpu, path: &std::path::Path) -> Result<Self> {
+        let w = Weights::load(path)?;
+        Self::new(gpu, &WeightSource::file(&w), &Self::config_of(&w)?)
     }
 
-    /// Compiles the network from `w` for an input of `size` (H, W) on a level-`level`
-    /// icosphere ([`LEVEL`] for the published checkpoints).
-    pub fn build_for(
-        gpu: &crate::gpu::Gpu,
-        w: &Weights,
-        size: [usize; 2],
-        level: usize,
-    ) -> Result<Self> {
-        w.check_model(crate::models::Model::Layout)?;
-        let mut g = Graph::new();
-        let rgb = g.input("rgb", &[1, 3, size[0], size[1]])?;
-        let verts = build(&mut g, w, rgb, level)?;
-        g.output(verts);
-        w.check_all_used(crate::models::Model::Layout)?;
+    /// Compiles the network in `config` with the weights of `source`.
+    pub fn new(gpu: &Gpu, source: &WeightSource, config: &LayoutConfig) -> Result<Self> {
         Ok(Self {
-            exe: crate::graph::Executable::new(gpu, g)?,
-            size,
-            faces: output_faces(level),
+            exe: Executable::new(gpu, crate::models::graph::<Self>(source, config)?)?,
+            size: config.size,
+            faces: output_faces(config.level),
         })
     }
 
@@ -192,63 +237,16 @@ impl Deep3DLayout {
 
     /// The room mesh of `rgb` `[1, 3, H, W]` in [0, 1]: the stage-1 vertices (network
     /// frame: camera at the origin, Z up) and the faces, PyTorch3D order.
-    pub fn predict(
-        &self,
-        rgb: &crate::tensor::HostTensor,
-    ) -> Result<crate::io::mesh::TriangleMesh> {
-        let mut out = self
-            .exe
-            .run(&[("rgb", rgb)], &crate::graph::RunOptions::default())?;
+    pub fn predict(&self, rgb: &HostTensor) -> Result<TriangleMesh> {
+        let mut out = self.exe.run(&[("rgb", rgb)], &RunOptions::default())?;
         let v = out
             .outputs
             .remove("output")
             .expect("the graph's output")
             .data;
-        Ok(crate::io::mesh::TriangleMesh {
+        Ok(TriangleMesh {
             verts: v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(),
             faces: self.faces.clone(),
         })
     }
-}
-
-/// Seeded random weights of Deep3DLayout (deep3dlayout.md's shapes; any input size).
-pub fn random_weights(seed: u64) -> Weights {
-    let mut r = RandomWeights::new(seed);
-    r.resnet(ENCODER, [2, 2, 2, 2], false);
-    let mut d = 0;
-    for (i, c) in [64, 128, 256, 512].into_iter().enumerate() {
-        for (j, (a, b)) in [(c, c / 2), (c / 2, c / 4), (c / 4, c)]
-            .into_iter()
-            .enumerate()
-        {
-            r.conv_bias(
-                &format!("slicing_module.slc_lst.{i}.layer.{j}.layers.0.1"),
-                b,
-                a,
-                3,
-            );
-        }
-        d += c;
-    }
-    const HIDDEN: usize = 128;
-    for s in 0..2 {
-        let p = format!("p2m.stages.{s}");
-        r.transformer_layer(
-            &format!("{p}.projection.mhsa.encoder.transen.layers.0"),
-            d,
-            2048,
-        );
-        r.linear(&format!("{p}.bottleneck"), HIDDEN, d);
-        for k in 0..6 {
-            let ci = if k == 0 && s == 1 {
-                2 * HIDDEN + 3
-            } else {
-                HIDDEN + 3
-            };
-            r.linear(&format!("{p}.gconvs.{k}.w0"), HIDDEN, ci);
-            r.linear(&format!("{p}.gconvs.{k}.w1"), HIDDEN, ci);
-        }
-        r.linear(&format!("{p}.vert_offset"), 3, HIDDEN + 3);
-    }
-    r.into_weights("random Deep3DLayout")
 }

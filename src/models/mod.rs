@@ -1,10 +1,14 @@
-//! The networks, built as graphs from weights keyed by their PyTorch module paths.
+//! The networks. Each is one [`Network`] implementation: its configuration read from
+//! weights, its graph built through a [`WeightSource`] (a file, or seeded random
+//! weights of the shapes it asks for), and its parts for the benchmark.
 
 pub mod deep3dlayout;
 pub mod dpc;
-pub mod random;
-pub mod resnet;
 pub mod slicenet;
+
+use crate::error::Result;
+use crate::graph::{Graph, TensorId};
+use crate::weights::{Vars, WeightSource, Weights};
 
 /// The three networks, by the name the CLI, the benchmarks and the `model` entry of a
 /// converted checkpoint's metadata give them.
@@ -38,4 +42,110 @@ impl Model {
             Model::Layout => "Deep3DLayout",
         }
     }
+}
+
+/// A part of a network for the benchmark's split: its name and the label prefixes of
+/// its nodes.
+pub type Part = (&'static str, &'static [&'static str]);
+
+/// One network: what its shapes depend on, and how its graph is built.
+pub trait Network {
+    /// Everything that fixes the network's tensor shapes: input size, widths, depths.
+    type Config: Clone + std::fmt::Debug + PartialEq;
+
+    const MODEL: Model;
+
+    /// The parts a run is split into, in graph order; a node whose label starts with
+    /// none of a later part's prefixes belongs to the first.
+    const PARTS: [Part; 4];
+
+    /// The configuration `w` holds: from the metadata `pano-gpu convert` writes, else
+    /// from the tensors' names and shapes. Weights whose metadata names another model
+    /// are refused.
+    fn config_of(w: &Weights) -> Result<Self::Config>;
+
+    /// The published network at input size `[H, W]` (benchmarks, random weights).
+    fn published(size: [usize; 2]) -> Result<Self::Config>;
+
+    /// The graph's inputs, names and shapes, in the order [`Network::build`] takes them.
+    fn inputs(config: &Self::Config) -> Vec<(&'static str, Vec<usize>)>;
+
+    /// Builds the network on `inputs` with the weights of `vs`; returns its output
+    /// (node `output`).
+    fn build(
+        g: &mut Graph,
+        vs: &Vars,
+        config: &Self::Config,
+        inputs: &[TensorId],
+    ) -> Result<TensorId>;
+
+    /// The part of a node, from its label.
+    fn part_of(label: &str) -> &'static str {
+        let owner = Self::PARTS[1..]
+            .iter()
+            .find(|(_, prefixes)| prefixes.iter().any(|p| label.starts_with(p)));
+        owner.unwrap_or(&Self::PARTS[0]).0
+    }
+}
+
+/// The whole graph of `N` in `config` with the weights of `source`: inputs declared,
+/// output marked. Every tensor of a file must be one a layer took: such weights are for another configuration, and
+/// running without the tensor would silently give another network.
+pub fn graph<N: Network>(source: &WeightSource, config: &N::Config) -> Result<Graph> {
+    let mut g = Graph::new();
+    let inputs = N::inputs(config)
+        .into_iter()
+        .map(|(name, shape)| g.input(name, &shape))
+        .collect::<Result<Vec<_>>>()?;
+    let output = N::build(&mut g, &source.root(), config, &inputs)?;
+    g.output(output);
+    if let Some(w) = source.weights()
+        && let Some(key) = w.unused().first()
+    {
+        return Err(w.error(format!(
+            "{key} {:?} is part of no {} layer",
+            w.shape_of(key)?,
+            N::MODEL.name()
+        )));
+    }
+    Ok(g)
+}
+
+/// Refuses weights whose metadata (written by `pano-gpu convert`) names another model
+/// than `model`; files without that entry pass.
+fn check_model(w: &Weights, model: Model) -> Result<()> {
+    match w.metadata("model") {
+        Some(m) if m != model.key() => {
+            let holds = Model::parse(m).map_or(m.to_string(), |m| m.name().to_string());
+            Err(w.error(format!(
+                "these are weights of {holds}, not {}",
+                model.name()
+            )))
+        }
+        _ => Ok(()),
+    }
+}
+
+/// The input size (H, W) the metadata states (`input_size`, e.g. `512x1024`).
+fn stated_size(w: &Weights) -> Result<Option<[usize; 2]>> {
+    let Some(s) = w.metadata("input_size") else {
+        return Ok(None);
+    };
+    let parse = || {
+        let (h, width) = s.split_once('x')?;
+        Some([h.parse().ok()?, width.parse().ok()?])
+    };
+    parse()
+        .map(Some)
+        .ok_or_else(|| w.error(format!("metadata input_size {s:?} is not HxW")))
+}
+
+/// The first axis of tensor `key`: a layer's output width.
+fn width_of(w: &Weights, key: &str) -> Result<usize> {
+    Ok(w.shape_of(key)?.first().copied().unwrap_or(0))
+}
+
+/// How many `pattern(j)` keys `w` holds for j = 0, 1, ...
+fn count_of(w: &Weights, pattern: impl Fn(usize) -> String) -> usize {
+    (0..).take_while(|&j| w.contains(&pattern(j))).count()
 }

@@ -2,9 +2,11 @@
 //! its state-dict name (`feature_extractor.encoder.conv1.1.weight`), so a model looks
 //! its layers up by the same module paths it labels its graph nodes with.
 //!
-//! [`checkpoint`] turns the authors' PyTorch checkpoints into such files.
+//! [`WeightSource`] hands them to the layers that build a graph, scoped by module path.
 
-pub mod checkpoint;
+mod source;
+
+pub use source::{Init, Vars, WeightSource};
 
 use std::collections::{HashMap, HashSet};
 use std::path::Path;
@@ -13,7 +15,6 @@ use std::sync::Mutex;
 use safetensors::{Dtype, SafeTensors};
 
 use crate::error::{Error, Result};
-use crate::models::Model;
 use crate::tensor::HostTensor;
 
 /// The floating-point tensors of one safetensors file, as f32 (f16 and bf16 widened,
@@ -159,6 +160,15 @@ impl Weights {
         Ok(t)
     }
 
+    /// The shape of tensor `key`, without counting it as used (configurations are read
+    /// from shapes before a graph is built).
+    pub fn shape_of(&self, key: &str) -> Result<&[usize]> {
+        match self.tensors.get(key) {
+            Some(t) => Ok(&t.shape),
+            None => Err(self.error(format!("no tensor {key}"))),
+        }
+    }
+
     pub fn contains(&self, key: &str) -> bool {
         self.tensors.contains_key(key)
     }
@@ -172,55 +182,11 @@ impl Weights {
         self.tensors.keys().map(String::as_str)
     }
 
-    /// Refuses weights holding a (floating-point) tensor that no [`Weights::get`] has
-    /// asked for, once `model`'s graph is built: such weights are for another
-    /// configuration, and running without the tensor would silently give another
-    /// network.
-    pub fn check_all_used(&self, model: Model) -> Result<()> {
-        match self.unused().first() {
-            Some(key) => Err(self.error(format!(
-                "{key} {:?} is part of no {} layer",
-                self.tensors[*key].shape,
-                model.name()
-            ))),
-            None => Ok(()),
-        }
-    }
-
     /// The keys no [`Weights::get`] has asked for yet, sorted.
     pub fn unused(&self) -> Vec<&str> {
         let used = self.used.lock().expect("no panics while holding the lock");
         let mut keys: Vec<&str> = self.keys().filter(|k| !used.contains(*k)).collect();
         keys.sort_unstable();
         keys
-    }
-
-    /// Refuses weights whose metadata (written by `pano-gpu convert`) names another
-    /// model than `model`; files without that entry pass.
-    pub fn check_model(&self, model: Model) -> Result<()> {
-        match self.metadata("model") {
-            Some(m) if m != model.key() => {
-                let holds = Model::parse(m).map_or(m.to_string(), |m| m.name().to_string());
-                Err(self.error(format!(
-                    "these are weights of {holds}, not {}",
-                    model.name()
-                )))
-            }
-            _ => Ok(()),
-        }
-    }
-
-    /// The input size (H, W) the metadata states (`input_size`, e.g. `512x1024`).
-    pub fn input_size(&self) -> Result<Option<[usize; 2]>> {
-        let Some(s) = self.metadata("input_size") else {
-            return Ok(None);
-        };
-        let parse = || {
-            let (h, w) = s.split_once('x')?;
-            Some([h.parse().ok()?, w.parse().ok()?])
-        };
-        parse()
-            .map(Some)
-            .ok_or_else(|| self.error(format!("metadata input_size {s:?} is not HxW")))
     }
 }

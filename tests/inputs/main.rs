@@ -341,7 +341,7 @@ fn weights() {
 fn checkpoints() {
     let dumps = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/dumps/checkpoints");
     let n = cases_per_seed(150);
-    let read = |p: &Path| outcome(pano_gpu::weights::checkpoint::read(p));
+    let read = |p: &Path| outcome(pano_gpu::checkpoint::read(p));
     // The pickle comes first in both formats (zip: the first member, stored).
     for (name, file) in [
         ("zip.pth", "dpc_tiny_dataparallel.pth"),

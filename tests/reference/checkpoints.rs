@@ -7,10 +7,12 @@ use std::collections::HashMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use pano_gpu::models::Model;
+use pano_gpu::WeightSource;
+use pano_gpu::checkpoint;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
-use pano_gpu::weights::checkpoint;
+use pano_gpu::models::slicenet::SliceNet;
+use pano_gpu::models::{Model, Network};
 use pano_gpu::{HostTensor, Weights};
 use sha2::Digest;
 
@@ -89,7 +91,13 @@ fn converts_bit_identically(file: &str, case: &str, model: Model, input_size: &s
         Some(sha256_hex(&source).as_str())
     );
     let other = Model::ALL.into_iter().find(|&m| m != model).unwrap();
-    let err = w.check_model(other).unwrap_err().to_string();
+    let err = match other {
+        Model::SliceNet => SliceNet::config_of(&w).map(drop),
+        Model::Dpc => Dpc::config_of(&w).map(drop),
+        Model::Layout => Deep3DLayout::config_of(&w).map(drop),
+    }
+    .unwrap_err()
+    .to_string();
     assert!(
         err.contains(&format!("weights of {}", model.name())),
         "{err}"
@@ -110,7 +118,8 @@ fn legacy_format_wrapped_checkpoint_converts_bit_identically() {
     assert_eq!(w.metadata("icosphere_level"), Some("2"));
     let kwargs: serde_json::Value = serde_json::from_str(w.metadata("kwargs").unwrap()).unwrap();
     assert_eq!(kwargs["icosphere_level"], 2);
-    assert_eq!(Deep3DLayout::config_of(&w).unwrap(), ([128, 256], 2));
+    let config = Deep3DLayout::config_of(&w).unwrap();
+    assert_eq!((config.size, config.level), ([128, 256], 2));
 }
 
 #[test]
@@ -140,7 +149,7 @@ fn layout_kwargs_that_do_not_fit_are_refused() {
 fn zip_format_dataparallel_checkpoint_converts_bit_identically() {
     // Its name's length once defeated the zip crate (see generate.py's CHECKPOINTS).
     let w = converts_bit_identically("dpc_tiny_dataparallel", "dpc_tiny", Model::Dpc, "256x512");
-    assert_eq!(Dpc::size_of(&w).unwrap(), [256, 512]);
+    assert_eq!(Dpc::config_of(&w).unwrap().size, [256, 512]);
     assert_eq!(w.metadata("kwargs"), None);
 
     // --half stores every tensor rounded to f16; the loader widens it back.
@@ -300,7 +309,6 @@ fn convert_refuses_bad_files_and_keeps_existing_outputs() {
 /// predicts exactly what it does from the dump's own tensors.
 #[test]
 fn plain_state_dicts_with_integer_buffers_load() {
-    use pano_gpu::models::slicenet::SliceNet;
     use safetensors::{Dtype, tensor::TensorView};
 
     let state = dump_state_dict("slicenet_tiny");
@@ -362,30 +370,26 @@ fn plain_state_dicts_with_integer_buffers_load() {
         .unwrap()
         .predict(rgb)
         .unwrap();
-    let size = [rgb.shape[2], rgb.shape[3]];
+    let compile = |w: &Weights| {
+        let config = SliceNet::config_of(w).unwrap();
+        SliceNet::new(crate::device::gpu(), &WeightSource::file(w), &config)
+    };
     // A float tensor no layer takes is refused, named: the weights are for another network.
     let mut extra = state.clone();
     extra.insert(
         "decoder.extra.weight".into(),
         HostTensor::new(&[2, 2], vec![0.0; 4]),
     );
-    let err = SliceNet::build_for(
-        crate::device::gpu(),
-        &Weights::from_tensors("extra", extra),
-        size,
-    )
-    .err()
-    .expect("refused")
-    .to_string();
+    let err = compile(&Weights::from_tensors("extra", extra))
+        .err()
+        .expect("refused")
+        .to_string();
     assert!(
         err.contains("decoder.extra.weight [2, 2] is part of no SliceNet layer"),
         "{err}"
     );
     let reference = Weights::from_tensors("dump", state);
-    let from_dump = SliceNet::build_for(crate::device::gpu(), &reference, size)
-        .unwrap()
-        .predict(rgb)
-        .unwrap();
+    let from_dump = compile(&reference).unwrap().predict(rgb).unwrap();
     assert_eq!(from_file.data, from_dump.data);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,7 +5,11 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use pano_gpu::WeightSource;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
+use pano_gpu::models::Network;
+use pano_gpu::models::deep3dlayout::Deep3DLayout;
+use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Error, Weights};
 
@@ -80,8 +84,7 @@ fn depth_writes_what_the_library_computes() {
 
     let rgb = RgbImage::read(&image).unwrap();
     assert_eq!((rgb.width, rgb.height), (1024, 512));
-    let net =
-        SliceNet::build_for(gpu(), &Weights::load(&tiny_weights()).unwrap(), [64, 128]).unwrap();
+    let net = SliceNet::load(gpu(), &tiny_weights()).unwrap();
     let want = net.predict(&rgb.to_tensor([64, 128])).unwrap();
     let got = DepthMap::read_exr(&exr).unwrap();
     assert_eq!((got.width, got.height), (128, 64));
@@ -204,9 +207,10 @@ fn depth_refuses_bad_input_and_keeps_existing_files() {
 
     // Weights made for another size than the one asked for.
     let w = Weights::load(&tiny_weights()).unwrap();
-    let err = SliceNet::build_for(gpu(), &w, [128, 256])
-        .err()
-        .expect("refused");
+    let err = SliceNet::config_of(&w)
+        .unwrap()
+        .at_size([128, 256])
+        .expect_err("refused");
     assert!(matches!(err, Error::Shape { .. }), "{err}");
     assert!(
         err.to_string()
@@ -236,13 +240,10 @@ fn layout_writes_the_mesh_the_library_predicts() {
     let (obj, ply) = (dir.join("room.obj"), dir.join("room.ply"));
     let out = layout(&["-o", obj.to_str().unwrap(), "-o", ply.to_str().unwrap()]);
     succeeded(&out);
-    let net = pano_gpu::models::deep3dlayout::Deep3DLayout::build_for(
-        gpu(),
-        &Weights::load(&weights).unwrap(),
-        [128, 256],
-        2,
-    )
-    .unwrap();
+    let w = Weights::load(&weights).unwrap();
+    let mut config = Deep3DLayout::config_of(&w).unwrap();
+    (config.size, config.level) = ([128, 256], 2);
+    let net = Deep3DLayout::new(gpu(), &WeightSource::file(&w), &config).unwrap();
     let want = net
         .predict(&RgbImage::read(&image).unwrap().to_tensor([128, 256]))
         .unwrap();
@@ -340,9 +341,7 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
     };
     let out = run(&sparse_path, &exr);
     succeeded(&out);
-    let net =
-        pano_gpu::models::dpc::Dpc::build_for(gpu(), &Weights::load(&weights).unwrap(), [256, 512])
-            .unwrap();
+    let net = Dpc::load(gpu(), &weights).unwrap();
     let sparse_t = sparse.to_sparse_tensor(&sparse_path, [256, 512]).unwrap();
     assert!(
         sparse_t.data.iter().any(|&v| v > 0.0),
@@ -719,7 +718,7 @@ fn batches_run_folders_and_globs_skipping_bad_inputs() {
         err.contains("broken.png") && err.contains("1 of 3 inputs"),
         "{err}"
     );
-    let net = SliceNet::build_for(gpu(), &Weights::load(&weights).unwrap(), [64, 128]).unwrap();
+    let net = SliceNet::load(gpu(), &weights).unwrap();
     for stem in ["matterport_UwV83HsGsw3_rgb16", "pano3dlayout_apartment1"] {
         let input = std::fs::read_dir(&inputs)
             .unwrap()
@@ -883,7 +882,7 @@ fn bench_json_reports_a_size_a_model_cannot_take() {
     assert_eq!(row["model"], "DPC", "{json}");
     assert_eq!(row["res"], "64x96", "{json}");
     let error = row["error"].as_str().unwrap_or_else(|| panic!("{json}"));
-    assert!(error.contains("multiple of 32"), "{json}");
+    assert!(error.contains("power of two from 32"), "{json}");
 }
 
 /// A run killed while it writes leaves no half-written file under a requested name:

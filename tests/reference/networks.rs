@@ -1,25 +1,17 @@
-//! The network dumps. Until a network runs on the Rust side, its dumps stand alone:
-//! these tests check that each loads and holds the layout its spec defines (state-dict
-//! names and shapes, parameter counts, outputs), so that the model issues can build on
-//! them. Tiny configurations run in CI; the full-size ones are opt-in (`--ignored`,
-//! after `python tests/reference/generate.py --full`).
+//! The networks' one definition against the reference: each dump's state dict is
+//! exactly the network the engine builds in the configuration the dump states (every
+//! tensor taken by a layer, in the shape the layer asks for), the published networks
+//! have the parameter counts of their specs, and whole networks run layer by layer.
+//! Tiny configurations run in CI; the full-size dumps are opt-in (`--ignored`, after
+//! `python tests/reference/generate.py --full`).
+
+use pano_gpu::models::deep3dlayout::Deep3DLayout;
+use pano_gpu::models::dpc::Dpc;
+use pano_gpu::models::slicenet::SliceNet;
+use pano_gpu::models::{Network, graph};
+use pano_gpu::{WeightSource, Weights};
 
 use crate::compare::Dump;
-
-/// Parameters (not buffers) in a dump's state dict.
-fn parameter_count(dump: &Dump) -> usize {
-    dump.tensors
-        .keys()
-        .filter(|k| !k.contains("running_") && !k.ends_with("num_batches_tracked"))
-        .filter(|k| {
-            k.ends_with("weight")
-                || k.ends_with("bias")
-                || k.contains("weight_")
-                || k.contains("bias_")
-        })
-        .map(|k| dump.get(k).len())
-        .sum()
-}
 
 fn assert_finite_with_spread(dump: &Dump, key: &str) {
     let t = &dump.get(key).data;
@@ -42,195 +34,68 @@ fn assert_finite_with_spread(dump: &Dump, key: &str) {
     );
 }
 
-/// Sliced height of a level: three stride-2 3x3 convolutions with padding 1.
-fn sliced(mut h: usize) -> usize {
-    for _ in 0..3 {
-        h = (h - 1) / 2 + 1;
-    }
-    h
-}
-
-fn check_slicenet(dump: &Dump, channels: [usize; 4]) {
-    let (h, w, hidden) = (
-        dump.config_usize("height"),
-        dump.config_usize("width"),
-        dump.config_usize("hidden"),
-    );
-    assert_eq!(dump.get("input.rgb").shape, [1, 3, h, w]);
-    assert_eq!(dump.get("output").shape, [1, h, w]);
-    // LR_PAD: the stem and every 3x3 conv carry `.1`; 1x1 convs keep plain names.
-    assert_eq!(
-        dump.get("feature_extractor.encoder.conv1.1.weight").shape[2..],
-        [7, 7]
-    );
-    assert!(
-        dump.tensors
-            .contains("feature_extractor.encoder.layer1.0.conv2.1.weight")
-    );
-    assert!(
-        dump.tensors
-            .contains("feature_extractor.encoder.layer1.0.downsample.0.weight")
-    );
-    let mut features = 0;
-    for (i, c) in channels.into_iter().enumerate() {
-        for (j, (cin, cout)) in [(c, c / 2), (c / 2, c / 4), (c / 4, c / 8)]
-            .into_iter()
-            .enumerate()
-        {
-            let p = format!("slicing_module.slc_lst.{i}.layer.{j}.layers");
-            assert_eq!(
-                dump.get(&format!("{p}.0.1.weight")).shape,
-                [cout, cin, 3, 3]
-            );
-            assert_eq!(dump.get(&format!("{p}.1.running_var")).shape, [cout]);
-            assert_eq!(
-                dump.get(&format!("{p}.2.weight")).shape,
-                [cout],
-                "per-channel PReLU"
-            );
-        }
-        features += c / 8 * sliced(h >> (i + 2));
-    }
-    for l in 0..2 {
-        let input = if l == 0 { features } else { 2 * hidden };
-        for suffix in ["", "_reverse"] {
-            assert_eq!(
-                dump.get(&format!("bi_rnn.weight_ih_l{l}{suffix}")).shape,
-                [4 * hidden, input]
-            );
-            assert_eq!(
-                dump.get(&format!("bi_rnn.weight_hh_l{l}{suffix}")).shape,
-                [4 * hidden, hidden]
-            );
-        }
-    }
-    let blocks = h.ilog2() as usize;
-    assert_eq!(dump.get("decoder.0.layers.0.1.weight").shape[1], 2 * hidden);
-    assert_eq!(
-        dump.get(&format!("decoder.{}.layers.0.1.weight", blocks - 1))
-            .shape[0],
-        1
-    );
-    assert!(
-        !dump
-            .tensors
-            .contains(&format!("decoder.{blocks}.layers.0.1.weight"))
-    );
+/// The configuration the dump's state dict holds, checked to be exactly `N`'s network
+/// (a missing, misshapen or extra tensor fails, named); and the parameters it has.
+fn holds_the_network<N: Network>(
+    dump: &Dump,
+    adjust: impl FnOnce(&mut N::Config),
+) -> (N::Config, usize) {
+    let w = Weights::from_tensors(&dump.name, dump.state_dict());
+    let mut config = N::config_of(&w).unwrap_or_else(|e| panic!("{}: {e}", dump.name));
+    adjust(&mut config);
+    let source = WeightSource::file(&w);
+    graph::<N>(&source, &config).unwrap_or_else(|e| panic!("{}: {e}", dump.name));
     assert_finite_with_spread(dump, "output");
+    (config, source.parameters())
 }
 
-fn check_deep3dlayout(dump: &Dump, features: usize) {
-    let (hidden, level) = (dump.config_usize("hidden"), dump.config_usize("level"));
-    // The published model's 224 state-dict keys, whatever the widths.
+fn check_slicenet(dump: &Dump) -> usize {
+    let (config, parameters) = holds_the_network::<SliceNet>(dump, |_| ());
+    let size = [dump.config_usize("height"), dump.config_usize("width")];
+    assert_eq!(config.size, size, "{}", dump.name);
+    assert_eq!(config.hidden, dump.config_usize("hidden"), "{}", dump.name);
     assert_eq!(
-        dump.tensors
-            .keys()
-            .filter(|k| !k.starts_with("input") && dump.order.iter().all(|o| o != k))
-            .count(),
-        224
+        Some(config.encoder.name().as_str()),
+        dump.config["backbone"].as_str()
     );
-    for stage in 0..2 {
-        let p = format!("p2m.stages.{stage}");
-        let t = format!("{p}.projection.mhsa.encoder.transen.layers.0");
-        assert_eq!(
-            dump.get(&format!("{t}.self_attn.in_proj_weight")).shape,
-            [3 * features, features]
-        );
-        assert_eq!(
-            dump.get(&format!("{p}.bottleneck.weight")).shape,
-            [hidden, features]
-        );
-        let first_in = if stage == 0 {
-            hidden + 3
-        } else {
-            2 * hidden + 3
-        };
-        assert_eq!(
-            dump.get(&format!("{p}.gconvs.0.w0.weight")).shape,
-            [hidden, first_in]
-        );
-        assert_eq!(
-            dump.get(&format!("{p}.gconvs.5.w1.weight")).shape,
-            [hidden, hidden + 3]
-        );
-        assert_eq!(
-            dump.get(&format!("{p}.vert_offset.weight")).shape,
-            [3, hidden + 3]
-        );
-    }
-    for i in 0..4 {
-        assert!(dump.tensors.contains(&format!(
-            "slicing_module.slc_lst.{i}.layer.2.layers.0.1.bias"
-        )));
-    }
+    parameters
+}
+
+fn check_deep3dlayout(dump: &Dump) -> usize {
+    let level = dump.config_usize("level");
+    let (config, parameters) = holds_the_network::<Deep3DLayout>(dump, |c| c.level = level);
+    assert_eq!(config.hidden, dump.config_usize("hidden"), "{}", dump.name);
+    assert_eq!(config.ff, dump.config_usize("ff"), "{}", dump.name);
+    assert_eq!(
+        Some(config.encoder.name().as_str()),
+        dump.config["backbone"].as_str()
+    );
     // Icosphere level L has 10 * 4^L + 2 vertices; the second stage subdivides once.
     let n1 = 10 * 4usize.pow(level as u32 + 1) + 2;
     assert_eq!(dump.get("output").shape, [n1, 3]);
-    assert_eq!(
-        dump.get("p2m.stages.0").shape,
-        [10 * 4usize.pow(level as u32) + 2, 3]
-    );
-    assert_finite_with_spread(dump, "output");
+    parameters
 }
 
-fn check_dpc(dump: &Dump) {
-    let (h, w, base) = (
-        dump.config_usize("height"),
-        dump.config_usize("width"),
-        dump.config_usize("base"),
-    );
-    assert_eq!(dump.get("input.rgb").shape, [1, 3, h, w]);
-    assert_eq!(dump.get("input.sparse").shape, [1, 1, h, w]);
-    assert_eq!(dump.get("output").shape, [1, 1, h, w]);
-    assert_eq!(
-        dump.get("encoder.stem.feature.weight").shape,
-        [base, 4, 7, 7]
-    );
-    assert_eq!(dump.get("encoder.stem.gate_dw.weight").shape, [4, 1, 7, 7]);
-    assert_eq!(
-        dump.get("encoder.stem.gate_pw.weight").shape,
-        [base, 4, 1, 1]
-    );
-    assert!(
-        !dump.tensors.contains("encoder.layer1.shortcut.weight"),
-        "identity shortcut"
-    );
-    assert_eq!(
-        dump.get("encoder.layer2.shortcut.weight").shape,
-        [2 * base, base, 1, 1]
-    );
-    let tokens: usize = [1usize, 2, 4, 8]
-        .iter()
-        .map(|m| base * m / 4 * (h / (4 * m) / 8).max(1))
-        .sum();
-    assert_eq!(
-        dump.get("attention.self_attn.in_proj_weight").shape,
-        [3 * tokens, tokens]
-    );
-    let blocks = h.ilog2() as usize;
-    assert_eq!(dump.get("decoder.0.weight").shape[1], tokens);
-    assert!(
-        dump.tensors
-            .contains(&format!("decoder.{}.weight", blocks - 1))
-    );
-    assert_eq!(dump.get("head.weight").shape, [1, 8, 3, 3]);
+fn check_dpc(dump: &Dump) -> usize {
+    let (config, parameters) = holds_the_network::<Dpc>(dump, |_| ());
+    let size = [dump.config_usize("height"), dump.config_usize("width")];
+    assert_eq!(config.size, size, "{}", dump.name);
+    assert_eq!(config.base, dump.config_usize("base"), "{}", dump.name);
+    assert_eq!(config.ff, dump.config_usize("ff"), "{}", dump.name);
     // Sparse input: zeros where there is no sample, positive metres elsewhere.
     let sparse = &dump.get("input.sparse").data;
     assert!(sparse.iter().all(|&v| v >= 0.0) && sparse.iter().any(|&v| v > 0.0));
-    assert_finite_with_spread(dump, "output");
+    parameters
 }
 
 #[test]
 fn slicenet_tiny_dump() {
-    check_slicenet(&Dump::load_from("dumps/slicenet_tiny"), [32, 64, 128, 256]);
+    check_slicenet(&Dump::load_from("dumps/slicenet_tiny"));
 }
 
 #[test]
 fn deep3dlayout_tiny_dump() {
-    check_deep3dlayout(
-        &Dump::load_from("dumps/deep3dlayout_tiny"),
-        8 + 16 + 32 + 64,
-    );
+    check_deep3dlayout(&Dump::load_from("dumps/deep3dlayout_tiny"));
 }
 
 #[test]
@@ -238,17 +103,38 @@ fn dpc_tiny_dump() {
     check_dpc(&Dump::load_from("dumps/dpc_tiny"));
 }
 
+/// Parameters of the published network `N` at `size`, drawn by a random source.
+fn published_parameters<N: Network>(size: [usize; 2]) -> usize {
+    let source = WeightSource::random(1);
+    graph::<N>(&source, &N::published(size).unwrap()).unwrap();
+    source.parameters()
+}
+
+/// The published networks, built from their one definition with random weights, have
+/// the parameter counts their specs give (the full-size dumps agree, below).
+#[test]
+fn published_networks_have_their_specs_parameter_counts() {
+    for (size, params) in [([256, 512], 75_317_100), ([512, 1024], 79_511_672)] {
+        let got = published_parameters::<SliceNet>(size);
+        assert_eq!(
+            got, params,
+            "SliceNet {size:?} (slicenet.md: 75.3 M / 79.5 M)"
+        );
+    }
+    for (size, params) in [([256, 512], 12_329_305), ([512, 1024], 22_295_897)] {
+        let got = published_parameters::<Dpc>(size);
+        assert_eq!(got, params, "DPC {size:?} (dpc.md: 12.33 M / 22.30 M)");
+    }
+    let got = published_parameters::<Deep3DLayout>([512, 1024]);
+    assert_eq!(got, 29_863_528, "Deep3DLayout (deep3dlayout.md)");
+}
+
 #[test]
 #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
 fn slicenet_full_size_dumps() {
     for (size, params) in [("256x512", 75_317_100), ("512x1024", 79_511_672)] {
         let dump = Dump::load_from(&format!("full/slicenet_resnet50_{size}"));
-        check_slicenet(&dump, [256, 512, 1024, 2048]);
-        assert_eq!(
-            parameter_count(&dump),
-            params,
-            "SliceNet resnet50 {size} (slicenet.md: 75.3 M / 79.5 M)"
-        );
+        assert_eq!(check_slicenet(&dump), params, "SliceNet resnet50 {size}");
     }
 }
 
@@ -256,8 +142,7 @@ fn slicenet_full_size_dumps() {
 #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
 fn deep3dlayout_full_size_dump() {
     let dump = Dump::load_from("full/deep3dlayout_512x1024");
-    check_deep3dlayout(&dump, 960);
-    assert_eq!(parameter_count(&dump), 29_863_528, "deep3dlayout.md");
+    assert_eq!(check_deep3dlayout(&dump), 29_863_528, "deep3dlayout.md");
 }
 
 #[test]
@@ -265,12 +150,7 @@ fn deep3dlayout_full_size_dump() {
 fn dpc_full_size_dumps() {
     for (size, params) in [("256x512", 12_329_305), ("512x1024", 22_295_897)] {
         let dump = Dump::load_from(&format!("full/dpc_{size}"));
-        check_dpc(&dump);
-        assert_eq!(
-            parameter_count(&dump),
-            params,
-            "DPC {size} (dpc.md: 12.33 M / 22.30 M)"
-        );
+        assert_eq!(check_dpc(&dump), params, "DPC {size}");
     }
 }
 
@@ -280,7 +160,25 @@ fn dpc_full_size_dumps() {
 /// at 256x512 / 512x1024 6.1e-4 / 5.9e-4; Deep3DLayout tiny 2.6e-5, 512x1024 9.3e-5;
 /// DPC tiny 2.7e-6, 256x512 5.2e-6, 512x1024 1.2e-5 — each within the bound below.
 mod layer_by_layer {
+    use pano_gpu::WeightSource;
+    use pano_gpu::models::Network;
+    use pano_gpu::models::deep3dlayout::Deep3DLayout;
+    use pano_gpu::models::dpc::Dpc;
+    use pano_gpu::models::slicenet::SliceNet;
+
     use crate::compare::{Dump, Tolerance, check, report};
+
+    /// `N` built from the dump's weights in the configuration they hold (`level`: the
+    /// icosphere's, which no weights fix) on the dump's inputs, layer by layer.
+    fn check_network<N: Network>(dump: &Dump, adjust: impl FnOnce(&mut N::Config)) {
+        let mut config = N::config_of(&dump.tensors).unwrap();
+        adjust(&mut config);
+        let source = WeightSource::file(&dump.tensors);
+        let worst = check(dump, NETWORK, |g, ids| {
+            N::build(g, &source.root(), &config, ids).unwrap();
+        });
+        report(&dump.name, worst);
+    }
 
     /// Every network: the same per-layer bound as single convolutions plus the noise
     /// term, which dominates in deep layers (SliceNet: 2.5e-3 relative at its LSTM).
@@ -294,10 +192,7 @@ mod layer_by_layer {
     fn deep3dlayout_tiny() {
         let dump = Dump::load_from("dumps/deep3dlayout_tiny");
         let level = dump.config_usize("level");
-        let worst = check(&dump, NETWORK, |g, ids| {
-            pano_gpu::models::deep3dlayout::build(g, &dump.tensors, ids[0], level).unwrap();
-        });
-        report("deep3dlayout_tiny", worst);
+        check_network::<Deep3DLayout>(&dump, |c| c.level = level);
     }
 
     /// The full-size networks, from `generate.py --full`.
@@ -306,10 +201,7 @@ mod layer_by_layer {
     fn slicenet_resnet50_full_sizes() {
         for size in ["256x512", "512x1024"] {
             let dump = Dump::load_from(&format!("full/slicenet_resnet50_{size}"));
-            let worst = check(&dump, NETWORK, |g, ids| {
-                pano_gpu::models::slicenet::build(g, &dump.tensors, ids[0]).unwrap();
-            });
-            report(&dump.name, worst);
+            check_network::<SliceNet>(&dump, |_| ());
         }
     }
 
@@ -317,26 +209,14 @@ mod layer_by_layer {
     #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
     fn deep3dlayout_full_size() {
         let dump = Dump::load_from("full/deep3dlayout_512x1024");
-        let worst = check(&dump, NETWORK, |g, ids| {
-            pano_gpu::models::deep3dlayout::build(
-                g,
-                &dump.tensors,
-                ids[0],
-                pano_gpu::models::deep3dlayout::LEVEL,
-            )
-            .unwrap();
-        });
-        report(&dump.name, worst);
+        check_network::<Deep3DLayout>(&dump, |_| ());
     }
 
     /// DPC tiny (8 base channels, 256x512).
     #[test]
     fn dpc_tiny() {
         let dump = Dump::load_from("dumps/dpc_tiny");
-        let worst = check(&dump, NETWORK, |g, ids| {
-            pano_gpu::models::dpc::build(g, &dump.tensors, ids[0], ids[1]).unwrap();
-        });
-        report("dpc_tiny", worst);
+        check_network::<Dpc>(&dump, |_| ());
     }
 
     #[test]
@@ -344,20 +224,14 @@ mod layer_by_layer {
     fn dpc_full_sizes() {
         for size in ["256x512", "512x1024"] {
             let dump = Dump::load_from(&format!("full/dpc_{size}"));
-            let worst = check(&dump, NETWORK, |g, ids| {
-                pano_gpu::models::dpc::build(g, &dump.tensors, ids[0], ids[1]).unwrap();
-            });
-            report(&dump.name, worst);
+            check_network::<Dpc>(&dump, |_| ());
         }
     }
 
     #[test]
     fn slicenet_tiny() {
         let dump = Dump::load_from("dumps/slicenet_tiny");
-        let worst = check(&dump, NETWORK, |g, ids| {
-            pano_gpu::models::slicenet::build(g, &dump.tensors, ids[0]).unwrap();
-        });
-        report("slicenet_tiny", worst);
+        check_network::<SliceNet>(&dump, |_| ());
     }
 }
 
@@ -366,8 +240,9 @@ mod layer_by_layer {
 /// Under the earlier definition (reflection along H) every row was equal and both
 /// figures below were exactly 0.
 mod vertical {
-    use pano_gpu::HostTensor;
-    use pano_gpu::models::dpc::{self, Dpc};
+    use pano_gpu::models::Network;
+    use pano_gpu::models::dpc::Dpc;
+    use pano_gpu::{HostTensor, WeightSource};
     use rand::{Rng, SeedableRng, rngs::StdRng};
 
     use crate::compare::Dump;
@@ -428,7 +303,8 @@ mod vertical {
             0.3,
         );
         let weights = pano_gpu::Weights::from_tensors("dpc_tiny", dump.state_dict());
-        let net = Dpc::build_for(gpu(), &weights, size).unwrap();
+        let config = Dpc::config_of(&weights).unwrap();
+        let net = Dpc::new(gpu(), &WeightSource::file(&weights), &config).unwrap();
         let depth = net
             .predict(dump.get("input.rgb"), dump.get("input.sparse"))
             .unwrap();
@@ -446,7 +322,8 @@ mod vertical {
                 }
             })
             .collect();
-        let net = Dpc::build_for(gpu(), &dpc::random_weights(size, 7), size).unwrap();
+        let config = Dpc::published(size).unwrap();
+        let net = Dpc::new(gpu(), &WeightSource::random(7), &config).unwrap();
         let depth = net
             .predict(
                 &HostTensor::new(&[1, 3, size[0], size[1]], rgb),

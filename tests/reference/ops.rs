@@ -15,6 +15,7 @@
 //! - the 2-layer bidirectional LSTM over 9 steps: 5.2e-7, rtol 1e-5 (long sequences
 //!   are measured with the networks).
 
+use pano_gpu::WeightSource;
 use pano_gpu::layers::attention;
 use pano_gpu::{Activation, BatchNorm, Conv2d, PadMode, ResizeMode, TensorId};
 
@@ -245,8 +246,9 @@ fn multihead_attention() {
     let heads = dump.config["heads"].as_u64().unwrap() as usize;
     let worst = check(&dump, NORMALISATION, |g, ids| {
         let x = tokens(g, ids[0]);
-        let y =
-            attention::self_attention(g, &dump.tensors, "attention.self_attn", x, heads).unwrap();
+        let source = WeightSource::file(&dump.tensors);
+        let vs = source.root().pp("attention.self_attn");
+        let y = attention::self_attention(g, &vs, x, heads).unwrap();
         g.reshape("output", y, &dump.get("output").shape).unwrap();
     });
     report("multihead_attention", worst);
@@ -258,7 +260,10 @@ fn transformer_prenorm_layer() {
     let heads = dump.config["heads"].as_u64().unwrap() as usize;
     let worst = check(&dump, NORMALISATION, |g, ids| {
         let x = tokens(g, ids[0]);
-        let y = attention::prenorm_encoder_layer(g, &dump.tensors, "layer", x, heads).unwrap();
+        let ff = dump.config_usize("ff");
+        let source = WeightSource::file(&dump.tensors);
+        let vs = source.root().pp("layer");
+        let y = attention::prenorm_encoder_layer(g, &vs, x, heads, ff).unwrap();
         g.reshape("output", y, &dump.get("output").shape).unwrap();
     });
     report("transformer_prenorm", worst);
@@ -270,7 +275,10 @@ fn lstm_bidirectional_two_layers() {
     let worst = check(&dump, RECURRENT, |g, ids| {
         let x = tokens(g, ids[0]);
         let layers = dump.config_usize("layers");
-        let y = pano_gpu::layers::bidirectional_lstm(g, &dump.tensors, "rnn", x, layers).unwrap();
+        let hidden = dump.config_usize("hidden");
+        let source = WeightSource::file(&dump.tensors);
+        let vs = source.root().pp("rnn");
+        let y = pano_gpu::layers::bidirectional_lstm(g, &vs, x, hidden, layers).unwrap();
         g.reshape("output", y, &dump.get("output").shape).unwrap();
     });
     report("lstm_bidirectional_2_layers", worst);

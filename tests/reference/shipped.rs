@@ -5,12 +5,13 @@
 
 use std::path::Path;
 
-use pano_gpu::Weights;
 use pano_gpu::io::RgbImage;
 use pano_gpu::metrics::layout::{LayoutParams, layout_metrics};
+use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::synth;
+use pano_gpu::{WeightSource, Weights};
 
 use crate::device::gpu;
 
@@ -66,9 +67,10 @@ fn the_default_layout_network_meshes_the_example_room() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let (example, scene) = example_scene();
     let w = Weights::load(&root.join("weights/layout_synth_256x512.safetensors")).unwrap();
-    let (size, level) = Deep3DLayout::config_of(&w).unwrap();
-    assert_eq!((size, level), ([256, 512], 3));
-    let net = Deep3DLayout::build_for(gpu(), &w, size, level).unwrap();
+    let config = Deep3DLayout::config_of(&w).unwrap();
+    assert_eq!((config.size, config.level), ([256, 512], 3));
+    let size = config.size;
+    let net = Deep3DLayout::new(gpu(), &WeightSource::file(&w), &config).unwrap();
     let rgb = RgbImage::read(&example).unwrap().to_tensor(size);
     let mesh = net.predict(&rgb).unwrap();
     let metrics = layout_metrics(&mesh, &scene.layout, &LayoutParams::default()).unwrap();

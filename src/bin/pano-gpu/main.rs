@@ -6,9 +6,11 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 use pano_gpu::Gpu;
+use pano_gpu::WeightSource;
 use pano_gpu::geometry::Axes;
 use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
+use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
@@ -351,7 +353,8 @@ fn main() -> Result<()> {
                         net = Some(match &size {
                             Some(s) => {
                                 let w = pano_gpu::Weights::load(&weights)?;
-                                SliceNet::build_for(&gpu, &w, parse_size(s)?)?
+                                let config = SliceNet::config_of(&w)?.at_size(parse_size(s)?)?;
+                                SliceNet::new(&gpu, &WeightSource::file(&w), &config)?
                             }
                             None => SliceNet::load(&gpu, &weights)?,
                         });
@@ -385,12 +388,13 @@ fn main() -> Result<()> {
                 );
             }
             let w = pano_gpu::Weights::load(&weights)?;
-            let size = match size {
-                Some(s) => parse_size(&s)?,
-                None => Dpc::size_of(&w)?,
-            };
+            let mut config = Dpc::config_of(&w)?;
+            if let Some(s) = size {
+                config.size = parse_size(&s)?;
+            }
+            let size = config.size;
             let gpu = Gpu::from_env()?;
-            let net = Dpc::build_for(&gpu, &w, size)?;
+            let net = Dpc::new(&gpu, &WeightSource::file(&w), &config)?;
             let tilt = gravity.tilt();
             batch::run(
                 &jobs,
@@ -530,20 +534,17 @@ fn main() -> Result<()> {
                 &KINDS,
             )?;
             let w = pano_gpu::Weights::load(&weights)?;
-            let (size, level) = match config {
-                Some(c) => {
-                    let (size, level) = c
-                        .split_once(':')
-                        .context("--config HxW:LEVEL, e.g. 512x1024:3")?;
-                    (
-                        parse_size(size)?,
-                        level.parse().context("--config: the level is a number")?,
-                    )
-                }
-                None => Deep3DLayout::config_of(&w)?,
-            };
+            let mut network = Deep3DLayout::config_of(&w)?;
+            if let Some(c) = config {
+                let (size, level) = c
+                    .split_once(':')
+                    .context("--config HxW:LEVEL, e.g. 512x1024:3")?;
+                network.size = parse_size(size)?;
+                network.level = level.parse().context("--config: the level is a number")?;
+            }
+            let size = network.size;
             let gpu = Gpu::from_env()?;
-            let net = Deep3DLayout::build_for(&gpu, &w, size, level)?;
+            let net = Deep3DLayout::new(&gpu, &WeightSource::file(&w), &network)?;
             let tilt = gravity.tilt();
             batch::run(
                 &jobs,
@@ -582,7 +583,7 @@ fn main() -> Result<()> {
             half,
             overwrite,
         } => {
-            use pano_gpu::weights::checkpoint::{self, Storage};
+            use pano_gpu::checkpoint::{self, Storage};
             check_outputs(
                 &checkpoint,
                 std::slice::from_ref(&output),

@@ -17,10 +17,12 @@ use safetensors::tensor::TensorView;
 use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
-use crate::graph::Graph;
-use crate::models::{Model, deep3dlayout, dpc, slicenet};
+use crate::models::deep3dlayout::Deep3DLayout;
+use crate::models::dpc::Dpc;
+use crate::models::slicenet::{self, SliceNet};
+use crate::models::{self, Model, Network};
 use crate::tensor::HostTensor;
-use crate::weights::Weights;
+use crate::weights::{WeightSource, Weights};
 
 /// The state dict of a checkpoint, unwrapped, as f32.
 pub struct Checkpoint {
@@ -216,7 +218,8 @@ const SIGNATURES: [(Model, &str); 3] = [
 /// Tells which model `w` holds and checks every tensor against it: the model's graph
 /// is built from `w` (a missing key or a shape that does not fit fails, named), then a
 /// tensor that no layer used is refused. `kwargs` (the authors' `backbone`,
-/// `full_size`) must agree with the weights.
+/// `full_size`, Deep3DLayout's `input_size` and `icosphere_level`) must agree with
+/// the weights.
 pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Identity> {
     let Some(model) = SIGNATURES
         .into_iter()
@@ -236,90 +239,90 @@ pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Ident
         )));
     };
     let kwarg = |name: &str| kwargs.and_then(|k| k.get(name));
-    let (backbone, input_size, icosphere_level) = match model {
+    let identity = match model {
         Model::SliceNet => {
-            let size = slicenet::input_size(w)?;
+            let config = SliceNet::config_of(w)?;
             if let Some(full) = kwarg("full_size").and_then(|v| v.as_bool()) {
                 let stated = slicenet::PUBLISHED_SIZES[usize::from(full)];
-                if stated != size {
+                if stated != config.size {
+                    let [h, width] = config.size;
                     return Err(w.error(format!(
-                        "kwargs say full_size={full} ({}x{}), but the decoder is for {}x{}",
-                        stated[0], stated[1], size[0], size[1]
+                        "kwargs say full_size={full} ({}x{}), but the decoder is for {h}x{width}",
+                        stated[0], stated[1]
                     )));
                 }
             }
-            (Some(slicenet::backbone(w)?), size, None)
+            checked::<SliceNet>(w, &config)?;
+            Identity {
+                model,
+                backbone: Some(config.encoder.name()),
+                input_size: config.size,
+                icosphere_level: None,
+            }
         }
-        Model::Dpc => (None, dpc::Dpc::size_of(w)?, None),
-        Model::Layout => (
-            Some(deep3dlayout::backbone(w)?),
-            layout_input_size(w, kwarg("input_size"))?,
-            Some(layout_level(w, kwarg("icosphere_level"))?),
-        ),
-    };
-    if let (Some(stated), Some(found)) = (kwarg("backbone").and_then(|v| v.as_str()), &backbone) {
-        if stated != found {
-            return Err(w.error(format!(
-                "kwargs say backbone {stated}, but the encoder's weights are a {found}"
-            )));
-        }
-    }
-    let [h, width] = input_size;
-    let mut g = Graph::new();
-    let rgb = g.input("rgb", &[1, 3, h, width])?;
-    match model {
-        Model::SliceNet => slicenet::build(&mut g, w, rgb)?,
         Model::Dpc => {
-            let sparse = g.input("sparse", &[1, 1, h, width])?;
-            dpc::build(&mut g, w, rgb, sparse)?
+            let config = Dpc::config_of(w)?;
+            checked::<Dpc>(w, &config)?;
+            Identity {
+                model,
+                backbone: None,
+                input_size: config.size,
+                icosphere_level: None,
+            }
         }
-        Model::Layout => deep3dlayout::build(
-            &mut g,
-            w,
-            rgb,
-            icosphere_level.unwrap_or(deep3dlayout::LEVEL),
-        )?,
+        Model::Layout => {
+            let mut config = Deep3DLayout::config_of(w)?;
+            if let Some(size) = kwarg("input_size") {
+                config.size = layout_input_size(w, size)?;
+            }
+            if let Some(level) = kwarg("icosphere_level") {
+                config.level = level.as_u64().map(|l| l as usize).ok_or_else(|| {
+                    w.error(format!("kwargs icosphere_level {level} is not a number"))
+                })?;
+            }
+            checked::<Deep3DLayout>(w, &config)?;
+            Identity {
+                model,
+                backbone: Some(config.encoder.name()),
+                input_size: config.size,
+                icosphere_level: Some(config.level),
+            }
+        }
     };
-    w.check_all_used(model)?;
-    Ok(Identity {
-        model,
-        backbone,
-        input_size,
-        icosphere_level,
-    })
+    if let (Some(stated), Some(found)) = (
+        kwarg("backbone").and_then(|v| v.as_str()),
+        &identity.backbone,
+    ) && stated != found
+    {
+        return Err(w.error(format!(
+            "kwargs say backbone {stated}, but the encoder's weights are a {found}"
+        )));
+    }
+    Ok(identity)
 }
 
-/// Deep3DLayout's input size: kwargs `input_size` `[H, W]` where the checkpoint states
-/// one (a network trained at another size, e.g. `weights/train/train_layout.py`'s),
-/// else the published 512x1024.
-fn layout_input_size(w: &Weights, stated: Option<&serde_json::Value>) -> Result<[usize; 2]> {
-    let Some(v) = stated else {
-        return Ok(deep3dlayout::Deep3DLayout::SIZE);
-    };
-    let size: Option<Vec<usize>> = v.as_array().and_then(|a| {
+/// Builds `N`'s graph from `w` in `config`: every tensor fits a layer, and every layer
+/// finds its tensors.
+fn checked<N: Network>(w: &Weights, config: &N::Config) -> Result<()> {
+    models::graph::<N>(&WeightSource::file(w), config).map(drop)
+}
+
+/// Deep3DLayout's input size from the kwargs' `input_size` `[H, W]` (a network
+/// trained at another size, e.g. `weights/train/train_layout.py`'s).
+fn layout_input_size(w: &Weights, stated: &serde_json::Value) -> Result<[usize; 2]> {
+    let size: Option<Vec<usize>> = stated.as_array().and_then(|a| {
         a.iter()
             .map(|d| d.as_u64().filter(|&d| d > 0).map(|d| d as usize))
             .collect()
     });
     match size.as_deref() {
         Some(&[h, width]) => Ok([h, width]),
-        _ => Err(w.error(format!("kwargs input_size {v} is not [height, width]"))),
-    }
-}
-
-/// Deep3DLayout's icosphere level: kwargs `icosphere_level`, else the published one.
-fn layout_level(w: &Weights, stated: Option<&serde_json::Value>) -> Result<usize> {
-    match stated {
-        None => Ok(deep3dlayout::LEVEL),
-        Some(v) => v
-            .as_u64()
-            .map(|l| l as usize)
-            .ok_or_else(|| w.error(format!("kwargs icosphere_level {v} is not a number"))),
+        _ => Err(w.error(format!("kwargs input_size {stated} is not [height, width]"))),
     }
 }
 
 /// The metadata `pano-gpu convert` writes, read back by the loaders
-/// ([`Weights::check_model`], [`Weights::input_size`]).
+/// ([`Network::config_of`]).
 pub fn metadata(identity: &Identity, checkpoint: &Checkpoint) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     m.insert("model".into(), identity.model.key().into());

@@ -1,0 +1,148 @@
+//! `nn.Conv2d` read from its module, padding k/2 per axis in a given mode (spherical
+//! padding: circular along W), with batch norm folded and the epilogue fused.
+
+use crate::error::Result;
+use crate::graph::{BatchNorm, Conv2d, Graph, TensorId};
+use crate::kernels::{Activation, PadMode};
+use crate::weights::{Init, Vars};
+
+/// Zeros along H, circular along W: SliceNet's and Deep3DLayout's LR_PAD.
+pub const LR_PAD: [PadMode; 2] = [PadMode::Zeros, PadMode::Circular];
+
+/// A square convolution module: weight `(out, in / groups, k, k)`, bias `(out)` if
+/// `bias`, padding k/2 on both sides of each axis in `modes`.
+#[derive(Clone)]
+pub struct Conv<'a> {
+    pub out: usize,
+    pub kernel: usize,
+    pub stride: [usize; 2],
+    /// 1, or the input's channels (depthwise).
+    pub groups: usize,
+    pub bias: bool,
+    pub modes: [PadMode; 2],
+    /// A `BatchNorm2d` module after the conv, folded into it.
+    pub batch_norm: Option<Vars<'a>>,
+    pub activation: Activation,
+    /// Added before the activation (ResNet's identity).
+    pub residual: Option<TensorId>,
+    /// Multiplies the activated output (gated convolutions).
+    pub gate: Option<TensorId>,
+    /// `x` upsampled x2 along H (nearest) first, folded into the convolution.
+    pub upsample_rows: bool,
+}
+
+impl<'a> Conv<'a> {
+    /// `out` channels, `kernel` x `kernel`, stride 1, no bias, padding in `modes`.
+    pub fn new(out: usize, kernel: usize, modes: [PadMode; 2]) -> Self {
+        Self {
+            out,
+            kernel,
+            stride: [1, 1],
+            groups: 1,
+            bias: false,
+            modes,
+            batch_norm: None,
+            activation: Activation::Identity,
+            residual: None,
+            gate: None,
+            upsample_rows: false,
+        }
+    }
+
+    pub fn stride(self, stride: [usize; 2]) -> Self {
+        Self { stride, ..self }
+    }
+
+    pub fn with_bias(self) -> Self {
+        Self { bias: true, ..self }
+    }
+
+    pub fn depthwise(self) -> Self {
+        Self {
+            groups: self.out,
+            ..self
+        }
+    }
+
+    pub fn batch_norm(self, bn: Vars<'a>) -> Self {
+        Self {
+            batch_norm: Some(bn),
+            ..self
+        }
+    }
+
+    pub fn activation(self, activation: Activation) -> Self {
+        Self { activation, ..self }
+    }
+
+    pub fn residual(self, residual: TensorId) -> Self {
+        Self {
+            residual: Some(residual),
+            ..self
+        }
+    }
+
+    pub fn gate(self, gate: TensorId) -> Self {
+        Self {
+            gate: Some(gate),
+            ..self
+        }
+    }
+
+    pub fn upsample_rows(self) -> Self {
+        Self {
+            upsample_rows: true,
+            ..self
+        }
+    }
+
+    /// The conv of module `vs` on `x`, node `label`.
+    pub fn build(&self, g: &mut Graph, vs: &Vars, label: &str, x: TensorId) -> Result<TensorId> {
+        let cin = g.shape(x).get(1).copied().unwrap_or(0);
+        let groups = self.groups.max(1);
+        let (k, per_group) = (self.kernel, cin / groups);
+        let fan_in = per_group * k * k;
+        let weight = vs.get("weight", &[self.out, per_group, k, k])?;
+        let bias = if self.bias {
+            Some(vs.get_with("bias", &[self.out], Init::FanIn(fan_in))?)
+        } else {
+            None
+        };
+        let bn = match &self.batch_norm {
+            Some(bn) => {
+                let c = [self.out];
+                Some([
+                    bn.get("weight", &c)?,
+                    bn.get("bias", &c)?,
+                    bn.get("running_mean", &c)?,
+                    bn.get_with("running_var", &c, Init::Ones)?,
+                ])
+            }
+            None => None,
+        };
+        let conv = Conv2d {
+            weight: &weight.data,
+            weight_shape: [self.out, per_group, k, k],
+            bias: bias.as_ref().map(|b| b.data.as_slice()),
+            batch_norm: bn.as_ref().map(|[weight, bias, mean, var]| BatchNorm {
+                weight: &weight.data,
+                bias: &bias.data,
+                running_mean: &mean.data,
+                running_var: &var.data,
+                eps: 1e-5,
+            }),
+            stride: self.stride,
+            padding: [k / 2, k / 2],
+            pad_mode: self.modes,
+            groups,
+            activation: self.activation.clone(),
+            residual: self.residual,
+            gate: self.gate,
+        };
+        if self.upsample_rows {
+            g.conv2d_upsampled_rows(label, x, &conv)
+        } else {
+            g.conv2d(label, x, &conv)
+        }
+    }
+}
