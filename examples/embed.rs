@@ -9,6 +9,7 @@
 //! use `pano_gpu::Weights::load` and `Dpc::config_of`.
 
 use pano_gpu::WeightSource;
+use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::models::Network;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::wgpu;
@@ -53,7 +54,12 @@ fn main() -> anyhow::Result<()> {
     // pano-gpu on the host's device; the device stays usable by the host.
     let gpu = Gpu::from_device(device.clone(), queue.clone(), adapter.get_info())?;
     let size = [256, 512];
-    let net = Dpc::new(&gpu, &WeightSource::random(1), &Dpc::published(size)?)?;
+    let net = Dpc::new(
+        &gpu,
+        &WeightSource::random(1),
+        &Dpc::published(size)?,
+        Tilt::default(),
+    )?;
     let [h, w] = size;
     let rgb = HostTensor::new(&[1, 3, h, w], vec![0.5; 3 * h * w]);
     let sparse = HostTensor::new(&[1, 1, h, w], vec![0.0; h * w]);

@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use crate::error::Result;
+use crate::geometry::gravity::Tilt;
 use crate::gpu::Gpu;
 use crate::graph::{Conv2d, Executable, Graph, RunOptions};
 use crate::kernels::{Activation, PadMode};
@@ -172,26 +173,26 @@ fn random_network<N: Network>(
     size: [usize; 2],
 ) -> Result<(Graph, Vec<(&'static str, HostTensor)>)> {
     let config = N::published(size)?;
-    let graph = models::graph::<N>(&WeightSource::random(7), &config)?;
+    let graph = models::graph::<N>(&WeightSource::random(7), &config, Tilt::default())?;
     let inputs = N::inputs(&config)
         .into_iter()
         .enumerate()
-        .map(|(i, (name, shape))| {
-            let n = shape.iter().product();
+        .map(|(i, input)| {
+            let n = input.shape.iter().product();
             let values = seeded_values(11 + i as u64, n).into_iter();
-            let values = match name {
-                "sparse" => values
-                    .map(|v| {
-                        if v.abs() < 0.02 {
-                            1.0 + 4.0 * v.abs()
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect(),
-                _ => values.map(f32::abs).collect(),
+            let values = if input.depth {
+                let sample = |v: f32| {
+                    if v.abs() < 0.02 {
+                        1.0 + 4.0 * v.abs()
+                    } else {
+                        0.0
+                    }
+                };
+                values.map(sample).collect()
+            } else {
+                values.map(f32::abs).collect()
             };
-            (name, HostTensor::new(&shape, values))
+            (input.name, HostTensor::new(&input.shape, values))
         })
         .collect();
     Ok((graph, inputs))

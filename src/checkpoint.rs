@@ -17,6 +17,7 @@ use safetensors::tensor::TensorView;
 use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
+use crate::geometry::gravity::Tilt;
 use crate::models::deep3dlayout::Deep3DLayout;
 use crate::models::dpc::Dpc;
 use crate::models::slicenet::{self, SliceNet};
@@ -304,7 +305,7 @@ pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Ident
 /// Builds `N`'s graph from `w` in `config`: every tensor fits a layer, and every layer
 /// finds its tensors.
 fn checked<N: Network>(w: &Weights, config: &N::Config) -> Result<()> {
-    models::graph::<N>(&WeightSource::file(w), config).map(drop)
+    models::graph::<N>(&WeightSource::file(w), config, Tilt::default()).map(drop)
 }
 
 /// Deep3DLayout's input size from the kwargs' `input_size` `[H, W]` (a network

@@ -9,6 +9,8 @@
 
 pub mod gravity;
 pub mod icosphere;
+pub mod mesh;
+pub mod polygon;
 pub mod raycast;
 
 use glam::Vec3;

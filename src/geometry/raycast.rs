@@ -9,9 +9,8 @@ use obvhs::ray::{Ray, RayHit};
 use obvhs::triangle::Triangle;
 
 use crate::error::{Error, Result};
+use crate::geometry::mesh::TriangleMesh;
 use crate::geometry::pixel_ray;
-use crate::io::DepthMap;
-use crate::io::mesh::TriangleMesh;
 
 /// Triangles with a BVH over them.
 pub struct Scene {
@@ -50,10 +49,11 @@ impl Scene {
     /// gives two triangles, but a triangle the camera sees at less than
     /// `min_angle_deg` from its plane is taken for a depth discontinuity (a foreground
     /// edge against the background) and left out. Columns wrap around the seam.
-    pub fn from_depth(depth: &DepthMap, min_angle_deg: f32) -> Result<Self> {
-        let (w, h) = (depth.width, depth.height);
+    /// `metres` holds the map's rows, each `width` pixels.
+    pub fn from_depth(metres: &[f32], width: usize, min_angle_deg: f32) -> Result<Self> {
+        let (w, h) = (width, metres.len() / width.max(1));
         let point = |x: usize, y: usize| {
-            let d = depth.metres[y * w + x];
+            let d = metres[y * w + x];
             (d.is_finite() && d > 0.0).then(|| Vec3A::from(pixel_ray(x, y, w, h) * d))
         };
         let min_sin = min_angle_deg.to_radians().sin();
@@ -149,20 +149,15 @@ impl Scene {
     }
 
     /// The equirectangular range map seen from the origin (the camera), `width` x
-    /// `height`, 0 where a ray hits nothing.
-    pub fn depth_map(&self, width: usize, height: usize) -> DepthMap {
-        let metres = (0..height)
+    /// `height`, row by row, 0 where a ray hits nothing.
+    pub fn ranges(&self, width: usize, height: usize) -> Vec<f32> {
+        (0..height)
             .flat_map(|y| (0..width).map(move |x| (x, y)))
             .map(|(x, y)| {
                 self.cast(Vec3::ZERO, pixel_ray(x, y, width, height))
                     .unwrap_or(0.0)
             })
-            .collect();
-        DepthMap {
-            width,
-            height,
-            metres,
-        }
+            .collect()
     }
 }
 
@@ -193,17 +188,16 @@ mod tests {
     #[test]
     fn a_depth_map_round_trips_through_its_surface() {
         let mesh = room_box(Vec3::new(-2.0, -3.0, -1.5), Vec3::new(4.0, 1.0, 1.0));
-        let depth = Scene::from_mesh(&mesh).unwrap().depth_map(256, 128);
-        assert!(depth.metres.iter().all(|&d| d > 1.0 && d < 6.0));
-        let surface = Scene::from_depth(&depth, 3.0).unwrap();
+        let depth = Scene::from_mesh(&mesh).unwrap().ranges(256, 128);
+        assert!(depth.iter().all(|&d| d > 1.0 && d < 6.0));
+        let surface = Scene::from_depth(&depth, 256, 3.0).unwrap();
         // Seen again at another resolution (rays between the vertices), the surface
         // gives the box's ranges but where its triangles cut the box's edges.
-        let truth = Scene::from_mesh(&mesh).unwrap().depth_map(200, 100);
-        let again = surface.depth_map(200, 100);
+        let truth = Scene::from_mesh(&mesh).unwrap().ranges(200, 100);
+        let again = surface.ranges(200, 100);
         let errors: Vec<f32> = again
-            .metres
             .iter()
-            .zip(&truth.metres)
+            .zip(&truth)
             .map(|(a, b)| (a - b).abs() / b)
             .collect();
         let close = errors.iter().filter(|&&e| e < 1e-3).count();

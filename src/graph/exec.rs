@@ -55,6 +55,17 @@ pub struct RunOutput {
     pub node_times: Vec<NodeTime>,
 }
 
+impl RunOutput {
+    /// The one output of a graph that has one (a programming error otherwise).
+    pub fn into_single_output(self) -> HostTensor {
+        let mut outputs = self.outputs.into_values();
+        match (outputs.next(), outputs.next()) {
+            (Some(output), None) => output,
+            _ => panic!("a graph with one output, read back"),
+        }
+    }
+}
+
 enum Recorded {
     Dispatch {
         pipeline: Arc<wgpu::ComputePipeline>,

@@ -12,10 +12,11 @@ pub use exec::{Executable, MemoryReport, NodeTime, RunOptions, RunOutput};
 use std::collections::HashMap;
 
 use crate::error::{Error, Result};
+use crate::geometry::mesh::SparseRows;
 use crate::kernels::conv2d::{self, Combine, ConvGeometry, OutLayout};
 use crate::kernels::copy::{Strided, contiguous_strides};
 use crate::kernels::elementwise::ElementwiseOp;
-use crate::kernels::mesh::{GatherGeometry, GridSampleGeometry, SparseRows};
+use crate::kernels::mesh::{self, GatherGeometry, GridSampleGeometry};
 use crate::kernels::pool::PoolGeometry;
 use crate::kernels::reduce_rows::RowOp;
 use crate::kernels::resize::ResizeGeometry;
@@ -970,7 +971,7 @@ impl Graph {
             entries: rows.sources.len(),
             src_rows,
         };
-        let table = self.add_const(rows.table_bits());
+        let table = self.add_const(mesh::table_bits(rows));
         let weights = self.add_const(rows.weights.clone());
         let mut inputs = vec![src];
         inputs.extend(base);

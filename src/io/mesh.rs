@@ -1,29 +1,10 @@
-//! Triangle meshes: OBJ in (tobj), OBJ, binary PLY and binary glTF out, and the
-//! closedness check run before writing (every edge shared by exactly two faces, in
-//! opposite directions).
+//! Triangle meshes in and out: OBJ in (tobj); OBJ, binary PLY and binary glTF out.
 
-use std::collections::HashMap;
 use std::path::Path;
 
 use super::{io_error, write_file};
 use crate::error::Result;
-
-#[derive(Clone, Debug, PartialEq)]
-pub struct TriangleMesh {
-    pub verts: Vec<[f32; 3]>,
-    pub faces: Vec<[u32; 3]>,
-}
-
-/// The six faces of a box whose vertex `i` has bit `axis` of `i` set where it lies on
-/// the high side of that axis, each a quad wound counter-clockwise seen from outside.
-pub const CUBOID_QUADS: [[u32; 4]; 6] = [
-    [0, 2, 3, 1],
-    [4, 5, 7, 6],
-    [0, 1, 5, 4],
-    [2, 6, 7, 3],
-    [0, 4, 6, 2],
-    [1, 3, 7, 5],
-];
+use crate::geometry::mesh::TriangleMesh;
 
 impl TriangleMesh {
     /// Reads the triangles of every object in a Wavefront OBJ file (polygons are
@@ -55,71 +36,6 @@ impl TriangleMesh {
             return Err(io_error(path, "has no faces"));
         }
         Ok(mesh)
-    }
-
-    /// The mesh in another frame; reflections reverse the faces, so outward stays out.
-    pub fn in_axes(&self, axes: crate::geometry::Axes) -> Self {
-        TriangleMesh {
-            verts: self.verts.iter().map(|&v| axes.apply(v)).collect(),
-            faces: self
-                .faces
-                .iter()
-                .map(|&[a, b, c]| if axes.mirrors() { [a, c, b] } else { [a, b, c] })
-                .collect(),
-        }
-    }
-
-    /// A closed axis-aligned box from `lo` to `hi` (8 vertices, 12 faces, outward
-    /// winding): the simplest room.
-    pub fn cuboid(lo: [f32; 3], hi: [f32; 3]) -> Self {
-        let verts = (0..8)
-            .map(|i| {
-                std::array::from_fn(|axis| {
-                    if i >> axis & 1 == 0 {
-                        lo[axis]
-                    } else {
-                        hi[axis]
-                    }
-                })
-            })
-            .collect();
-        let faces = CUBOID_QUADS
-            .iter()
-            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
-            .collect();
-        TriangleMesh { verts, faces }
-    }
-
-    /// Why the mesh is not a closed, consistently oriented surface, if it is not:
-    /// an edge used by other than two faces, or twice in the same direction (a
-    /// flipped face), or a vertex that is not finite.
-    pub fn closedness_problem(&self) -> Option<String> {
-        if let Some(i) = self
-            .verts
-            .iter()
-            .position(|v| v.iter().any(|c| !c.is_finite()))
-        {
-            return Some(format!("vertex {i} is not finite"));
-        }
-        let mut directed: HashMap<(u32, u32), usize> = HashMap::new();
-        for f in &self.faces {
-            for k in 0..3 {
-                *directed.entry((f[k], f[(k + 1) % 3])).or_default() += 1;
-            }
-        }
-        for (&(a, b), &n) in &directed {
-            if n > 1 {
-                return Some(format!(
-                    "edge {a}-{b} is used twice in the same direction (a flipped face)"
-                ));
-            }
-            if !directed.contains_key(&(b, a)) {
-                return Some(format!(
-                    "edge {a}-{b} borders one face only (the mesh has a hole)"
-                ));
-            }
-        }
-        None
     }
 
     /// Writes the mesh in `axes` by the extension of `path`: .obj, .ply (binary) or
@@ -245,39 +161,6 @@ impl TriangleMesh {
 mod tests {
     use super::TriangleMesh;
 
-    fn tetrahedron() -> TriangleMesh {
-        TriangleMesh {
-            verts: vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ],
-            faces: vec![[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]],
-        }
-    }
-
-    #[test]
-    fn closed_meshes_pass_and_broken_ones_are_named() {
-        assert_eq!(tetrahedron().closedness_problem(), None);
-        let mut flipped = tetrahedron();
-        flipped.faces[0] = [0, 1, 2];
-        assert!(flipped.closedness_problem().unwrap().contains("flipped"));
-        let mut open = tetrahedron();
-        open.faces.pop();
-        assert!(open.closedness_problem().unwrap().contains("hole"));
-        let sphere = crate::geometry::icosphere::ico_sphere(2);
-        let mesh = TriangleMesh {
-            verts: sphere.verts.iter().map(|v| v.to_array()).collect(),
-            faces: sphere.faces,
-        };
-        assert_eq!(
-            mesh.closedness_problem(),
-            None,
-            "the icosphere is closed and consistently oriented"
-        );
-    }
-
     #[test]
     fn a_cuboid_is_closed_outward_and_reads_back_from_obj() {
         let m = TriangleMesh::cuboid([-1.0, -2.0, -0.5], [3.0, 1.0, 2.0]);
@@ -319,7 +202,7 @@ mod tests {
 
     #[test]
     fn glb_holds_the_mesh() {
-        let m = tetrahedron();
+        let m = crate::geometry::mesh::tests::tetrahedron();
         let path = std::env::temp_dir().join(format!("pano-gpu-{}.glb", std::process::id()));
         m.write(&path, crate::geometry::Axes::Network).unwrap();
         let bytes = std::fs::read(&path).unwrap();

@@ -268,6 +268,15 @@ pub struct DepthMap {
 }
 
 impl DepthMap {
+    /// The range map of `scene` seen from the origin (the camera), `width` x `height`.
+    pub fn of_scene(scene: &crate::geometry::raycast::Scene, width: usize, height: usize) -> Self {
+        Self {
+            width,
+            height,
+            metres: scene.ranges(width, height),
+        }
+    }
+
     pub fn from_tensor(t: &HostTensor) -> Self {
         let [h, w] = [t.shape[t.shape.len() - 2], t.shape[t.shape.len() - 1]];
         Self {

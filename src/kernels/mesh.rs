@@ -6,6 +6,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::{Buf, DUMMY, Kernel, Limits, Pass, dispatch, items_per_window, spread, whole};
 use crate::error::Result;
+use crate::geometry::mesh::SparseRows;
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -76,28 +77,14 @@ pub(crate) fn plan_grid_sample(
     )])
 }
 
-/// A sparse matrix by rows: entry k of row i adds `weights[k] * src[sources[k]]`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct SparseRows {
-    /// `rows + 1` offsets into `sources` and `weights`.
-    pub offsets: Vec<u32>,
-    pub sources: Vec<u32>,
-    pub weights: Vec<f32>,
-}
-
-impl SparseRows {
-    pub fn rows(&self) -> usize {
-        self.offsets.len().saturating_sub(1)
-    }
-
-    /// Offsets then sources as one u32 table (stored in an f32 constant by its bits).
-    pub(crate) fn table_bits(&self) -> Vec<f32> {
-        self.offsets
-            .iter()
-            .chain(&self.sources)
-            .map(|&v| f32::from_bits(v))
-            .collect()
-    }
+/// Offsets then sources of `rows` as one u32 table (stored in an f32 constant by its
+/// bits), the layout `shaders/gather_rows.wgsl` reads.
+pub(crate) fn table_bits(rows: &SparseRows) -> Vec<f32> {
+    rows.offsets
+        .iter()
+        .chain(&rows.sources)
+        .map(|&v| f32::from_bits(v))
+        .collect()
 }
 
 #[derive(Clone, Copy, Debug)]

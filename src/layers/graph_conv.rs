@@ -2,9 +2,9 @@
 //! `y = w0(h) + sum over the vertex's neighbours j of w1(h_j)`.
 
 use crate::error::Result;
+use crate::geometry::mesh::SparseRows;
 use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
-use crate::kernels::mesh::SparseRows;
 use crate::layers::linear;
 use crate::weights::Vars;
 

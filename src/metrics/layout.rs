@@ -8,8 +8,8 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
 use crate::error::{Error, Result};
+use crate::geometry::mesh::TriangleMesh;
 use crate::geometry::raycast::Scene;
-use crate::io::mesh::TriangleMesh;
 
 /// Resolution and sampling of the layout metrics.
 #[derive(Clone, Copy, Debug, PartialEq)]

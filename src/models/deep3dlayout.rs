@@ -6,16 +6,17 @@
 //! authors' state-dict names.
 
 use crate::error::{Error, Result};
-use crate::geometry::icosphere::{Mesh, ico_sphere};
+use crate::geometry::gravity::Tilt;
+use crate::geometry::icosphere::ico_sphere;
+use crate::geometry::mesh::TriangleMesh;
 use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, RunOptions, TensorId};
-use crate::io::mesh::TriangleMesh;
 use crate::kernels::Activation;
 use crate::layers::conv::{Conv, LR_PAD};
 use crate::layers::graph_conv::graph_conv;
 use crate::layers::resnet::{self, ResNetConfig};
 use crate::layers::{attention, linear};
-use crate::models::{Network, Part, check_model, stated_size, width_of};
+use crate::models::{Input, Network, Output, Part, check_model, stated_size, width_of};
 use crate::tensor::HostTensor;
 use crate::weights::{Vars, WeightSource, Weights};
 
@@ -53,6 +54,7 @@ pub struct Deep3DLayout {
 impl Network for Deep3DLayout {
     type Config = LayoutConfig;
     const MODEL: crate::models::Model = crate::models::Model::Layout;
+    const OUTPUT: Output = Output::Vertices;
     const PARTS: [Part; 4] = [
         ("encoder", &[]),
         ("gaf", &["slicing_module"]),
@@ -88,9 +90,13 @@ impl Network for Deep3DLayout {
         })
     }
 
-    fn inputs(config: &LayoutConfig) -> Vec<(&'static str, Vec<usize>)> {
+    fn inputs(config: &LayoutConfig) -> Vec<Input> {
         let [h, w] = config.size;
-        vec![("rgb", vec![1, 3, h, w])]
+        vec![Input {
+            name: "rgb",
+            shape: vec![1, 3, h, w],
+            depth: false,
+        }]
     }
 
     /// Deep3DLayout on `rgb` `[1, 3, H, W]`: the stage-1 vertices `[n, 3]` (the stage-0
@@ -110,7 +116,7 @@ impl Network for Deep3DLayout {
         }
         let maps = gravity_aligned_features(g, vs, config, inputs[0])?;
         let sphere = ico_sphere(level);
-        let coords: Vec<f32> = sphere.verts.iter().flat_map(|v| v.to_array()).collect();
+        let coords: Vec<f32> = sphere.verts.concat();
         let verts = g.constant("p2m:icosphere", &[sphere.verts.len(), 3], coords)?;
         let stages = vs.pp("p2m").pp("stages");
         let (moved, features) = stage(g, &stages.pp(0), config, &maps, (verts, &sphere), None)?;
@@ -162,7 +168,7 @@ fn stage(
     vs: &Vars,
     config: &LayoutConfig,
     maps: &[TensorId; 4],
-    (verts, mesh): (TensorId, &Mesh),
+    (verts, mesh): (TensorId, &TriangleMesh),
     previous: Option<TensorId>,
 ) -> Result<(TensorId, TensorId)> {
     let n = mesh.verts.len();
@@ -219,13 +225,25 @@ impl Deep3DLayout {
     /// for the input size and level they were made for.
     pub fn load(gpu: &Gpu, path: &std::path::Path) -> Result<Self> {
         let w = Weights::load(path)?;
-        Self::new(gpu, &WeightSource::file(&w), &Self::config_of(&w)?)
+        Self::new(
+            gpu,
+            &WeightSource::file(&w),
+            &Self::config_of(&w)?,
+            Tilt::default(),
+        )
     }
 
-    /// Compiles the network in `config` with the weights of `source`.
-    pub fn new(gpu: &Gpu, source: &WeightSource, config: &LayoutConfig) -> Result<Self> {
+    /// Compiles the network in `config` with the weights of `source`, for a camera
+    /// under `tilt` (levelled inside the graph; `Tilt::default()`: a level camera).
+    pub fn new(
+        gpu: &Gpu,
+        source: &WeightSource,
+        config: &LayoutConfig,
+        tilt: Tilt,
+    ) -> Result<Self> {
+        let graph = crate::models::graph::<Self>(source, config, tilt)?;
         Ok(Self {
-            exe: Executable::new(gpu, crate::models::graph::<Self>(source, config)?)?,
+            exe: Executable::new(gpu, graph)?,
             size: config.size,
             faces: output_faces(config.level),
         })
@@ -236,14 +254,11 @@ impl Deep3DLayout {
     }
 
     /// The room mesh of `rgb` `[1, 3, H, W]` in [0, 1]: the stage-1 vertices (network
-    /// frame: camera at the origin, Z up) and the faces, PyTorch3D order.
+    /// frame under a level camera, else the camera's: at the origin, Z up) and the
+    /// faces, PyTorch3D order.
     pub fn predict(&self, rgb: &HostTensor) -> Result<TriangleMesh> {
-        let mut out = self.exe.run(&[("rgb", rgb)], &RunOptions::default())?;
-        let v = out
-            .outputs
-            .remove("output")
-            .expect("the graph's output")
-            .data;
+        let run = self.exe.run(&[("rgb", rgb)], &RunOptions::default())?;
+        let v = run.into_single_output().data;
         Ok(TriangleMesh {
             verts: v.chunks(3).map(|c| [c[0], c[1], c[2]]).collect(),
             faces: self.faces.clone(),

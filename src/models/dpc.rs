@@ -6,6 +6,7 @@
 //! pre-norm transformer layer and an upsampling decoder.
 
 use crate::error::{Error, Result};
+use crate::geometry::gravity::Tilt;
 use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, ResizeMode, RunOptions, TensorId};
 use crate::kernels::{Activation, PadMode};
@@ -14,7 +15,7 @@ use crate::layers::conv::Conv;
 use crate::layers::gated::{gated_conv, gated_residual};
 use crate::layers::resnet;
 use crate::layers::slicing::{self, widen};
-use crate::models::{Network, Part, check_model, count_of, stated_size, width_of};
+use crate::models::{Input, Network, Output, Part, check_model, count_of, stated_size, width_of};
 use crate::tensor::HostTensor;
 use crate::weights::{Vars, WeightSource, Weights};
 
@@ -49,6 +50,7 @@ pub struct Dpc {
 impl Network for Dpc {
     type Config = DpcConfig;
     const MODEL: crate::models::Model = crate::models::Model::Dpc;
+    const OUTPUT: Output = Output::DepthMap;
     const PARTS: [Part; 4] = [
         ("encoder", &[]),
         ("compress", &["compress"]),
@@ -87,9 +89,20 @@ impl Network for Dpc {
         })
     }
 
-    fn inputs(config: &DpcConfig) -> Vec<(&'static str, Vec<usize>)> {
+    fn inputs(config: &DpcConfig) -> Vec<Input> {
         let [h, w] = config.size;
-        vec![("rgb", vec![1, 3, h, w]), ("sparse", vec![1, 1, h, w])]
+        vec![
+            Input {
+                name: "rgb",
+                shape: vec![1, 3, h, w],
+                depth: false,
+            },
+            Input {
+                name: "sparse",
+                shape: vec![1, 1, h, w],
+                depth: true,
+            },
+        ]
     }
 
     /// DPC on `rgb` `[1, 3, H, W]` in [0, 1] and `sparse` `[1, 1, H, W]` in metres
@@ -189,13 +202,20 @@ impl Dpc {
     /// input size they were made for.
     pub fn load(gpu: &Gpu, path: &std::path::Path) -> Result<Self> {
         let w = Weights::load(path)?;
-        Self::new(gpu, &WeightSource::file(&w), &Self::config_of(&w)?)
+        Self::new(
+            gpu,
+            &WeightSource::file(&w),
+            &Self::config_of(&w)?,
+            Tilt::default(),
+        )
     }
 
-    /// Compiles the network in `config` with the weights of `source`.
-    pub fn new(gpu: &Gpu, source: &WeightSource, config: &DpcConfig) -> Result<Self> {
+    /// Compiles the network in `config` with the weights of `source`, for a camera
+    /// under `tilt` (levelled inside the graph; `Tilt::default()`: a level camera).
+    pub fn new(gpu: &Gpu, source: &WeightSource, config: &DpcConfig, tilt: Tilt) -> Result<Self> {
+        let graph = crate::models::graph::<Self>(source, config, tilt)?;
         Ok(Self {
-            exe: Executable::new(gpu, crate::models::graph::<Self>(source, config)?)?,
+            exe: Executable::new(gpu, graph)?,
             size: config.size,
         })
     }
@@ -204,8 +224,9 @@ impl Dpc {
         self.size
     }
 
-    /// The compiled graph (inputs `rgb`, `sparse`; output `output`), e.g. to run it
-    /// with the outputs left on the device.
+    /// The compiled graph (inputs `rgb`, `sparse`; one output: `output`, or
+    /// `gravity:output` for a tilted camera), e.g. to run it with the outputs left on
+    /// the device.
     pub fn executable(&self) -> &Executable {
         &self.exe
     }
@@ -214,10 +235,10 @@ impl Dpc {
     /// `[1, 1, H, W]` in metres (0 = no sample; all zeros = pure prediction).
     pub fn predict(&self, rgb: &HostTensor, sparse: &HostTensor) -> Result<HostTensor> {
         let options = RunOptions::default();
-        let mut out = self
+        let run = self
             .exe
             .run(&[("rgb", rgb), ("sparse", sparse)], &options)?;
-        let depth = out.outputs.remove("output").expect("the graph's output");
+        let depth = run.into_single_output();
         Ok(HostTensor::new(&self.size, depth.data))
     }
 }

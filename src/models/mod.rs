@@ -7,6 +7,7 @@ pub mod dpc;
 pub mod slicenet;
 
 use crate::error::Result;
+use crate::geometry::gravity::Tilt;
 use crate::graph::{Graph, TensorId};
 use crate::weights::{Vars, WeightSource, Weights};
 
@@ -44,6 +45,25 @@ impl Model {
     }
 }
 
+/// A graph input of a network.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Input {
+    pub name: &'static str,
+    pub shape: Vec<usize>,
+    /// A depth map: levelled for a tilted camera by nearest samples (no blending across
+    /// edges; sparse samples stay single), not bilinearly.
+    pub depth: bool,
+}
+
+/// What a network's output is, to return it to a tilted camera's frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Output {
+    /// An equirectangular depth map `[1, (1,) H, W]`: resampled by nearest samples.
+    DepthMap,
+    /// Vertices `[n, 3]`: rotated.
+    Vertices,
+}
+
 /// A part of a network for the benchmark's split: its name and the label prefixes of
 /// its nodes.
 pub type Part = (&'static str, &'static [&'static str]);
@@ -54,6 +74,8 @@ pub trait Network {
     type Config: Clone + std::fmt::Debug + PartialEq;
 
     const MODEL: Model;
+
+    const OUTPUT: Output;
 
     /// The parts a run is split into, in graph order; a node whose label starts with
     /// none of a later part's prefixes belongs to the first.
@@ -67,8 +89,8 @@ pub trait Network {
     /// The published network at input size `[H, W]` (benchmarks, random weights).
     fn published(size: [usize; 2]) -> Result<Self::Config>;
 
-    /// The graph's inputs, names and shapes, in the order [`Network::build`] takes them.
-    fn inputs(config: &Self::Config) -> Vec<(&'static str, Vec<usize>)>;
+    /// The graph's inputs, in the order [`Network::build`] takes them.
+    fn inputs(config: &Self::Config) -> Vec<Input>;
 
     /// Builds the network on `inputs` with the weights of `vs`; returns its output
     /// (node `output`).
@@ -88,16 +110,27 @@ pub trait Network {
     }
 }
 
-/// The whole graph of `N` in `config` with the weights of `source`: inputs declared,
-/// output marked. Every tensor of a file must be one a layer took: such weights are for another configuration, and
-/// running without the tensor would silently give another network.
-pub fn graph<N: Network>(source: &WeightSource, config: &N::Config) -> Result<Graph> {
+/// The whole graph of `N` in `config` with the weights of `source`, for a camera
+/// under `tilt`: inputs declared and levelled (nodes `gravity:{input}`), the output
+/// returned to the camera's frame (node `gravity:output`) and marked; an untilted
+/// camera gets neither. Every tensor of a file must be one a layer took: such weights
+/// are for another configuration, and running without the tensor would silently give
+/// another network.
+pub fn graph<N: Network>(source: &WeightSource, config: &N::Config, tilt: Tilt) -> Result<Graph> {
     let mut g = Graph::new();
-    let inputs = N::inputs(config)
-        .into_iter()
-        .map(|(name, shape)| g.input(name, &shape))
-        .collect::<Result<Vec<_>>>()?;
-    let output = N::build(&mut g, &source.root(), config, &inputs)?;
+    let mut inputs = Vec::new();
+    for input in N::inputs(config) {
+        let mut x = g.input(input.name, &input.shape)?;
+        if !tilt.is_level() {
+            let label = format!("gravity:{}", input.name);
+            x = g.rotate_equirect(&label, x, tilt.levelling(), input.depth)?;
+        }
+        inputs.push(x);
+    }
+    let mut output = N::build(&mut g, &source.root(), config, &inputs)?;
+    if !tilt.is_level() {
+        output = to_camera_frame(&mut g, output, N::OUTPUT, tilt)?;
+    }
     g.output(output);
     if let Some(w) = source.weights()
         && let Some(key) = w.unused().first()
@@ -109,6 +142,26 @@ pub fn graph<N: Network>(source: &WeightSource, config: &N::Config) -> Result<Gr
         )));
     }
     Ok(g)
+}
+
+/// A levelled network's `output` seen from the tilted camera.
+fn to_camera_frame(g: &mut Graph, output: TensorId, kind: Output, tilt: Tilt) -> Result<TensorId> {
+    let rotation = tilt.unlevelling();
+    match kind {
+        Output::DepthMap => {
+            let [h, w] = match *g.shape(output) {
+                [.., h, w] => [h, w],
+                ref s => unreachable!("a depth map has two axes, got {s:?}"),
+            };
+            let map = g.reshape("gravity:output_map", output, &[1, 1, h, w])?;
+            g.rotate_equirect("gravity:output", map, rotation, true)
+        }
+        Output::Vertices => {
+            // Row vectors: v R is R^T v.
+            let r = g.constant("gravity:rotation", &[3, 3], rotation.concat())?;
+            g.matmul("gravity:output", output, r, false, 1.0)
+        }
+    }
 }
 
 /// Refuses weights whose metadata (written by `pano-gpu convert`) names another model

@@ -8,12 +8,13 @@
 use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::geometry::gravity::Tilt;
 use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, RunOptions, TensorId};
 use crate::layers::resnet::{self, ResNetConfig};
 use crate::layers::slicing::{self, conv_bn_prelu, widen};
 use crate::layers::{self};
-use crate::models::{Network, Part, check_model, count_of, stated_size, width_of};
+use crate::models::{Input, Network, Output, Part, check_model, count_of, stated_size, width_of};
 use crate::tensor::HostTensor;
 use crate::weights::{Vars, WeightSource, Weights};
 
@@ -64,6 +65,7 @@ pub struct SliceNet {
 impl Network for SliceNet {
     type Config = SliceNetConfig;
     const MODEL: crate::models::Model = crate::models::Model::SliceNet;
+    const OUTPUT: Output = Output::DepthMap;
     const PARTS: [Part; 4] = [
         ("encoder", &[]),
         ("slicing", &["slicing_module"]),
@@ -117,9 +119,13 @@ impl Network for SliceNet {
         })
     }
 
-    fn inputs(config: &SliceNetConfig) -> Vec<(&'static str, Vec<usize>)> {
+    fn inputs(config: &SliceNetConfig) -> Vec<Input> {
         let [h, w] = config.size;
-        vec![("rgb", vec![1, 3, h, w])]
+        vec![Input {
+            name: "rgb",
+            shape: vec![1, 3, h, w],
+            depth: false,
+        }]
     }
 
     /// SliceNet on `rgb` `[1, 3, H, W]` in [0, 1]: depth `[1, H, W]` in metres.
@@ -185,13 +191,25 @@ impl SliceNet {
     /// the input size they were made for.
     pub fn load(gpu: &Gpu, path: &Path) -> Result<Self> {
         let w = Weights::load(path)?;
-        Self::new(gpu, &WeightSource::file(&w), &Self::config_of(&w)?)
+        Self::new(
+            gpu,
+            &WeightSource::file(&w),
+            &Self::config_of(&w)?,
+            Tilt::default(),
+        )
     }
 
-    /// Compiles the network in `config` with the weights of `source`.
-    pub fn new(gpu: &Gpu, source: &WeightSource, config: &SliceNetConfig) -> Result<Self> {
+    /// Compiles the network in `config` with the weights of `source`, for a camera
+    /// under `tilt` (levelled inside the graph; `Tilt::default()`: a level camera).
+    pub fn new(
+        gpu: &Gpu,
+        source: &WeightSource,
+        config: &SliceNetConfig,
+        tilt: Tilt,
+    ) -> Result<Self> {
+        let graph = crate::models::graph::<Self>(source, config, tilt)?;
         Ok(Self {
-            exe: Executable::new(gpu, crate::models::graph::<Self>(source, config)?)?,
+            exe: Executable::new(gpu, graph)?,
             size: config.size,
         })
     }
@@ -203,8 +221,8 @@ impl SliceNet {
 
     /// Depth in metres `[H, W]` of `rgb` `[1, 3, H, W]` in [0, 1].
     pub fn predict(&self, rgb: &HostTensor) -> Result<HostTensor> {
-        let mut out = self.exe.run(&[("rgb", rgb)], &RunOptions::default())?;
-        let depth = out.outputs.remove("output").expect("the graph's output");
+        let run = self.exe.run(&[("rgb", rgb)], &RunOptions::default())?;
+        let depth = run.into_single_output();
         Ok(HostTensor::new(&[self.size[0], self.size[1]], depth.data))
     }
 

@@ -105,7 +105,7 @@ pub fn lidar(room: Room, heads: &[LidarHead], seed: u64) -> Result<DepthMap> {
     let surface;
     let room = match room {
         Room::Depth(depth) if heads.iter().any(|h| h.position != glam::Vec3::ZERO) => {
-            surface = Scene::from_depth(depth, SURFACE_MIN_ANGLE_DEG)?;
+            surface = Scene::from_depth(&depth.metres, depth.width, SURFACE_MIN_ANGLE_DEG)?;
             Room::Mesh(&surface, [depth.height, depth.width])
         }
         room => room,
@@ -224,8 +224,8 @@ pub fn coverage(sparse: &DepthMap) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::mesh::TriangleMesh;
     use crate::geometry::pixel_ray;
-    use crate::io::mesh::TriangleMesh;
 
     /// A room-like depth: 3 m walls, floor and ceiling 1.5 m away vertically.
     fn room(width: usize, height: usize) -> DepthMap {
@@ -372,7 +372,7 @@ mod tests {
         let c = lidar(Room::Mesh(&scene, [h, w]), &[centred], 1).unwrap();
         assert_ne!(c.metres, s.metres);
         // A dense depth map of the room gives the same returns through its surface.
-        let depth = scene.depth_map(w, h);
+        let depth = DepthMap::of_scene(&scene, w, h);
         let d = lidar(Room::Depth(&depth), &[head], 1).unwrap();
         let both = s
             .metres

@@ -6,7 +6,8 @@
 use glam::{Vec2, Vec3};
 
 use crate::error::{Error, Result};
-use crate::io::mesh::{CUBOID_QUADS, TriangleMesh};
+use crate::geometry::mesh::{CUBOID_QUADS, TriangleMesh};
+use crate::geometry::polygon;
 use crate::synth::room::{
     CEILING, Cavity, FLOOR, ItemKind, LAMP, NEIGHBOUR_CEILING, NEIGHBOUR_FLOOR, NEIGHBOUR_WALL,
     Room, WALL,
@@ -128,18 +129,6 @@ impl Builder {
     }
 }
 
-/// `ring`, reversed if needed to run counter-clockwise seen from above.
-pub fn ccw(ring: &[Vec2]) -> Vec<Vec2> {
-    let area: f32 = (0..ring.len())
-        .map(|i| ring[i].perp_dot(ring[(i + 1) % ring.len()]))
-        .sum();
-    if area < 0.0 {
-        ring.iter().rev().copied().collect()
-    } else {
-        ring.to_vec()
-    }
-}
-
 /// Side walls from the ring `lo` up to `hi` (same length, counter-clockwise from
 /// above): outward from the ring's inside.
 fn band(b: &mut Builder, lo: &[u32], hi: &[u32], material: usize) {
@@ -193,7 +182,7 @@ fn shell(room: &Room, b: &mut Builder, doorways: bool) -> Result<()> {
     let mut rims = Vec::new();
     for cavity in &room.cavities {
         let outline: Vec<Vec2> = match cavity {
-            Cavity::Step { outline, .. } => ccw(outline),
+            Cavity::Step { outline, .. } => polygon::ccw(outline),
             Cavity::Dome { centre, radius, .. } => (0..32)
                 .map(|k| {
                     *centre + Vec2::from_angle(k as f32 * std::f32::consts::TAU / 32.0) * *radius

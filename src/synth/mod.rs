@@ -21,8 +21,8 @@ use serde_json::{Value, json};
 
 use crate::error::{Error, Result};
 use crate::geometry::Axes;
+use crate::geometry::mesh::TriangleMesh;
 use crate::io::DepthMap;
-use crate::io::mesh::TriangleMesh;
 use crate::synth::room::{Cavity, Room};
 
 /// One synthetic scene.
@@ -226,9 +226,9 @@ mod tests {
         let (mut occluded, mut through_doors) = (0, 0);
         for i in 0..16 {
             let sample = generate(scene_seed(3, i), [32, 64]).unwrap();
-            let room_depth = Scene::from_mesh(&sample.layout).unwrap().depth_map(64, 32);
+            let room_depth = Scene::from_mesh(&sample.layout).unwrap().ranges(64, 32);
             let doors = !sample.params["openings"].as_array().unwrap().is_empty();
-            for (d, l) in sample.depth.metres.iter().zip(&room_depth.metres) {
+            for (d, l) in sample.depth.metres.iter().zip(&room_depth) {
                 assert!(*d > 0.0 && d.is_finite(), "every ray hits something");
                 if *d > l + 1e-3 {
                     assert!(doors, "seen beyond the room's walls without a doorway");

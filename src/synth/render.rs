@@ -5,9 +5,9 @@
 use glam::{Vec2, Vec3};
 
 use crate::error::Result;
+use crate::geometry::mesh::TriangleMesh;
 use crate::geometry::pixel_ray;
 use crate::geometry::raycast::Scene;
-use crate::io::mesh::TriangleMesh;
 use crate::synth::room::{Light, Room};
 use crate::synth::texture::{hash01, mix64};
 

@@ -386,7 +386,7 @@ impl Room {
             6..=7 => Shape::Atlanta,
             _ => Shape::Curved,
         };
-        let footprint = crate::synth::build::ccw(&match shape {
+        let footprint = crate::geometry::polygon::ccw(&match shape {
             Shape::Box => rect(rng.random_range(2.5..7.5), rng.random_range(2.5..7.0)),
             Shape::Manhattan => manhattan(rng),
             Shape::Atlanta => atlanta(rng),

@@ -360,12 +360,12 @@ fn checkpoints() {
 #[test]
 fn meshes_and_corners() {
     let n = cases_per_seed(800);
-    let room = pano_gpu::io::mesh::TriangleMesh::cuboid([-2.0, -1.5, -1.6], [3.0, 2.5, 1.2]);
+    let room = pano_gpu::geometry::mesh::TriangleMesh::cuboid([-2.0, -1.5, -1.6], [3.0, 2.5, 1.2]);
     let dir = scratch("mesh-seed");
     let obj = dir.join("room.obj");
     room.write(&obj, pano_gpu::geometry::Axes::Network).unwrap();
     fuzz("room.obj", std::fs::read(&obj).unwrap(), 200, n, |p| {
-        outcome(pano_gpu::io::mesh::TriangleMesh::read_obj(p))
+        outcome(pano_gpu::geometry::mesh::TriangleMesh::read_obj(p))
     });
     let _ = std::fs::remove_dir_all(&dir);
     let corners = "100 150\n100 380\n350 160\n350 370\n600 150\n600 380\n850 160\n850 370\n";

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use pano_gpu::WeightSource;
 use pano_gpu::checkpoint;
+use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
@@ -372,7 +373,12 @@ fn plain_state_dicts_with_integer_buffers_load() {
         .unwrap();
     let compile = |w: &Weights| {
         let config = SliceNet::config_of(w).unwrap();
-        SliceNet::new(crate::device::gpu(), &WeightSource::file(w), &config)
+        SliceNet::new(
+            crate::device::gpu(),
+            &WeightSource::file(w),
+            &config,
+            Tilt::default(),
+        )
     };
     // A float tensor no layer takes is refused, named: the weights are for another network.
     let mut extra = state.clone();

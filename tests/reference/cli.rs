@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use pano_gpu::WeightSource;
+use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
 use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
@@ -130,9 +131,12 @@ fn depth_writes_what_the_library_computes() {
         roll_deg: 5.0,
         pitch_deg: -10.0,
     };
-    let level = tilt.level(gpu(), &rgb.to_tensor([64, 128]), false).unwrap();
-    let depth = net.predict(&level).unwrap().reshaped(&[1, 1, 64, 128]);
-    let want_tilted = tilt.unlevel(gpu(), &depth, true).unwrap();
+    // The library's network for that camera (tests/engine/gravity.rs checks it against
+    // levelling, the level network and unlevelling).
+    let w = Weights::load(&tiny_weights()).unwrap();
+    let config = SliceNet::config_of(&w).unwrap();
+    let net_tilted = SliceNet::new(gpu(), &WeightSource::file(&w), &config, tilt).unwrap();
+    let want_tilted = net_tilted.predict(&rgb.to_tensor([64, 128])).unwrap();
     let got = DepthMap::read_exr(&tilted).unwrap();
     assert_eq!(got.metres, want_tilted.data);
     assert_ne!(got.metres, want.data, "the tilt changes the result");
@@ -243,7 +247,7 @@ fn layout_writes_the_mesh_the_library_predicts() {
     let w = Weights::load(&weights).unwrap();
     let mut config = Deep3DLayout::config_of(&w).unwrap();
     (config.size, config.level) = ([128, 256], 2);
-    let net = Deep3DLayout::new(gpu(), &WeightSource::file(&w), &config).unwrap();
+    let net = Deep3DLayout::new(gpu(), &WeightSource::file(&w), &config, Tilt::default()).unwrap();
     let want = net
         .predict(&RgbImage::read(&image).unwrap().to_tensor([128, 256]))
         .unwrap();
@@ -299,8 +303,8 @@ fn layout_writes_the_mesh_the_library_predicts() {
     assert_eq!((seen.width, seen.height), (rgb.width, rgb.height));
     let expected = pano_gpu::geometry::raycast::Scene::from_mesh(&want)
         .unwrap()
-        .depth_map(rgb.width, rgb.height);
-    assert_eq!(seen.metres, expected.metres);
+        .ranges(rgb.width, rgb.height);
+    assert_eq!(seen.metres, expected);
     // (The random tiny weights' mesh need not surround the camera: no coverage test.)
     assert!(seen.metres.iter().any(|&d| d > 0.0));
     let _ = std::fs::remove_dir_all(&dir);
@@ -433,7 +437,7 @@ fn simulate_samples_a_real_depth_map() {
 fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
     let dir = scratch_dir("simulate-mesh");
     let room = dir.join("room.obj");
-    pano_gpu::io::mesh::TriangleMesh::cuboid([-3.0, -4.0, -1.6], [5.0, 2.0, 1.2])
+    pano_gpu::geometry::mesh::TriangleMesh::cuboid([-3.0, -4.0, -1.6], [5.0, 2.0, 1.2])
         .write(&room, pano_gpu::geometry::Axes::Network)
         .unwrap();
     let lidar = dir.join("lidar.exr");
@@ -644,7 +648,7 @@ fn eval_depth_reads_dataset_pngs_and_folders() {
 fn eval_layout_against_a_mesh_and_a_corner_annotation() {
     let dir = scratch_dir("eval-layout");
     // A 5 m x 4 m room, the camera 1.6 m above its floor, ceiling 1.2 m above the camera.
-    let room = pano_gpu::io::mesh::TriangleMesh::cuboid([-2.0, -1.5, -1.6], [3.0, 2.5, 1.2]);
+    let room = pano_gpu::geometry::mesh::TriangleMesh::cuboid([-2.0, -1.5, -1.6], [3.0, 2.5, 1.2]);
     let pred = dir.join("room.obj");
     room.write(&pred, pano_gpu::geometry::Axes::Network)
         .unwrap();
@@ -782,7 +786,7 @@ fn synth_writes_the_scenes_the_library_generates_and_keeps_existing_ones() {
             DepthMap::read_exr(&exr).unwrap().metres,
             expected.depth.metres
         );
-        let mesh = pano_gpu::io::mesh::TriangleMesh::read_obj(&obj).unwrap();
+        let mesh = pano_gpu::geometry::mesh::TriangleMesh::read_obj(&obj).unwrap();
         assert_eq!(mesh.closedness_problem(), None);
         assert_eq!(mesh.faces.len(), expected.layout.faces.len());
         let params: serde_json::Value =
@@ -936,7 +940,7 @@ fn a_killed_run_leaves_no_half_written_file() {
         } else if name.ends_with(".exr") {
             DepthMap::read_exr(&path).expect("a whole EXR");
         } else if name.ends_with(".obj") {
-            pano_gpu::io::mesh::TriangleMesh::read_obj(&path).expect("a whole OBJ");
+            pano_gpu::geometry::mesh::TriangleMesh::read_obj(&path).expect("a whole OBJ");
         } else if name.ends_with(".json") {
             let text = std::fs::read_to_string(&path).unwrap();
             serde_json::from_str::<serde_json::Value>(&text).expect("whole JSON");

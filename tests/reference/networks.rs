@@ -5,6 +5,7 @@
 //! Tiny configurations run in CI; the full-size dumps are opt-in (`--ignored`, after
 //! `python tests/reference/generate.py --full`).
 
+use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
@@ -44,7 +45,7 @@ fn holds_the_network<N: Network>(
     let mut config = N::config_of(&w).unwrap_or_else(|e| panic!("{}: {e}", dump.name));
     adjust(&mut config);
     let source = WeightSource::file(&w);
-    graph::<N>(&source, &config).unwrap_or_else(|e| panic!("{}: {e}", dump.name));
+    graph::<N>(&source, &config, Tilt::default()).unwrap_or_else(|e| panic!("{}: {e}", dump.name));
     assert_finite_with_spread(dump, "output");
     (config, source.parameters())
 }
@@ -106,7 +107,7 @@ fn dpc_tiny_dump() {
 /// Parameters of the published network `N` at `size`, drawn by a random source.
 fn published_parameters<N: Network>(size: [usize; 2]) -> usize {
     let source = WeightSource::random(1);
-    graph::<N>(&source, &N::published(size).unwrap()).unwrap();
+    graph::<N>(&source, &N::published(size).unwrap(), Tilt::default()).unwrap();
     source.parameters()
 }
 
@@ -240,6 +241,7 @@ mod layer_by_layer {
 /// Under the earlier definition (reflection along H) every row was equal and both
 /// figures below were exactly 0.
 mod vertical {
+    use pano_gpu::geometry::gravity::Tilt;
     use pano_gpu::models::Network;
     use pano_gpu::models::dpc::Dpc;
     use pano_gpu::{HostTensor, WeightSource};
@@ -304,7 +306,13 @@ mod vertical {
         );
         let weights = pano_gpu::Weights::from_tensors("dpc_tiny", dump.state_dict());
         let config = Dpc::config_of(&weights).unwrap();
-        let net = Dpc::new(gpu(), &WeightSource::file(&weights), &config).unwrap();
+        let net = Dpc::new(
+            gpu(),
+            &WeightSource::file(&weights),
+            &config,
+            Tilt::default(),
+        )
+        .unwrap();
         let depth = net
             .predict(dump.get("input.rgb"), dump.get("input.sparse"))
             .unwrap();
@@ -323,7 +331,7 @@ mod vertical {
             })
             .collect();
         let config = Dpc::published(size).unwrap();
-        let net = Dpc::new(gpu(), &WeightSource::random(7), &config).unwrap();
+        let net = Dpc::new(gpu(), &WeightSource::random(7), &config, Tilt::default()).unwrap();
         let depth = net
             .predict(
                 &HostTensor::new(&[1, 3, size[0], size[1]], rgb),

@@ -5,6 +5,7 @@
 
 use std::path::Path;
 
+use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::io::RgbImage;
 use pano_gpu::metrics::layout::{LayoutParams, layout_metrics};
 use pano_gpu::models::Network;
@@ -70,7 +71,7 @@ fn the_default_layout_network_meshes_the_example_room() {
     let config = Deep3DLayout::config_of(&w).unwrap();
     assert_eq!((config.size, config.level), ([256, 512], 3));
     let size = config.size;
-    let net = Deep3DLayout::new(gpu(), &WeightSource::file(&w), &config).unwrap();
+    let net = Deep3DLayout::new(gpu(), &WeightSource::file(&w), &config, Tilt::default()).unwrap();
     let rgb = RgbImage::read(&example).unwrap().to_tensor(size);
     let mesh = net.predict(&rgb).unwrap();
     let metrics = layout_metrics(&mesh, &scene.layout, &LayoutParams::default()).unwrap();

@@ -197,14 +197,14 @@ pub fn evaluate(what: Eval) -> Result<()> {
             };
             let pairs = eval_pairs(&pred, &gt, &["obj", "txt"])?;
             let metric = move |p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
-                let prediction = pano_gpu::io::mesh::TriangleMesh::read_obj(p)?;
+                let prediction = pano_gpu::geometry::mesh::TriangleMesh::read_obj(p)?;
                 let truth = if extension(g) == "txt" {
                     let text = std::fs::read_to_string(g)
                         .with_context(|| format!("reading {}", g.display()))?;
                     pano_gpu::metrics::layout::room_from_corners(&text, [w, h], camera_height)
                         .with_context(|| g.display().to_string())?
                 } else {
-                    pano_gpu::io::mesh::TriangleMesh::read_obj(g)?
+                    pano_gpu::geometry::mesh::TriangleMesh::read_obj(g)?
                 };
                 Ok(pano_gpu::metrics::layout::layout_metrics(
                     &prediction,

@@ -60,8 +60,8 @@ struct DepthOutputs {
     overwrite: bool,
 }
 
-/// The camera's tilt against gravity (e.g. from an IMU): the panorama is levelled on
-/// the GPU before inference and the results are turned back into the camera's frame.
+/// The camera's tilt against gravity (e.g. from an IMU): the panorama is levelled inside
+/// the network's graph and the results are turned back into the camera's frame.
 #[derive(clap::Args)]
 struct GravityArgs {
     /// Roll, degrees: rotation about the axis through the image's centre.
@@ -79,25 +79,6 @@ impl GravityArgs {
             pitch_deg: self.pitch,
         }
     }
-}
-
-/// `[1, C, H, W]` maps levelled (`back` false) or turned back into the camera's frame;
-/// unchanged when the camera is level. Depth is resampled by nearest samples.
-fn apply_tilt(
-    gpu: &Gpu,
-    tilt: Tilt,
-    map: pano_gpu::HostTensor,
-    depth: bool,
-    back: bool,
-) -> Result<pano_gpu::HostTensor> {
-    if tilt.is_level() {
-        return Ok(map);
-    }
-    Ok(if back {
-        tilt.unlevel(gpu, &map, depth)?
-    } else {
-        tilt.level(gpu, &map, depth)?
-    })
 }
 
 #[derive(Subcommand)]
@@ -350,20 +331,16 @@ fn main() -> Result<()> {
                 |job| read_panorama(&job.input, any_aspect),
                 |rgb| {
                     if net.is_none() {
-                        net = Some(match &size {
-                            Some(s) => {
-                                let w = pano_gpu::Weights::load(&weights)?;
-                                let config = SliceNet::config_of(&w)?.at_size(parse_size(s)?)?;
-                                SliceNet::new(&gpu, &WeightSource::file(&w), &config)?
-                            }
-                            None => SliceNet::load(&gpu, &weights)?,
-                        });
+                        let w = pano_gpu::Weights::load(&weights)?;
+                        let mut config = SliceNet::config_of(&w)?;
+                        if let Some(s) = &size {
+                            config = config.at_size(parse_size(s)?)?;
+                        }
+                        net = Some(SliceNet::new(&gpu, &WeightSource::file(&w), &config, tilt)?);
                     }
                     let net = net.as_ref().expect("built above");
                     let [h, w] = net.size();
-                    let level = apply_tilt(&gpu, tilt, rgb.to_tensor([h, w]), false, false)?;
-                    let depth = net.predict(&level)?.reshaped(&[1, 1, h, w]);
-                    let depth = apply_tilt(&gpu, tilt, depth, true, true)?;
+                    let depth = net.predict(&rgb.to_tensor([h, w]))?;
                     Ok((rgb, DepthMap::from_tensor(&depth)))
                 },
                 |job, (rgb, depth)| out.write(depth, &rgb, job),
@@ -394,8 +371,7 @@ fn main() -> Result<()> {
             }
             let size = config.size;
             let gpu = Gpu::from_env()?;
-            let net = Dpc::new(&gpu, &WeightSource::file(&w), &config)?;
-            let tilt = gravity.tilt();
+            let net = Dpc::new(&gpu, &WeightSource::file(&w), &config, gravity.tilt())?;
             batch::run(
                 &jobs,
                 out.overwrite,
@@ -416,12 +392,7 @@ fn main() -> Result<()> {
                     Ok((rgb, sparse_tensor))
                 },
                 |(rgb, sparse_tensor)| {
-                    let level = apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?;
-                    let sparse_level = apply_tilt(&gpu, tilt, sparse_tensor, true, false)?;
-                    let depth = net
-                        .predict(&level, &sparse_level)?
-                        .reshaped(&[1, 1, size[0], size[1]]);
-                    let depth = apply_tilt(&gpu, tilt, depth, true, true)?;
+                    let depth = net.predict(&rgb.to_tensor(size), &sparse_tensor)?;
                     Ok((rgb, DepthMap::from_tensor(&depth)))
                 },
                 |job, (rgb, depth)| out.write(depth, &rgb, job),
@@ -457,7 +428,7 @@ fn main() -> Result<()> {
                 )?;
             }
             let scene = if extension(&source) == "obj" {
-                let mesh = pano_gpu::io::mesh::TriangleMesh::read_obj(&source)?;
+                let mesh = pano_gpu::geometry::mesh::TriangleMesh::read_obj(&source)?;
                 Some(pano_gpu::geometry::raycast::Scene::from_mesh(&mesh)?)
             } else {
                 None
@@ -465,7 +436,7 @@ fn main() -> Result<()> {
             let dense = match &scene {
                 Some(scene) => {
                     let [h, w] = parse_size(&size)?;
-                    scene.depth_map(w, h)
+                    DepthMap::of_scene(scene, w, h)
                 }
                 None => DepthMap::read(&source, parse_unit(&depth_unit)?)?,
             };
@@ -544,20 +515,14 @@ fn main() -> Result<()> {
             }
             let size = network.size;
             let gpu = Gpu::from_env()?;
-            let net = Deep3DLayout::new(&gpu, &WeightSource::file(&w), &network)?;
-            let tilt = gravity.tilt();
+            let net = Deep3DLayout::new(&gpu, &WeightSource::file(&w), &network, gravity.tilt())?;
             batch::run(
                 &jobs,
                 overwrite,
                 &KINDS,
                 |job| read_panorama(&job.input, any_aspect),
                 |rgb| {
-                    let input = apply_tilt(&gpu, tilt, rgb.to_tensor(size), false, false)?;
-                    let mut mesh = net.predict(&input)?;
-                    // The levelled room back in the camera's frame.
-                    for v in &mut mesh.verts {
-                        *v = tilt.to_camera(*v);
-                    }
+                    let mesh = net.predict(&rgb.to_tensor(size))?;
                     if let Some(problem) = mesh.closedness_problem() {
                         bail!(
                             "the predicted mesh is not a closed surface: {problem}; nothing written"
@@ -723,7 +688,7 @@ impl DepthOutputs {
 /// Writes a room mesh to the job's outputs: meshes by extension, and `.exr` / `.png`
 /// the mesh's depth map seen from the camera at the image's size; returns what it wrote.
 fn write_layout(
-    mesh: &pano_gpu::io::mesh::TriangleMesh,
+    mesh: &pano_gpu::geometry::mesh::TriangleMesh,
     rgb: &RgbImage,
     job: &batch::Job,
     axes: Axes,
@@ -736,10 +701,11 @@ fn write_layout(
             kind @ ("exr" | "png") => {
                 let depth = match &depth {
                     Some(d) => d,
-                    None => depth.insert(
-                        pano_gpu::geometry::raycast::Scene::from_mesh(mesh)?
-                            .depth_map(rgb.width, rgb.height),
-                    ),
+                    None => depth.insert(DepthMap::of_scene(
+                        &pano_gpu::geometry::raycast::Scene::from_mesh(mesh)?,
+                        rgb.width,
+                        rgb.height,
+                    )),
                 };
                 if kind == "exr" {
                     depth.write_exr(path)?;
