@@ -5,7 +5,6 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
-use crate::kernels::Kernel;
 
 /// The instance pano-gpu opens its devices from: the primary backends (Vulkan, Metal,
 /// DX12), or those `WGPU_BACKEND` names (`gl` only when asked: probing EGL logs errors
@@ -35,7 +34,8 @@ pub struct Gpu {
     device: wgpu::Device,
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
-    pipelines: Mutex<HashMap<Kernel, Arc<wgpu::ComputePipeline>>>,
+    /// Compiled pipelines by shader name.
+    pipelines: Mutex<HashMap<&'static str, Arc<wgpu::ComputePipeline>>>,
     health: DeviceHealth,
 }
 
@@ -217,12 +217,12 @@ impl Gpu {
         u64::from(self.device.limits().min_storage_buffer_offset_alignment)
     }
 
-    /// The compiled pipeline of a kernel, built on first use.
-    pub(crate) fn pipeline(&self, kernel: Kernel) -> Arc<wgpu::ComputePipeline> {
+    /// The compiled pipeline of a shader, built on first use.
+    pub(crate) fn pipeline(&self, shader: &'static Shader) -> Arc<wgpu::ComputePipeline> {
         let mut cache = self.pipelines.lock().unwrap_or_else(|e| e.into_inner());
         cache
-            .entry(kernel)
-            .or_insert_with(|| Arc::new(kernel.create_pipeline(&self.device, self.subgroups())))
+            .entry(shader.name)
+            .or_insert_with(|| Arc::new(shader.create_pipeline(&self.device, self.subgroups())))
             .clone()
     }
 
@@ -295,4 +295,29 @@ fn check_limits(have: &wgpu::Limits) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// One WGSL compute shader (entry point `main`): its name, and its full text for a
+/// device that may share loads through subgroups or may not.
+#[derive(Debug)]
+pub struct Shader {
+    pub name: &'static str,
+    pub source: fn(subgroups: bool) -> String,
+}
+
+impl Shader {
+    fn create_pipeline(&self, device: &wgpu::Device, subgroups: bool) -> wgpu::ComputePipeline {
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(self.name),
+            source: wgpu::ShaderSource::Wgsl((self.source)(subgroups).into()),
+        });
+        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(self.name),
+            layout: None,
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        })
+    }
 }

@@ -2,7 +2,7 @@
 //! compute kernels on wgpu.
 //!
 //! The engine: [`Gpu`] (a headless device or the host application's own), the kernel
-//! library ([`Kernel`]), and static graphs ([`Graph`]) compiled into an [`Executable`]
+//! library ([`kernels`]: one module per op), and static graphs ([`Graph`]) compiled into an [`Executable`]
 //! that plans memory, records a run into one submission and reads back named taps.
 
 pub mod bench;
@@ -23,11 +23,11 @@ pub mod weights;
 
 pub use error::{Error, Result};
 pub use gpu::{Gpu, instance_descriptor};
-pub use graph::{
-    BatchNorm, Conv2d, Executable, Graph, LstmLayer, MemoryReport, NodeTime, ResizeMode,
-    RunOptions, RunOutput, TensorId,
-};
-pub use kernels::{Activation, Kernel, PadMode};
+pub use graph::{Executable, Graph, MemoryReport, NodeTime, RunOptions, RunOutput, TensorId};
+pub use kernels::conv2d::{BatchNorm, Conv2d};
+pub use kernels::lstm::LstmLayer;
+pub use kernels::resize::ResizeMode;
+pub use kernels::{Activation, PadMode};
 pub use tensor::HostTensor;
 pub use weights::{Vars, WeightSource, Weights};
 /// The wgpu this crate is built on, for host applications that share their device.

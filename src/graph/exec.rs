@@ -6,10 +6,11 @@ use std::collections::HashMap;
 use std::num::NonZeroU64;
 use std::sync::{Arc, mpsc};
 
-use super::{Graph, Op, TensorId};
+use super::memory::plan_memory;
+use super::passes::{Binding, Buf, Limits, Pass};
+use super::{Graph, NodeIo, TensorId};
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
-use crate::kernels::{self, Binding, Buf, Limits, Pass};
 use crate::tensor::HostTensor;
 
 /// What the memory plan decided.
@@ -108,7 +109,8 @@ impl Executable {
             alignment: gpu.binding_alignment().max(16),
         };
         let scope = ErrorScope::push(device);
-        let (slot_of, slot_sizes) = plan_memory(&graph);
+        let plan = plan_memory(&graph);
+        let (slot_of, slot_sizes) = (&plan.slot_of, &plan.sizes);
         let max_buffer = gpu.limits().max_buffer_size;
         for (t, info) in graph.tensors.iter().enumerate() {
             let bytes = info.len() as u64 * 4;
@@ -158,7 +160,7 @@ impl Executable {
         let buffer_of: Vec<Option<wgpu::Buffer>> = graph
             .tensors
             .iter()
-            .zip(&slot_of)
+            .zip(slot_of)
             .map(|(info, slot)| {
                 let root = info.alias_of.map_or(info, |r| &graph.tensors[r.0]);
                 match root.constant {
@@ -197,9 +199,13 @@ impl Executable {
             .iter()
             .enumerate()
             .map(|(i, node)| {
-                let out_len = graph.tensors[node.output.0].len();
-                let tensors = (node.inputs[0], node.output, i);
-                plan_node(&limits, &node.label, &node.op, tensors, out_len)
+                let io = NodeIo {
+                    input: Buf::Tensor(node.inputs[0].0),
+                    output: Buf::Tensor(node.output.0),
+                    output_len: graph.tensors[node.output.0].len(),
+                    scratch: Buf::Scratch(i),
+                };
+                node.op.plan(&limits, &node.label, &io)
             })
             .collect::<Result<_>>()?;
 
@@ -234,14 +240,14 @@ impl Executable {
                         .into_iter()
                         .map(|pass| match pass {
                             Pass::Dispatch {
-                                kernel,
+                                shader,
                                 bindings,
                                 workgroups,
                                 ..
                             } => {
                                 let (offset, size) =
                                     params_iter.next().expect("one params block per dispatch");
-                                let pipeline = gpu.pipeline(kernel);
+                                let pipeline = gpu.pipeline(shader);
                                 let buffers: Vec<wgpu::Buffer> =
                                     bindings.iter().map(|b| resolve(b.buf)).collect();
                                 let mut entries = vec![wgpu::BindGroupEntry {
@@ -257,7 +263,7 @@ impl Executable {
                                 ));
                                 let bind_group =
                                     device.create_bind_group(&wgpu::BindGroupDescriptor {
-                                        label: Some(kernel.name()),
+                                        label: Some(shader.name),
                                         layout: &pipeline.get_bind_group_layout(0),
                                         entries: &entries,
                                     });
@@ -617,155 +623,6 @@ impl ErrorScope {
         match oom.or(validation) {
             Some(e) => Err(health.error(e, what, bytes)),
             None => Ok(()),
-        }
-    }
-}
-
-/// Assigns every tensor that needs storage to a shared buffer. Walks the nodes in
-/// order; a buffer is free again after the last node that reads any tensor in it.
-/// Returns the buffer index of each tensor and the size of each buffer.
-fn plan_memory(graph: &Graph) -> (Vec<Option<usize>>, Vec<u64>) {
-    let n_tensors = graph.tensors.len();
-    let root = |t: TensorId| graph.tensors[t.0].alias_of.unwrap_or(t).0;
-    let mut last_use = vec![None::<usize>; n_tensors];
-    for (i, node) in graph.nodes.iter().enumerate() {
-        for &t in &node.inputs {
-            last_use[root(t)] = Some(i);
-        }
-    }
-    for &t in &graph.outputs {
-        last_use[root(t)] = Some(usize::MAX);
-    }
-    let mut slot_of = vec![None; n_tensors];
-    let mut sizes: Vec<u64> = Vec::new();
-    let mut free: Vec<usize> = Vec::new();
-    let allocate = |t: usize, sizes: &mut Vec<u64>, free: &mut Vec<usize>| {
-        let need = (graph.tensors[t].len() as u64 * 4).next_multiple_of(16);
-        let best_fit = free
-            .iter()
-            .enumerate()
-            .filter(|&(_, &s)| sizes[s] >= need)
-            .min_by_key(|&(_, &s)| sizes[s])
-            .or_else(|| free.iter().enumerate().max_by_key(|&(_, &s)| sizes[s]))
-            .map(|(i, _)| i);
-        let slot = match best_fit {
-            Some(i) => free.swap_remove(i),
-            None => {
-                sizes.push(0);
-                sizes.len() - 1
-            }
-        };
-        sizes[slot] = sizes[slot].max(need);
-        slot
-    };
-    let release = |t: usize, slot_of: &[Option<usize>], free: &mut Vec<usize>| {
-        if let Some(s) = slot_of[t] {
-            free.push(s);
-        }
-    };
-    for &t in &graph.inputs {
-        slot_of[t.0] = Some(allocate(t.0, &mut sizes, &mut free));
-    }
-    for &t in &graph.inputs {
-        if last_use[t.0].is_none() {
-            release(t.0, &slot_of, &mut free);
-        }
-    }
-    for (i, node) in graph.nodes.iter().enumerate() {
-        let out = node.output.0;
-        slot_of[out] = Some(allocate(out, &mut sizes, &mut free));
-        let mut done: Vec<usize> = node
-            .inputs
-            .iter()
-            .map(|&t| root(t))
-            .filter(|&t| last_use[t] == Some(i))
-            .collect();
-        if last_use[out].is_none() {
-            done.push(out);
-        }
-        done.sort_unstable();
-        done.dedup();
-        for t in done {
-            release(t, &slot_of, &mut free);
-        }
-    }
-    for t in 0..n_tensors {
-        if let Some(r) = graph.tensors[t].alias_of {
-            slot_of[t] = slot_of[r.0];
-        }
-    }
-    (slot_of, sizes)
-}
-
-/// The passes of one node for this device's binding limits.
-fn plan_node(
-    limits: &Limits,
-    label: &str,
-    op: &Op,
-    (input, output, index): (TensorId, TensorId, usize),
-    out_len: usize,
-) -> Result<Vec<Pass>> {
-    let (x, y) = (Buf::Tensor(input.0), Buf::Tensor(output.0));
-    match op {
-        Op::Conv {
-            geometry,
-            weights,
-            weights_batch,
-            channel,
-            activation,
-            combine,
-        } => {
-            let bufs = kernels::conv2d::ConvBuffers {
-                input: x,
-                weights: *weights,
-                weights_batch: *weights_batch,
-                channel: *channel,
-                combine: *combine,
-                output: y,
-            };
-            if geometry.is_depthwise() {
-                kernels::conv2d::plan_depthwise(limits, label, geometry, &bufs, activation)
-            } else {
-                kernels::conv2d::plan(limits, label, geometry, &bufs, activation)
-            }
-        }
-        Op::MaxPool(g) => kernels::pool::plan(limits, label, g, x, y),
-        Op::Resize(g) => kernels::resize::plan(limits, label, g, x, y),
-        Op::Rotate(g) => kernels::rotate::plan(limits, label, g, x, y),
-        Op::Elementwise(e) => kernels::elementwise::plan(limits, label, e, x, y, out_len),
-        Op::Rows { op, rows, len } => {
-            kernels::reduce_rows::plan(limits, label, *op, x, y, *rows, *len)
-        }
-        Op::GridSample { geometry, points } => {
-            kernels::mesh::plan_grid_sample(limits, label, geometry, (x, *points, y))
-        }
-        Op::GatherRows {
-            geometry,
-            base,
-            table,
-            weights,
-        } => kernels::mesh::plan_gather_rows(
-            limits,
-            label,
-            geometry,
-            (x, *base, *table, *weights, y),
-        ),
-        Op::LstmRecurrence {
-            steps,
-            hidden,
-            w_hh,
-        } => kernels::lstm::plan(
-            limits,
-            label,
-            (*steps, *hidden),
-            (x, *w_hh, Buf::Scratch(index), y),
-        ),
-        Op::Copies(copies) => {
-            let mut passes = Vec::new();
-            for (shape, src, dst) in copies {
-                passes.extend(kernels::copy::plan(limits, label, *shape, *src, *dst)?);
-            }
-            Ok(passes)
         }
     }
 }

@@ -3,8 +3,16 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, dispatch, spread};
+use super::wgsl;
 use crate::error::{Error, Result};
+use crate::gpu::Shader;
+use crate::graph::passes::{Buf, Limits, Pass, dispatch, spread};
+use crate::graph::{Graph, NodeIo, Op, TensorId};
+
+pub(crate) static COPY: Shader = Shader {
+    name: "copy",
+    source: |_| wgsl(&[], include_str!("../../shaders/copy.wgsl")),
+};
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -35,7 +43,201 @@ pub(crate) fn contiguous_strides(shape: [usize; 4]) -> [u64; 4] {
     s
 }
 
-pub(crate) fn plan(
+impl Graph {
+    /// `x.permute(perm)` made contiguous (up to 4 axes).
+    pub fn permute(&mut self, label: &str, x: TensorId, perm: &[usize]) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let rank = shape.len();
+        let mut seen = vec![false; rank];
+        if rank > 4
+            || perm.len() != rank
+            || perm
+                .iter()
+                .any(|&p| p >= rank || std::mem::replace(&mut seen[p], true))
+        {
+            return Err(Error::shape(
+                label,
+                format!("{perm:?} is not a permutation of {rank} axes"),
+            ));
+        }
+        let out_shape: Vec<usize> = perm.iter().map(|&p| shape[p]).collect();
+        let src_strides = contiguous_strides(pad4(&shape));
+        let off = 4 - rank;
+        // Output axis i reads input axis perm[i].
+        let mut stride = [0u64; 4];
+        for (i, &p) in perm.iter().enumerate() {
+            stride[off + i] = src_strides[off + p];
+        }
+        let copy_shape = pad4(&out_shape);
+        let src = Strided {
+            buf: Buf::Tensor(x.0),
+            offset: 0,
+            stride,
+        };
+        let out = TensorId(self.tensors.len());
+        let dst = Strided {
+            buf: Buf::Tensor(out.0),
+            offset: 0,
+            stride: contiguous_strides(copy_shape),
+        };
+        self.add_node(
+            label,
+            Copies(vec![(copy_shape, src, dst)]),
+            vec![x],
+            out_shape,
+            0,
+        )
+    }
+
+    /// `x` `[N, C, H, W]` padded circularly by `p` columns on each side (its last `p`
+    /// columns prepended, its first `p` appended): `[N, C, H, W + 2p]`.
+    pub fn wrap_columns(&mut self, label: &str, x: TensorId, p: usize) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        if p > w {
+            return Err(Error::shape(
+                label,
+                format!("circular padding of {p} needs a larger width than {w}"),
+            ));
+        }
+        let out = TensorId(self.tensors.len());
+        let (src_strides, dst_strides) = (
+            contiguous_strides([n, c, h, w]),
+            contiguous_strides([n, c, h, w + 2 * p]),
+        );
+        // (columns, first source column, first destination column)
+        let copies = [(p, w - p, 0), (w, 0, p), (p, 0, p + w)]
+            .into_iter()
+            .map(|(cols, from, to)| {
+                let src = Strided {
+                    buf: Buf::Tensor(x.0),
+                    offset: from as u64,
+                    stride: src_strides,
+                };
+                let dst = Strided {
+                    buf: Buf::Tensor(out.0),
+                    offset: to as u64,
+                    stride: dst_strides,
+                };
+                ([n, c, h, cols], src, dst)
+            })
+            .collect();
+        self.add_node(label, Copies(copies), vec![x], vec![n, c, h, w + 2 * p], 0)
+    }
+
+    /// `torch.cat(xs, axis)`.
+    pub fn concat(&mut self, label: &str, xs: &[TensorId], axis: usize) -> Result<TensorId> {
+        let Some(&first) = xs.first() else {
+            return Err(Error::shape(label, "concat of nothing"));
+        };
+        let base = self.shape(first).to_vec();
+        let rank = base.len();
+        if axis >= rank || rank > 4 {
+            return Err(Error::shape(
+                label,
+                format!("axis {axis} of a rank-{rank} tensor"),
+            ));
+        }
+        let mut out_shape = base.clone();
+        out_shape[axis] = 0;
+        for &x in xs {
+            let s = self.shape(x);
+            if s.len() != rank || (0..rank).any(|k| k != axis && s[k] != base[k]) {
+                return Err(Error::shape(
+                    label,
+                    format!("cannot concatenate {:?} with {base:?} along {axis}", s),
+                ));
+            }
+            out_shape[axis] += s[axis];
+        }
+        let out = TensorId(self.tensors.len());
+        let dst_strides = contiguous_strides(pad4(&out_shape));
+        let ax = 4 - rank + axis;
+        let mut copies = Vec::new();
+        let mut at = 0u64;
+        for &x in xs {
+            let s = pad4(self.shape(x));
+            let src = Strided {
+                buf: Buf::Tensor(x.0),
+                offset: 0,
+                stride: contiguous_strides(s),
+            };
+            let dst = Strided {
+                buf: Buf::Tensor(out.0),
+                offset: at * dst_strides[ax],
+                stride: dst_strides,
+            };
+            copies.push((s, src, dst));
+            at += s[ax] as u64;
+        }
+        self.add_node(label, Copies(copies), xs.to_vec(), out_shape, 0)
+    }
+
+    /// `x.narrow(axis, start, len)` made contiguous.
+    pub fn slice(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        axis: usize,
+        start: usize,
+        len: usize,
+    ) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let rank = shape.len();
+        if axis >= rank || rank > 4 || len == 0 || start + len > shape[axis] {
+            return Err(Error::shape(
+                label,
+                format!("slice {start}..{} of axis {axis} of {shape:?}", start + len),
+            ));
+        }
+        let mut out_shape = shape.clone();
+        out_shape[axis] = len;
+        let src_strides = contiguous_strides(pad4(&shape));
+        let ax = 4 - rank + axis;
+        let copy_shape = pad4(&out_shape);
+        let src = Strided {
+            buf: Buf::Tensor(x.0),
+            offset: start as u64 * src_strides[ax],
+            stride: src_strides,
+        };
+        let out = TensorId(self.tensors.len());
+        let dst = Strided {
+            buf: Buf::Tensor(out.0),
+            offset: 0,
+            stride: contiguous_strides(copy_shape),
+        };
+        self.add_node(
+            label,
+            Copies(vec![(copy_shape, src, dst)]),
+            vec![x],
+            out_shape,
+            0,
+        )
+    }
+}
+
+/// Left-pads a shape of rank <= 4 with ones.
+fn pad4(shape: &[usize]) -> [usize; 4] {
+    let mut s = [1; 4];
+    s[4 - shape.len()..].copy_from_slice(shape);
+    s
+}
+
+/// Strided copies of a node's inputs into its output: boxes of `shape`, each read
+/// from `src` and written to `dst` (permute, concat, slice).
+#[derive(Clone, Debug)]
+pub(crate) struct Copies(pub Vec<([usize; 4], Strided, Strided)>);
+
+impl Op for Copies {
+    fn plan(&self, limits: &Limits, node: &str, _io: &NodeIo) -> Result<Vec<Pass>> {
+        let mut passes = Vec::new();
+        for &(shape, src, dst) in &self.0 {
+            passes.extend(plan_box(limits, node, shape, src, dst)?);
+        }
+        Ok(passes)
+    }
+}
+
+fn plan_box(
     limits: &Limits,
     node: &str,
     shape: [usize; 4],
@@ -128,7 +330,7 @@ pub(crate) fn plan(
             _pad: 0,
         };
         passes.push(dispatch(
-            Kernel::Copy,
+            &COPY,
             &params,
             vec![src_bind, dst_bind],
             [wx, wy, 1],

@@ -4,8 +4,28 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, dispatch, items_per_window};
-use crate::error::Result;
+use super::{Activation, BROADCAST8, wgsl};
+use crate::error::{Error, Result};
+use crate::gpu::Shader;
+use crate::graph::passes::{Buf, Limits, Pass, dispatch, items_per_window};
+use crate::graph::{Graph, NodeIo, Op, TensorId};
+
+pub(crate) static LSTM_STEP: Shader = Shader {
+    name: "lstm_step",
+    source: |subgroups| {
+        let variant: &[&str] = if subgroups {
+            &[
+                BROADCAST8,
+                include_str!("../../shaders/lstm_step_subgroup.wgsl"),
+            ]
+        } else {
+            &[include_str!(
+                "../../shaders/lstm_step_without_subgroups.wgsl"
+            )]
+        };
+        wgsl(variant, include_str!("../../shaders/lstm_step.wgsl"))
+    },
+};
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -41,44 +61,141 @@ pub(crate) fn cell_elems(hidden: usize) -> usize {
     4 * hidden
 }
 
-/// `gates_x` `[T, 2, 4H]` (input projections with both biases), `w_hh` as
-/// [`recurrent_weights`] lays it out, `seq` the `[T, 2H]` output.
-pub(crate) fn plan(
-    limits: &Limits,
-    node: &str,
-    (steps, hidden): (usize, usize),
-    (gates_x, w_hh, cell, seq): (Buf, Buf, Buf, Buf),
-) -> Result<Vec<Pass>> {
-    let (t, h) = (steps as u64, hidden as u64);
-    let w_len = 8 * h * 4 * row_vec4s(hidden) as u64;
-    items_per_window(
-        limits,
-        t * 8 * h,
-        node,
-        "the LSTM's input projections must fit one binding",
-    )?;
-    items_per_window(
-        limits,
-        w_len,
-        node,
-        "the LSTM's recurrent weights must fit one binding",
-    )?;
-    let bindings = vec![
-        limits.window(gates_x, 0, t * 8 * h).0,
-        limits.window(w_hh, 0, w_len).0,
-        limits.window(cell, 0, 4 * h).0,
-        limits.window(seq, 0, t * 2 * h).0,
-    ];
-    let groups = h.div_ceil(64) as u32;
-    Ok((0..steps as u32)
-        .map(|step| {
-            let params = LstmStepParams {
-                step,
-                steps: steps as u32,
-                hidden: hidden as u32,
-                row_vec4s: row_vec4s(hidden) as u32,
-            };
-            dispatch(Kernel::LstmStep, &params, bindings.clone(), [groups, 2, 1])
-        })
-        .collect())
+/// The parameters of one bidirectional `nn.LSTM` layer, forward direction first:
+/// `weight_ih_l{k}` / `weight_ih_l{k}_reverse` `(4H, in)`, `weight_hh_*` `(4H, H)`,
+/// `bias_ih_*`, `bias_hh_*` `(4H)`, gates in PyTorch's order i, f, g, o.
+#[derive(Clone, Copy, Debug)]
+pub struct LstmLayer<'a> {
+    pub hidden: usize,
+    pub weight_ih: [&'a [f32]; 2],
+    pub weight_hh: [&'a [f32]; 2],
+    pub bias_ih: [&'a [f32]; 2],
+    pub bias_hh: [&'a [f32]; 2],
+}
+
+impl Graph {
+    /// One bidirectional LSTM layer over the sequence `x` `[T, in]` (h0 = c0 = 0):
+    /// `[T, 2H]`, forward then reverse hidden state at each step. The input
+    /// projections of all steps are one GEMM (node `{label}:input_projection`); the
+    /// recurrence is one dispatch per step, both directions in each.
+    pub fn lstm_bidirectional(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        layer: &LstmLayer,
+    ) -> Result<TensorId> {
+        let [steps, input] = match *self.shape(x) {
+            [t, f] => [t, f],
+            ref s => {
+                return Err(Error::shape(
+                    label,
+                    format!("an LSTM takes a [T, features] sequence, got {s:?}"),
+                ));
+            }
+        };
+        let h = layer.hidden;
+        if h == 0 || h % 4 != 0 {
+            return Err(Error::shape(
+                label,
+                format!("hidden size {h} must be a positive multiple of 4"),
+            ));
+        }
+        for dir in 0..2 {
+            let sizes = [
+                (layer.weight_ih[dir].len(), 4 * h * input, "weight_ih"),
+                (layer.weight_hh[dir].len(), 4 * h * h, "weight_hh"),
+                (layer.bias_ih[dir].len(), 4 * h, "bias_ih"),
+                (layer.bias_hh[dir].len(), 4 * h, "bias_hh"),
+            ];
+            if let Some((have, _, name)) = sizes.iter().find(|(have, want, _)| have != want) {
+                return Err(Error::shape(
+                    label,
+                    format!(
+                        "{name} has {have} values; hidden {h} and input {input} need {}",
+                        { sizes.iter().find(|s| s.2 == *name).map_or(0, |s| s.1) }
+                    ),
+                ));
+            }
+        }
+        let w_ih = [layer.weight_ih[0], layer.weight_ih[1]].concat();
+        let bias: Vec<f32> = (0..2)
+            .flat_map(|d| {
+                layer.bias_ih[d]
+                    .iter()
+                    .zip(layer.bias_hh[d])
+                    .map(|(a, b)| a + b)
+            })
+            .collect();
+        let gates = self.linear(
+            &format!("{label}:input_projection"),
+            x,
+            &w_ih,
+            Some(&bias),
+            Activation::Identity,
+        )?;
+        let w_hh = self.add_const(recurrent_weights(layer.weight_hh, h));
+        let op = Recurrence {
+            steps,
+            hidden: h,
+            w_hh,
+        };
+        let flops = 2 * 2 * (steps * 4 * h * h) as u64;
+        let out = self.add_node(label, op, vec![gates], vec![steps, 2 * h], flops)?;
+        self.nodes.last_mut().expect("just added").scratch = cell_elems(h);
+        Ok(out)
+    }
+}
+
+/// The recurrence of a bidirectional LSTM layer over its input projections.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Recurrence {
+    steps: usize,
+    hidden: usize,
+    /// Both directions' `W_hh` as [`recurrent_weights`] lays them out.
+    w_hh: Buf,
+}
+
+/// The main input: `gates_x` `[T, 2, 4H]` (input projections with both biases); the
+/// output `seq` `[T, 2H]`; the scratch: the cell state.
+impl Op for Recurrence {
+    fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
+        let Recurrence {
+            steps,
+            hidden,
+            w_hh,
+        } = *self;
+        let (gates_x, cell, seq) = (io.input, io.scratch, io.output);
+        let (t, h) = (steps as u64, hidden as u64);
+        let w_len = 8 * h * 4 * row_vec4s(hidden) as u64;
+        items_per_window(
+            limits,
+            t * 8 * h,
+            node,
+            "the LSTM's input projections must fit one binding",
+        )?;
+        items_per_window(
+            limits,
+            w_len,
+            node,
+            "the LSTM's recurrent weights must fit one binding",
+        )?;
+        let bindings = vec![
+            limits.window(gates_x, 0, t * 8 * h).0,
+            limits.window(w_hh, 0, w_len).0,
+            limits.window(cell, 0, 4 * h).0,
+            limits.window(seq, 0, t * 2 * h).0,
+        ];
+        let groups = h.div_ceil(64) as u32;
+        Ok((0..steps as u32)
+            .map(|step| {
+                let params = LstmStepParams {
+                    step,
+                    steps: steps as u32,
+                    hidden: hidden as u32,
+                    row_vec4s: row_vec4s(hidden) as u32,
+                };
+                dispatch(&LSTM_STEP, &params, bindings.clone(), [groups, 2, 1])
+            })
+            .collect())
+    }
 }

@@ -4,9 +4,145 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, DUMMY, Kernel, Limits, Pass, dispatch, items_per_window, spread, whole};
-use crate::error::Result;
+use super::wgsl;
+use crate::error::{Error, Result};
 use crate::geometry::mesh::SparseRows;
+use crate::gpu::Shader;
+use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, items_per_window, spread, whole};
+use crate::graph::{Graph, NodeIo, Op, TensorId};
+
+pub(crate) static GRID_SAMPLE: Shader = Shader {
+    name: "grid_sample",
+    source: |_| wgsl(&[], include_str!("../../shaders/grid_sample.wgsl")),
+};
+
+pub(crate) static GATHER_ROWS: Shader = Shader {
+    name: "gather_rows",
+    source: |_| wgsl(&[], include_str!("../../shaders/gather_rows.wgsl")),
+};
+
+impl Graph {
+    /// `F.grid_sample` (bilinear, zeros padding, align_corners=True) of `map`
+    /// `[1, C, H, W]` at `points`: `[N, 2]` (u, v) in [-1, 1], or with `vertices`
+    /// `[N, 3]` vertices projected as Deep3DLayout's vertex pooling. Gives `[N, C]`.
+    pub fn grid_sample(
+        &mut self,
+        label: &str,
+        map: TensorId,
+        points: TensorId,
+        vertices: bool,
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, map)?;
+        let per_point = if vertices { 3 } else { 2 };
+        let count = match *self.shape(points) {
+            [count, k] if k == per_point => count,
+            ref s => {
+                return Err(Error::shape(
+                    label,
+                    format!("points must be [N, {per_point}], got {s:?}"),
+                ));
+            }
+        };
+        if n != 1 {
+            return Err(Error::shape(label, "grid_sample samples one map (batch 1)"));
+        }
+        let geometry = GridSampleGeometry {
+            channels: c,
+            h,
+            w,
+            points: count,
+            vertices,
+        };
+        let op = GridSample {
+            geometry,
+            points: Buf::Tensor(points.0),
+        };
+        self.add_node(label, op, vec![map, points], vec![count, c], 0)
+    }
+
+    /// Sparse row sums `[rows, C]`: `base` (if any) plus, for each row, the weighted sum
+    /// of the `src` rows the table lists (graph-convolution neighbours, subdivision).
+    pub fn gather_rows(
+        &mut self,
+        label: &str,
+        src: TensorId,
+        base: Option<TensorId>,
+        rows: &SparseRows,
+    ) -> Result<TensorId> {
+        let [src_rows, cols] = match *self.shape(src) {
+            [r, c] => [r, c],
+            ref s => {
+                return Err(Error::shape(
+                    label,
+                    format!("gather_rows takes [rows, C], got {s:?}"),
+                ));
+            }
+        };
+        let n = rows.rows();
+        if rows.sources.iter().any(|&s| s as usize >= src_rows)
+            || rows.weights.len() != rows.sources.len()
+        {
+            return Err(Error::shape(
+                label,
+                format!("the table refers past the {src_rows} source rows"),
+            ));
+        }
+        if let Some(b) = base
+            && self.shape(b) != [n, cols]
+        {
+            return Err(Error::shape(label, format!("base must be [{n}, {cols}]")));
+        }
+        let geometry = GatherGeometry {
+            rows: n,
+            cols,
+            entries: rows.sources.len(),
+            src_rows,
+        };
+        let table = self.add_const(table_bits(rows));
+        let weights = self.add_const(rows.weights.clone());
+        let mut inputs = vec![src];
+        inputs.extend(base);
+        let op = GatherRows {
+            geometry,
+            base: base.map(|b| Buf::Tensor(b.0)),
+            table,
+            weights,
+        };
+        let flops = 2 * (rows.sources.len() * cols) as u64;
+        self.add_node(label, op, inputs, vec![n, cols], flops)
+    }
+}
+
+/// `F.grid_sample` of the node's main input at the points in `points`.
+#[derive(Clone, Copy, Debug)]
+struct GridSample {
+    geometry: GridSampleGeometry,
+    points: Buf,
+}
+
+impl Op for GridSample {
+    fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
+        let bufs = (io.input, self.points, io.output);
+        plan_grid_sample(limits, node, &self.geometry, bufs)
+    }
+}
+
+/// Sparse row sums of the node's main input (plus `base`): the table's offsets and
+/// sources in `table`, their weights in `weights`.
+#[derive(Clone, Copy, Debug)]
+struct GatherRows {
+    geometry: GatherGeometry,
+    base: Option<Buf>,
+    table: Buf,
+    weights: Buf,
+}
+
+impl Op for GatherRows {
+    fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
+        let bufs = (io.input, self.base, self.table, self.weights, io.output);
+        plan_gather_rows(limits, node, &self.geometry, bufs)
+    }
+}
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -39,7 +175,7 @@ pub(crate) struct GridSampleGeometry {
     pub vertices: bool,
 }
 
-pub(crate) fn plan_grid_sample(
+fn plan_grid_sample(
     limits: &Limits,
     node: &str,
     g: &GridSampleGeometry,
@@ -69,12 +205,7 @@ pub(crate) fn plan_grid_sample(
         limits.window(pts, 0, (g.points * per_point) as u64).0,
         limits.window(out, 0, out_len).0,
     ];
-    Ok(vec![dispatch(
-        Kernel::GridSample,
-        &params,
-        bindings,
-        [wx, wy, 1],
-    )])
+    Ok(vec![dispatch(&GRID_SAMPLE, &params, bindings, [wx, wy, 1])])
 }
 
 /// Offsets then sources of `rows` as one u32 table (stored in an f32 constant by its
@@ -95,7 +226,7 @@ pub(crate) struct GatherGeometry {
     pub src_rows: usize,
 }
 
-pub(crate) fn plan_gather_rows(
+fn plan_gather_rows(
     limits: &Limits,
     node: &str,
     g: &GatherGeometry,
@@ -123,10 +254,5 @@ pub(crate) fn plan_gather_rows(
         whole(weights, g.entries),
         limits.window(out, 0, out_len).0,
     ];
-    Ok(vec![dispatch(
-        Kernel::GatherRows,
-        &params,
-        bindings,
-        [wx, wy, 1],
-    )])
+    Ok(vec![dispatch(&GATHER_ROWS, &params, bindings, [wx, wy, 1])])
 }

@@ -1,124 +1,47 @@
-//! The kernel library: one module per WGSL shader in `shaders/`. Each module mirrors
-//! its shader's `Params` struct field by field (`#[repr(C)]`, `Pod`) and turns one
-//! graph operation into [`Pass`]es: dispatches over bound windows of its tensors, so
-//! that tensors larger than one storage binding are processed in several passes.
+//! The ops: one module per op beside its shader in `shaders/`. Each module adds the
+//! op's builder methods to [`Graph`](crate::graph::Graph) (its shape rules and how it
+//! lowers to nodes), mirrors its shader's `Params` struct field by field
+//! (`#[repr(C)]`, `Pod`) and plans each node's passes: dispatches over bound windows
+//! of its tensors, so that tensors larger than one storage binding are processed in
+//! several passes. A new op is one module, one shader and one line in [`SHADERS`].
 
-pub(crate) mod conv2d;
+pub mod conv2d;
 pub(crate) mod copy;
 pub(crate) mod elementwise;
-pub(crate) mod lstm;
-pub mod mesh;
+pub mod lstm;
+pub(crate) mod matmul;
+pub(crate) mod mesh;
 pub(crate) mod pool;
 pub(crate) mod reduce_rows;
-pub(crate) mod resize;
+pub mod resize;
 pub(crate) mod rotate;
 
 use crate::error::{Error, Result};
-
-/// One WGSL compute shader (entry point `main`, shared prelude `common.wgsl`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Kernel {
-    Conv2d,
-    DepthwiseConv2d,
-    MaxPool2d,
-    Resize,
-    Elementwise,
-    ReduceRows,
-    Copy,
-    LstmStep,
-    GridSample,
-    GatherRows,
-    RotateEquirect,
-}
+use crate::gpu::Shader;
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
-const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
-const CONV2D_SUBGROUP: &str = include_str!("../../shaders/conv2d_subgroup.wgsl");
-const CONV2D_WITHOUT_SUBGROUPS: &str = include_str!("../../shaders/conv2d_without_subgroups.wgsl");
-const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl");
-const LSTM_STEP_SUBGROUP: &str = include_str!("../../shaders/lstm_step_subgroup.wgsl");
-const LSTM_STEP_WITHOUT_SUBGROUPS: &str =
-    include_str!("../../shaders/lstm_step_without_subgroups.wgsl");
+pub(crate) const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
+pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl");
 
-impl Kernel {
-    pub const ALL: [Kernel; 11] = [
-        Kernel::Conv2d,
-        Kernel::DepthwiseConv2d,
-        Kernel::MaxPool2d,
-        Kernel::Resize,
-        Kernel::Elementwise,
-        Kernel::ReduceRows,
-        Kernel::Copy,
-        Kernel::LstmStep,
-        Kernel::GridSample,
-        Kernel::GatherRows,
-        Kernel::RotateEquirect,
-    ];
+/// Every shader the kernels dispatch: the one table of them.
+pub const SHADERS: [&Shader; 11] = [
+    &conv2d::CONV2D,
+    &conv2d::DEPTHWISE_CONV2D,
+    &pool::MAXPOOL2D,
+    &resize::RESIZE,
+    &elementwise::ELEMENTWISE,
+    &reduce_rows::REDUCE_ROWS,
+    &copy::COPY,
+    &lstm::LSTM_STEP,
+    &mesh::GRID_SAMPLE,
+    &mesh::GATHER_ROWS,
+    &rotate::ROTATE_EQUIRECT,
+];
 
-    pub fn name(self) -> &'static str {
-        match self {
-            Kernel::Conv2d => "conv2d",
-            Kernel::DepthwiseConv2d => "depthwise_conv2d",
-            Kernel::MaxPool2d => "maxpool2d",
-            Kernel::Resize => "resize",
-            Kernel::Elementwise => "elementwise",
-            Kernel::ReduceRows => "reduce_rows",
-            Kernel::Copy => "copy",
-            Kernel::LstmStep => "lstm_step",
-            Kernel::GridSample => "grid_sample",
-            Kernel::GatherRows => "gather_rows",
-            Kernel::RotateEquirect => "rotate_equirect",
-        }
-    }
-
-    fn body(self) -> &'static str {
-        match self {
-            Kernel::Conv2d => include_str!("../../shaders/conv2d.wgsl"),
-            Kernel::DepthwiseConv2d => include_str!("../../shaders/depthwise_conv2d.wgsl"),
-            Kernel::MaxPool2d => include_str!("../../shaders/maxpool2d.wgsl"),
-            Kernel::Resize => include_str!("../../shaders/resize.wgsl"),
-            Kernel::Elementwise => include_str!("../../shaders/elementwise.wgsl"),
-            Kernel::ReduceRows => include_str!("../../shaders/reduce_rows.wgsl"),
-            Kernel::Copy => include_str!("../../shaders/copy.wgsl"),
-            Kernel::LstmStep => include_str!("../../shaders/lstm_step.wgsl"),
-            Kernel::GridSample => include_str!("../../shaders/grid_sample.wgsl"),
-            Kernel::GatherRows => include_str!("../../shaders/gather_rows.wgsl"),
-            Kernel::RotateEquirect => include_str!("../../shaders/rotate_equirect.wgsl"),
-        }
-    }
-
-    /// The full WGSL text: the shared preludes, then the kernel. `subgroups` picks the
-    /// variant for devices with subgroup operations on subgroups of at least 8 lanes.
-    pub fn source(self, subgroups: bool) -> String {
-        let preludes: &[&str] = match (self, subgroups) {
-            (Kernel::Conv2d, true) => &[VEC4_LOADS, BROADCAST8, CONV2D_SUBGROUP],
-            (Kernel::Conv2d, false) => &[VEC4_LOADS, CONV2D_WITHOUT_SUBGROUPS],
-            (Kernel::DepthwiseConv2d, _) => &[VEC4_LOADS],
-            (Kernel::LstmStep, true) => &[BROADCAST8, LSTM_STEP_SUBGROUP],
-            (Kernel::LstmStep, false) => &[LSTM_STEP_WITHOUT_SUBGROUPS],
-            _ => &[],
-        };
-        format!("{COMMON}\n{}\n{}", preludes.join("\n"), self.body())
-    }
-
-    pub(crate) fn create_pipeline(
-        self,
-        device: &wgpu::Device,
-        subgroups: bool,
-    ) -> wgpu::ComputePipeline {
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(self.name()),
-            source: wgpu::ShaderSource::Wgsl(self.source(subgroups).into()),
-        });
-        device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(self.name()),
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        })
-    }
+/// A shader's full WGSL text: the shared prelude `common.wgsl`, then `preludes`, then
+/// the kernel's own `body`.
+pub(crate) fn wgsl(preludes: &[&str], body: &str) -> String {
+    format!("{COMMON}\n{}\n{body}", preludes.join("\n"))
 }
 
 /// Padding mode of one axis, as PyTorch names them.
@@ -151,6 +74,40 @@ pub(crate) struct Window2d {
     /// Padding on both sides of each axis.
     pub pad: [usize; 2],
     pub mode: [PadMode; 2],
+}
+
+/// Output size of `window` sliding over `[h, w]`: a clear error when the padding
+/// does not fit its mode (reflect needs pad < size, circular pad <= size) or the
+/// window does not fit the padded input.
+pub(crate) fn slide(label: &str, [h, w]: [usize; 2], window: &Window2d) -> Result<[usize; 2]> {
+    let mut out = [0; 2];
+    for (axis, size) in [h, w].into_iter().enumerate() {
+        let (p, k, s) = (window.pad[axis], window.kernel[axis], window.stride[axis]);
+        let mode = window.mode[axis];
+        let fits = match mode {
+            PadMode::Zeros => true,
+            PadMode::Circular => p <= size,
+            PadMode::Reflect => p < size,
+        };
+        let name = ["height", "width"][axis];
+        if !fits {
+            return Err(Error::shape(
+                label,
+                format!("{mode:?} padding of {p} needs a larger {name} than {size}"),
+            ));
+        }
+        out[axis] = (size + 2 * p)
+            .checked_sub(k)
+            .map(|span| span / s + 1)
+            .ok_or_else(|| {
+                let [kh, kw] = window.kernel;
+                Error::shape(
+                    label,
+                    format!("input {h}x{w} is smaller than the {kh}x{kw} window"),
+                )
+            })?;
+    }
+    Ok(out)
 }
 
 /// Mirror of `Window` in shaders/common.wgsl, the first member of the Params of the
@@ -235,235 +192,19 @@ impl Activation {
     }
 }
 
-/// Where a binding's bytes live; resolved to buffers when the graph is compiled.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Buf {
-    /// A graph tensor (input, intermediate or output).
-    Tensor(usize),
-    /// A constant (weights) uploaded once.
-    Const(usize),
-    /// The private working memory of the node with this index (not shared).
-    Scratch(usize),
-    /// A placeholder for a binding the kernel does not read in this configuration.
-    Dummy,
-}
-
-/// A byte range of a buffer bound to one storage slot.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Binding {
-    pub buf: Buf,
-    pub offset: u64,
-    pub size: u64,
-}
-
-/// One unit of recorded GPU work.
-#[derive(Clone, Debug)]
-pub(crate) enum Pass {
-    Dispatch {
-        kernel: Kernel,
-        params: Vec<u8>,
-        /// Storage bindings 1.. in order (binding 0 is the params uniform).
-        bindings: Vec<Binding>,
-        workgroups: [u32; 3],
-    },
-    /// A plain buffer copy (no binding-size limit).
-    Copy {
-        src: Buf,
-        src_offset: u64,
-        dst: Buf,
-        dst_offset: u64,
-        size: u64,
-    },
-}
-
-/// The device facts that pass planning depends on.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Limits {
-    pub max_binding: u64,
-    pub alignment: u64,
-}
-
-impl Limits {
-    /// Most f32 elements a window starting anywhere can hold after alignment.
-    pub fn window_elems(&self) -> u64 {
-        (self.max_binding - self.alignment) / 4
-    }
-
-    /// Binds elements `start .. start + len` of `buf`; returns the binding and the
-    /// element index of `start` inside it.
-    pub fn window(&self, buf: Buf, start: u64, len: u64) -> (Binding, u32) {
-        let start_bytes = start * 4;
-        let offset = start_bytes / self.alignment * self.alignment;
-        let size = (start_bytes + len.max(1) * 4 - offset).next_multiple_of(16);
-        (
-            Binding { buf, offset, size },
-            ((start_bytes - offset) / 4) as u32,
-        )
-    }
-}
-
-/// A binding of the whole of a small buffer (weights, per-channel values).
-pub(crate) fn whole(buf: Buf, elems: usize) -> Binding {
-    Binding {
-        buf,
-        offset: 0,
-        size: ((elems.max(1) * 4) as u64).next_multiple_of(16),
-    }
-}
-
-pub(crate) const DUMMY: Binding = Binding {
-    buf: Buf::Dummy,
-    offset: 0,
-    size: 16,
-};
-
-/// Spreads `groups` workgroups over x and y (65535 per dimension).
-pub(crate) fn spread(groups: u64, node: &str) -> Result<[u32; 2]> {
-    const MAX: u64 = 65535;
-    let x = groups.clamp(1, MAX);
-    let y = groups.div_ceil(x);
-    if y > MAX {
-        return Err(Error::shape(
-            node,
-            format!("{groups} workgroups exceed one dispatch"),
-        ));
-    }
-    Ok([x as u32, y as u32])
-}
-
-/// Number of items per window so that `per_item` elements each fit one binding.
-pub(crate) fn items_per_window(
-    limits: &Limits,
-    per_item: u64,
-    node: &str,
-    what: &'static str,
-) -> Result<u64> {
-    let n = limits.window_elems() / per_item.max(1);
-    if n == 0 {
-        return Err(Error::TooLarge {
-            tensor: node.to_string(),
-            bytes: per_item * 4,
-            limit: limits.max_binding,
-            why: what,
-        });
-    }
-    Ok(n)
-}
-
-pub(crate) fn dispatch(
-    kernel: Kernel,
-    params: &impl bytemuck::Pod,
-    bindings: Vec<Binding>,
-    workgroups: [u32; 3],
-) -> Pass {
-    Pass::Dispatch {
-        kernel,
-        params: bytemuck::bytes_of(params).to_vec(),
-        bindings,
-        workgroups,
-    }
-}
-
-/// A window of whole channel planes shared by a per-channel kernel's input and output.
-pub(crate) struct PlaneWindow {
-    pub input: Binding,
-    pub in_base: u32,
-    pub output: Binding,
-    pub out_base: u32,
-    /// First channel of the window (within its batch item) and the channel count.
-    pub first: u64,
-    pub channels: u64,
-    /// The same range in a tensor shaped like the output (a residual), if asked.
-    pub like_output: Option<(Binding, u32)>,
-}
-
-/// Splits `batch x channels` planes into windows that fit one binding each.
-pub(crate) fn plane_windows(
-    limits: &Limits,
-    node: &str,
-    (input, output, like_output): (Buf, Buf, Option<Buf>),
-    batch: usize,
-    channels: usize,
-    in_plane: usize,
-    out_plane: usize,
-) -> Result<Vec<PlaneWindow>> {
-    let (c, ip, op) = (channels as u64, in_plane as u64, out_plane as u64);
-    let step = items_per_window(
-        limits,
-        ip.max(op),
-        node,
-        "one channel plane must fit a binding",
-    )?;
-    let mut windows = Vec::new();
-    for b in 0..batch as u64 {
-        for first in (0..c).step_by(step as usize) {
-            let n = step.min(c - first);
-            let (ib, in_base) = limits.window(input, (b * c + first) * ip, n * ip);
-            let (ob, out_base) = limits.window(output, (b * c + first) * op, n * op);
-            windows.push(PlaneWindow {
-                input: ib,
-                in_base,
-                output: ob,
-                out_base,
-                first,
-                channels: n,
-                like_output: like_output.map(|r| limits.window(r, (b * c + first) * op, n * op)),
-            });
-        }
-    }
-    Ok(windows)
-}
-
-/// The passes of a kernel that maps each `in_plane`-element channel plane of `input`
-/// to an `out_plane`-element plane of `output`, one lane per output element, one
-/// channel per workgroup row: one dispatch per window of planes, `params` per window.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn plane_passes<P: bytemuck::Pod>(
-    limits: &Limits,
-    node: &str,
-    kernel: Kernel,
-    (input, output): (Buf, Buf),
-    batch: usize,
-    channels: usize,
-    (in_plane, out_plane): (usize, usize),
-    params: impl Fn(&PlaneWindow) -> P,
-) -> Result<Vec<Pass>> {
-    let [wx, wy] = spread((out_plane as u64).div_ceil(64), node)?;
-    let windows = plane_windows(
-        limits,
-        node,
-        (input, output, None),
-        batch,
-        channels,
-        in_plane,
-        out_plane,
-    )?;
-    Ok(windows
-        .iter()
-        .map(|win| {
-            dispatch(
-                kernel,
-                &params(win),
-                vec![win.input, win.output],
-                [wx, wy, win.channels as u32],
-            )
-        })
-        .collect())
-}
-
 #[cfg(test)]
 mod tests {
-    use super::Kernel;
+    use super::SHADERS;
 
     /// Every shader, in each variant, parses and validates with naga, the compiler
     /// wgpu itself uses.
     #[test]
     fn every_shader_validates() {
-        for kernel in Kernel::ALL {
+        for shader in SHADERS {
             for subgroups in [false, true] {
-                let source = kernel.source(subgroups);
+                let source = (shader.source)(subgroups);
                 let module = naga::front::wgsl::parse_str(&source)
-                    .unwrap_or_else(|e| panic!("{}: {}", kernel.name(), e.emit_to_string(&source)));
+                    .unwrap_or_else(|e| panic!("{}: {}", shader.name, e.emit_to_string(&source)));
                 let capabilities = if subgroups {
                     naga::valid::Capabilities::SUBGROUP
                 } else {
@@ -473,9 +214,7 @@ mod tests {
                     .subgroup_stages(naga::valid::ShaderStages::COMPUTE)
                     .subgroup_operations(naga::valid::SubgroupOperationSet::all())
                     .validate(&module)
-                    .unwrap_or_else(|e| {
-                        panic!("{} (subgroups: {subgroups}): {e:?}", kernel.name())
-                    });
+                    .unwrap_or_else(|e| panic!("{} (subgroups: {subgroups}): {e:?}", shader.name));
             }
         }
     }

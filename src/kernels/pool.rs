@@ -2,8 +2,16 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, Window2d, WindowParams, plane_passes};
-use crate::error::Result;
+use super::{PadMode, Window2d, WindowParams, slide, wgsl};
+use crate::error::{Error, Result};
+use crate::gpu::Shader;
+use crate::graph::passes::{Limits, Pass, plane_passes};
+use crate::graph::{Graph, NodeIo, Op, TensorId};
+
+pub(crate) static MAXPOOL2D: Shader = Shader {
+    name: "maxpool2d",
+    source: |_| wgsl(&[], include_str!("../../shaders/maxpool2d.wgsl")),
+};
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -31,32 +39,67 @@ pub(crate) struct PoolGeometry {
     pub out_w: usize,
 }
 
-pub(crate) fn plan(
-    limits: &Limits,
-    node: &str,
-    g: &PoolGeometry,
-    input: Buf,
-    output: Buf,
-) -> Result<Vec<Pass>> {
-    let out_plane = g.out_h * g.out_w;
-    plane_passes(
-        limits,
-        node,
-        Kernel::MaxPool2d,
-        (input, output),
-        g.batch,
-        g.channels,
-        (g.h * g.w, out_plane),
-        |win| MaxPool2dParams {
-            in_base: win.in_base,
-            in_h: g.h as u32,
-            in_w: g.w as u32,
-            in_plane: (g.h * g.w) as u32,
-            out_base: win.out_base,
-            out_w: g.out_w as u32,
-            npix: out_plane as u32,
-            out_plane: out_plane as u32,
-            win: g.window.params(),
-        },
-    )
+impl Graph {
+    /// `nn.MaxPool2d` with per-axis padding mode (zeros = PyTorch's -inf padding).
+    pub fn max_pool2d(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        kernel: [usize; 2],
+        stride: [usize; 2],
+        padding: [usize; 2],
+        pad_mode: [PadMode; 2],
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        if padding[0] * 2 > kernel[0] || padding[1] * 2 > kernel[1] {
+            return Err(Error::shape(
+                label,
+                "max-pool padding must be at most half the kernel",
+            ));
+        }
+        let window = Window2d {
+            kernel,
+            stride: stride.map(|s| s.max(1)),
+            pad: padding,
+            mode: pad_mode,
+        };
+        let [out_h, out_w] = slide(label, [h, w], &window)?;
+        let g = PoolGeometry {
+            batch: n,
+            channels: c,
+            h,
+            w,
+            window,
+            out_h,
+            out_w,
+        };
+        self.add_node(label, g, vec![x], vec![n, c, out_h, out_w], 0)
+    }
+}
+
+impl Op for PoolGeometry {
+    fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
+        let g = self;
+        let out_plane = g.out_h * g.out_w;
+        plane_passes(
+            limits,
+            node,
+            &MAXPOOL2D,
+            (io.input, io.output),
+            g.batch,
+            g.channels,
+            (g.h * g.w, out_plane),
+            |win| MaxPool2dParams {
+                in_base: win.in_base,
+                in_h: g.h as u32,
+                in_w: g.w as u32,
+                in_plane: (g.h * g.w) as u32,
+                out_base: win.out_base,
+                out_w: g.out_w as u32,
+                npix: out_plane as u32,
+                out_plane: out_plane as u32,
+                win: g.window.params(),
+            },
+        )
+    }
 }

@@ -2,8 +2,16 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, DUMMY, Kernel, Limits, Pass, dispatch, items_per_window, spread, whole};
-use crate::error::Result;
+use super::wgsl;
+use crate::error::{Error, Result};
+use crate::gpu::Shader;
+use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, items_per_window, spread, whole};
+use crate::graph::{Graph, NodeIo, Op, TensorId};
+
+pub(crate) static REDUCE_ROWS: Shader = Shader {
+    name: "reduce_rows",
+    source: |_| wgsl(&[], include_str!("../../shaders/reduce_rows.wgsl")),
+};
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -18,6 +26,14 @@ pub(crate) struct ReduceRowsParams {
     _pad: u32,
 }
 
+/// A reduction over each row of `len` elements, `rows` rows.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Rows {
+    pub op: RowOp,
+    pub rows: usize,
+    pub len: usize,
+}
+
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum RowOp {
     /// Weight then bias, `len` each, or none.
@@ -28,43 +44,85 @@ pub(crate) enum RowOp {
     Softmax,
 }
 
-pub(crate) fn plan(
-    limits: &Limits,
-    node: &str,
-    op: RowOp,
-    input: Buf,
-    output: Buf,
-    rows: usize,
-    len: usize,
-) -> Result<Vec<Pass>> {
-    let step = items_per_window(limits, len as u64, node, "one row must fit a binding")?;
-    let (code, eps, affine) = match op {
-        RowOp::LayerNorm { affine, eps } => (0, eps, affine),
-        RowOp::Softmax => (1, 0.0, None),
-    };
-    let affine_bind = affine.map_or(DUMMY, |a| whole(a, 2 * len));
-    let mut passes = Vec::new();
-    for r0 in (0..rows as u64).step_by(step as usize) {
-        let n = step.min(rows as u64 - r0);
-        let (in_bind, in_base) = limits.window(input, r0 * len as u64, n * len as u64);
-        let (out_bind, out_base) = limits.window(output, r0 * len as u64, n * len as u64);
-        let [wx, wy] = spread(n, node)?;
-        let params = ReduceRowsParams {
-            in_base,
-            out_base,
-            rows: n as u32,
-            len: len as u32,
-            op: code,
-            eps,
-            has_affine: u32::from(affine.is_some()),
-            _pad: 0,
+impl Graph {
+    /// `nn.LayerNorm` over the last axis (weight and bias, or neither).
+    pub fn layer_norm(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        affine: Option<(&[f32], &[f32])>,
+        eps: f32,
+    ) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let len = *shape.last().expect("non-empty");
+        let affine = match affine {
+            Some((w, b)) if w.len() == len && b.len() == len => {
+                Some(self.add_const([w, b].concat()))
+            }
+            Some(_) => {
+                return Err(Error::shape(
+                    label,
+                    format!("weight and bias must have {len} values"),
+                ));
+            }
+            None => None,
         };
-        passes.push(dispatch(
-            Kernel::ReduceRows,
-            &params,
-            vec![in_bind, affine_bind, out_bind],
-            [wx, wy, 1],
-        ));
+        let rows = shape.iter().product::<usize>() / len;
+        let op = Rows {
+            op: RowOp::LayerNorm { affine, eps },
+            rows,
+            len,
+        };
+        self.add_node(label, op, vec![x], shape, 0)
     }
-    Ok(passes)
+
+    /// Softmax over the last axis.
+    pub fn softmax(&mut self, label: &str, x: TensorId) -> Result<TensorId> {
+        let shape = self.shape(x).to_vec();
+        let len = *shape.last().expect("non-empty");
+        let rows = shape.iter().product::<usize>() / len;
+        let op = Rows {
+            op: RowOp::Softmax,
+            rows,
+            len,
+        };
+        self.add_node(label, op, vec![x], shape, 0)
+    }
+}
+
+impl Op for Rows {
+    fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
+        let Rows { op, rows, len } = *self;
+        let (input, output) = (io.input, io.output);
+        let step = items_per_window(limits, len as u64, node, "one row must fit a binding")?;
+        let (code, eps, affine) = match op {
+            RowOp::LayerNorm { affine, eps } => (0, eps, affine),
+            RowOp::Softmax => (1, 0.0, None),
+        };
+        let affine_bind = affine.map_or(DUMMY, |a| whole(a, 2 * len));
+        let mut passes = Vec::new();
+        for r0 in (0..rows as u64).step_by(step as usize) {
+            let n = step.min(rows as u64 - r0);
+            let (in_bind, in_base) = limits.window(input, r0 * len as u64, n * len as u64);
+            let (out_bind, out_base) = limits.window(output, r0 * len as u64, n * len as u64);
+            let [wx, wy] = spread(n, node)?;
+            let params = ReduceRowsParams {
+                in_base,
+                out_base,
+                rows: n as u32,
+                len: len as u32,
+                op: code,
+                eps,
+                has_affine: u32::from(affine.is_some()),
+                _pad: 0,
+            };
+            passes.push(dispatch(
+                &REDUCE_ROWS,
+                &params,
+                vec![in_bind, affine_bind, out_bind],
+                [wx, wy, 1],
+            ));
+        }
+        Ok(passes)
+    }
 }

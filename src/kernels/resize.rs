@@ -2,8 +2,16 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, plane_passes};
-use crate::error::Result;
+use super::wgsl;
+use crate::error::{Error, Result};
+use crate::gpu::Shader;
+use crate::graph::passes::{Limits, Pass, plane_passes};
+use crate::graph::{Graph, NodeIo, Op, TensorId};
+
+pub(crate) static RESIZE: Shader = Shader {
+    name: "resize",
+    source: |_| wgsl(&[], include_str!("../../shaders/resize.wgsl")),
+};
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -59,42 +67,78 @@ fn source_scale(input: usize, output: usize, align_corners: bool, factor: Option
     }
 }
 
-pub(crate) fn plan(
-    limits: &Limits,
-    node: &str,
-    g: &ResizeGeometry,
-    input: Buf,
-    output: Buf,
-) -> Result<Vec<Pass>> {
-    let out_plane = g.out_h * g.out_w;
-    let (mode, align) = match g.mode {
-        ResizeMode::Nearest => (0, false),
-        ResizeMode::Bilinear { align_corners } => (1, align_corners),
-    };
-    let factor = |axis: usize| g.scale_factor.map(|f| f[axis]);
-    let scale_h = source_scale(g.h, g.out_h, align, factor(0));
-    let scale_w = source_scale(g.w, g.out_w, align, factor(1));
-    plane_passes(
-        limits,
-        node,
-        Kernel::Resize,
-        (input, output),
-        g.batch,
-        g.channels,
-        (g.h * g.w, out_plane),
-        |win| ResizeParams {
-            in_base: win.in_base,
-            in_h: g.h as u32,
-            in_w: g.w as u32,
-            in_plane: (g.h * g.w) as u32,
-            out_base: win.out_base,
-            out_w: g.out_w as u32,
-            npix: out_plane as u32,
-            out_plane: out_plane as u32,
-            scale_h,
-            scale_w,
+impl Graph {
+    /// `F.interpolate(x, size=(out_h, out_w))` or, with `scale_factor`, the size
+    /// PyTorch derives from it (`floor(in * factor)`), using the factor for coordinates.
+    pub fn resize(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        size: [usize; 2],
+        scale_factor: Option<[f64; 2]>,
+        mode: ResizeMode,
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        let [out_h, out_w] = match scale_factor {
+            Some([fh, fw]) => [
+                (h as f64 * fh).floor() as usize,
+                (w as f64 * fw).floor() as usize,
+            ],
+            None => size,
+        };
+        if out_h == 0 || out_w == 0 {
+            return Err(Error::shape(
+                label,
+                format!("resize of {h}x{w} to {out_h}x{out_w}"),
+            ));
+        }
+        let g = ResizeGeometry {
+            batch: n,
+            channels: c,
+            h,
+            w,
+            out_h,
+            out_w,
             mode,
-            align_corners: u32::from(align),
-        },
-    )
+            scale_factor,
+        };
+        self.add_node(label, g, vec![x], vec![n, c, out_h, out_w], 0)
+    }
+}
+
+impl Op for ResizeGeometry {
+    fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
+        let (g, input, output) = (self, io.input, io.output);
+        let out_plane = g.out_h * g.out_w;
+        let (mode, align) = match g.mode {
+            ResizeMode::Nearest => (0, false),
+            ResizeMode::Bilinear { align_corners } => (1, align_corners),
+        };
+        let factor = |axis: usize| g.scale_factor.map(|f| f[axis]);
+        let scale_h = source_scale(g.h, g.out_h, align, factor(0));
+        let scale_w = source_scale(g.w, g.out_w, align, factor(1));
+        plane_passes(
+            limits,
+            node,
+            &RESIZE,
+            (input, output),
+            g.batch,
+            g.channels,
+            (g.h * g.w, out_plane),
+            |win| ResizeParams {
+                in_base: win.in_base,
+                in_h: g.h as u32,
+                in_w: g.w as u32,
+                in_plane: (g.h * g.w) as u32,
+                out_base: win.out_base,
+                out_w: g.out_w as u32,
+                npix: out_plane as u32,
+                out_plane: out_plane as u32,
+                scale_h,
+                scale_w,
+                mode,
+                align_corners: u32::from(align),
+            },
+        )
+    }
 }

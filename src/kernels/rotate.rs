@@ -3,8 +3,16 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Buf, Kernel, Limits, Pass, plane_passes};
+use super::wgsl;
 use crate::error::Result;
+use crate::gpu::Shader;
+use crate::graph::passes::{Limits, Pass, plane_passes};
+use crate::graph::{Graph, NodeIo, Op, TensorId};
+
+pub(crate) static ROTATE_EQUIRECT: Shader = Shader {
+    name: "rotate_equirect",
+    source: |_| wgsl(&[], include_str!("../../shaders/rotate_equirect.wgsl")),
+};
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -31,31 +39,52 @@ pub(crate) struct RotateGeometry {
     pub nearest: bool,
 }
 
-pub(crate) fn plan(
-    limits: &Limits,
-    node: &str,
-    g: &RotateGeometry,
-    input: Buf,
-    output: Buf,
-) -> Result<Vec<Pass>> {
-    let plane = g.h * g.w;
-    plane_passes(
-        limits,
-        node,
-        Kernel::RotateEquirect,
-        (input, output),
-        g.batch,
-        g.channels,
-        (plane, plane),
-        |win| RotateParams {
-            m: g.m.map(|[a, b, c]| [a, b, c, 0.0]),
-            in_base: win.in_base,
-            out_base: win.out_base,
-            h: g.h as u32,
-            w: g.w as u32,
-            plane: plane as u32,
-            nearest: u32::from(g.nearest),
-            _pad: [0; 2],
-        },
-    )
+impl Graph {
+    /// An equirectangular `[N, C, H, W]` map under a rotation: output ray `r` shows the
+    /// input along `m * r` (`m` row-major, in the frame of [`crate::geometry`]);
+    /// bilinear with the seam wrapped, or `nearest` (depth maps).
+    pub fn rotate_equirect(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        m: [[f32; 3]; 3],
+        nearest: bool,
+    ) -> Result<TensorId> {
+        let [n, c, h, w] = self.nchw(label, x)?;
+        let g = RotateGeometry {
+            batch: n,
+            channels: c,
+            h,
+            w,
+            m,
+            nearest,
+        };
+        self.add_node(label, g, vec![x], vec![n, c, h, w], 0)
+    }
+}
+
+impl Op for RotateGeometry {
+    fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
+        let g = self;
+        let plane = g.h * g.w;
+        plane_passes(
+            limits,
+            node,
+            &ROTATE_EQUIRECT,
+            (io.input, io.output),
+            g.batch,
+            g.channels,
+            (plane, plane),
+            |win| RotateParams {
+                m: g.m.map(|[a, b, c]| [a, b, c, 0.0]),
+                in_base: win.in_base,
+                out_base: win.out_base,
+                h: g.h as u32,
+                w: g.w as u32,
+                plane: plane as u32,
+                nearest: u32::from(g.nearest),
+                _pad: [0; 2],
+            },
+        )
+    }
 }

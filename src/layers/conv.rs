@@ -2,7 +2,8 @@
 //! padding: circular along W), with batch norm folded and the epilogue fused.
 
 use crate::error::Result;
-use crate::graph::{BatchNorm, Conv2d, Graph, TensorId};
+use crate::graph::{Graph, TensorId};
+use crate::kernels::conv2d::{BatchNorm, Conv2d};
 use crate::kernels::{Activation, PadMode};
 use crate::weights::{Init, Vars};
 

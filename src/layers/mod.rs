@@ -11,8 +11,9 @@ pub mod resnet;
 pub mod slicing;
 
 use crate::error::{Error, Result};
-use crate::graph::{Graph, LstmLayer, TensorId};
+use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
+use crate::kernels::lstm::LstmLayer;
 use crate::weights::{Init, Vars};
 
 /// `nn.Linear` module `vs` to `out` features over the last axis of `x`: weight

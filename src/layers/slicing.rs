@@ -3,8 +3,9 @@
 //! Deep3DLayout's gravity-aligned features).
 
 use crate::error::{Error, Result};
-use crate::graph::{Graph, ResizeMode, TensorId};
+use crate::graph::{Graph, TensorId};
 use crate::kernels::Activation;
+use crate::kernels::resize::ResizeMode;
 use crate::layers::conv::{Conv, LR_PAD};
 use crate::weights::Vars;
 

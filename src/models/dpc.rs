@@ -8,7 +8,8 @@
 use crate::error::{Error, Result};
 use crate::geometry::gravity::Tilt;
 use crate::gpu::Gpu;
-use crate::graph::{Executable, Graph, ResizeMode, RunOptions, TensorId};
+use crate::graph::{Executable, Graph, RunOptions, TensorId};
+use crate::kernels::resize::ResizeMode;
 use crate::kernels::{Activation, PadMode};
 use crate::layers::attention;
 use crate::layers::conv::Conv;

@@ -1,13 +1,15 @@
-//! `shaders/conv2d.wgsl`: direct convolution with fused epilogue, and linear layers
-//! as 1x1 convolutions over rows. `depthwise_conv2d.wgsl` handles groups == channels.
+//! The convolution kernels' parameters, weight layouts and dispatch planning: output
+//! blocks of [`CO_GROUP`] channels, windows of input channels, interior and border
+//! column sweeps.
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{
-    Activation, Buf, DUMMY, Kernel, Limits, Pass, Window2d, WindowParams, dispatch,
-    items_per_window, plane_windows, spread, whole,
-};
+use super::{CONV2D, DEPTHWISE_CONV2D};
 use crate::error::Result;
+use crate::graph::passes::{
+    Buf, DUMMY, Limits, Pass, dispatch, items_per_window, plane_windows, spread, whole,
+};
+use crate::kernels::{Activation, Window2d, WindowParams};
 
 /// Output channels per dispatch (`acc` in the shader); the weight layout's group size.
 pub(crate) const CO_GROUP: usize = 32;
@@ -109,7 +111,7 @@ impl ConvGeometry {
                 kernel: [1, 1],
                 stride: [1, 1],
                 pad: [0, 0],
-                mode: [super::PadMode::Zeros; 2],
+                mode: [crate::kernels::PadMode::Zeros; 2],
             },
             out_h: 1,
             out_w: rows,
@@ -545,7 +547,7 @@ pub(crate) fn plan(
                         ..phase
                     };
                     passes.push(dispatch(
-                        Kernel::Conv2d,
+                        &CONV2D,
                         &params,
                         vec![in_bind, w_bind, channel, res_bind, out_bind],
                         [wx, wy, blk.groups as u32],
@@ -603,7 +605,7 @@ pub(crate) fn plan_depthwise(
                 flags: Combine::flag(bufs.combine),
             };
             passes.push(dispatch(
-                Kernel::DepthwiseConv2d,
+                &DEPTHWISE_CONV2D,
                 &params,
                 vec![win.input, weights, channel, res_bind, win.output],
                 [wx, wy, win.channels as u32],
