@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use std::num::NonZeroU64;
 use std::sync::{Arc, mpsc};
 
-use super::memory::plan_memory;
+use super::memory::{MemoryPlan, plan_memory};
 use super::passes::{Binding, Buf, Limits, Pass};
 use super::{Graph, NodeIo, TensorId};
 use crate::error::{Error, Result};
@@ -100,236 +100,29 @@ pub struct Executable {
 const QUERIES_PER_SET: usize = 4096;
 
 impl Executable {
-    /// Plans memory, uploads the weights and records the bind groups of every pass.
+    /// Plans memory, allocates the buffers and uploads the weights, binds every pass
+    /// and records the dispatches of a run.
     pub fn new(gpu: &Gpu, mut graph: Graph) -> Result<Self> {
         gpu.health().check()?;
-        let device = gpu.device();
-        let limits = Limits {
-            max_binding: gpu.max_binding(),
-            alignment: gpu.binding_alignment().max(16),
-        };
-        let scope = ErrorScope::push(device);
+        let scope = ErrorScope::push(gpu.device());
         let plan = plan_memory(&graph);
-        let (slot_of, slot_sizes) = (&plan.slot_of, &plan.sizes);
-        let max_buffer = gpu.limits().max_buffer_size;
-        for (t, info) in graph.tensors.iter().enumerate() {
-            let bytes = info.len() as u64 * 4;
-            if bytes > max_buffer {
-                return Err(Error::TooLarge {
-                    tensor: graph.tensors[t].name.clone(),
-                    bytes,
-                    limit: max_buffer,
-                    why: "no buffer of the adapter can hold it",
-                });
-            }
-        }
-        let slots: Vec<wgpu::Buffer> = slot_sizes
-            .iter()
-            .enumerate()
-            .map(|(i, &size)| {
-                device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some(&format!("activations {i}")),
-                    size,
-                    usage: wgpu::BufferUsages::STORAGE
-                        | wgpu::BufferUsages::COPY_SRC
-                        | wgpu::BufferUsages::COPY_DST,
-                    mapped_at_creation: false,
-                })
-            })
-            .collect();
-        let constants: Vec<wgpu::Buffer> = graph
-            .constants
-            .iter()
-            .map(|values| {
-                let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
-                bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
-                // COPY_SRC: constant tensors can be tapped.
-                let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
-                uploaded(gpu, "weights", &bytes, usage)
-            })
-            .collect();
-        let weight_bytes = constants.iter().map(wgpu::Buffer::size).sum();
+        let buffers = Buffers::allocate(gpu, &graph, &plan)?;
         // The host copies of the weights are not needed once uploaded.
         graph.constants = Vec::new();
-        let dummy = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("unused binding"),
-            size: 16,
-            usage: wgpu::BufferUsages::STORAGE,
-            mapped_at_creation: false,
-        });
-        let buffer_of: Vec<Option<wgpu::Buffer>> = graph
-            .tensors
-            .iter()
-            .zip(slot_of)
-            .map(|(info, slot)| {
-                let root = info.alias_of.map_or(info, |r| &graph.tensors[r.0]);
-                match root.constant {
-                    Some(c) => Some(constants[c].clone()),
-                    None => slot.map(|s| slots[s].clone()),
-                }
-            })
-            .collect();
-        let scratch: Vec<Option<wgpu::Buffer>> = graph
-            .nodes
-            .iter()
-            .map(|node| {
-                (node.scratch > 0).then(|| {
-                    device.create_buffer(&wgpu::BufferDescriptor {
-                        label: Some(&node.label),
-                        size: (node.scratch as u64 * 4).next_multiple_of(16),
-                        usage: wgpu::BufferUsages::STORAGE,
-                        mapped_at_creation: false,
-                    })
-                })
-            })
-            .collect();
-        let resolve = |buf: Buf| -> wgpu::Buffer {
-            match buf {
-                Buf::Tensor(t) => buffer_of[t].clone().expect("every tensor has a buffer"),
-                Buf::Const(c) => constants[c].clone(),
-                Buf::Scratch(n) => scratch[n]
-                    .clone()
-                    .expect("the node asked for scratch memory"),
-                Buf::Dummy => dummy.clone(),
-            }
-        };
-
-        let planned: Vec<Vec<Pass>> = graph
-            .nodes
-            .iter()
-            .enumerate()
-            .map(|(i, node)| {
-                let io = NodeIo {
-                    input: Buf::Tensor(node.inputs[0].0),
-                    output: Buf::Tensor(node.output.0),
-                    output_len: graph.tensors[node.output.0].len(),
-                    scratch: Buf::Scratch(i),
-                };
-                node.op.plan(&limits, &node.label, &io)
-            })
-            .collect::<Result<_>>()?;
-
-        // All parameter blocks live in one uniform buffer.
-        let align = u64::from(gpu.limits().min_uniform_buffer_offset_alignment);
-        let mut params_bytes = Vec::new();
-        let mut params_at = Vec::new();
-        for pass in planned.iter().flatten() {
-            if let Pass::Dispatch { params, .. } = pass {
-                params_bytes.resize(
-                    (params_bytes.len() as u64).next_multiple_of(align) as usize,
-                    0,
-                );
-                params_at.push((params_bytes.len() as u64, params.len() as u64));
-                params_bytes.extend_from_slice(params);
-            }
-        }
-        params_bytes.resize(params_bytes.len().max(16).next_multiple_of(16), 0);
-        let params_buffer = uploaded(
-            gpu,
-            "kernel params",
-            &params_bytes,
-            wgpu::BufferUsages::UNIFORM,
-        );
-
-        let mut params_iter = params_at.into_iter();
-        let nodes =
-            planned
-                .into_iter()
-                .map(|passes| {
-                    passes
-                        .into_iter()
-                        .map(|pass| match pass {
-                            Pass::Dispatch {
-                                shader,
-                                bindings,
-                                workgroups,
-                                ..
-                            } => {
-                                let (offset, size) =
-                                    params_iter.next().expect("one params block per dispatch");
-                                let pipeline = gpu.pipeline(shader);
-                                let buffers: Vec<wgpu::Buffer> =
-                                    bindings.iter().map(|b| resolve(b.buf)).collect();
-                                let mut entries = vec![wgpu::BindGroupEntry {
-                                    binding: 0,
-                                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                        buffer: &params_buffer,
-                                        offset,
-                                        size: NonZeroU64::new(size),
-                                    }),
-                                }];
-                                entries.extend(bindings.iter().zip(&buffers).enumerate().map(
-                                    |(i, (b, buffer))| storage_entry(i as u32 + 1, b, buffer),
-                                ));
-                                let bind_group =
-                                    device.create_bind_group(&wgpu::BindGroupDescriptor {
-                                        label: Some(shader.name),
-                                        layout: &pipeline.get_bind_group_layout(0),
-                                        entries: &entries,
-                                    });
-                                Recorded::Dispatch {
-                                    pipeline,
-                                    bind_group,
-                                    workgroups,
-                                }
-                            }
-                            Pass::Copy {
-                                src,
-                                src_offset,
-                                dst,
-                                dst_offset,
-                                size,
-                            } => Recorded::Copy {
-                                src: resolve(src),
-                                src_offset,
-                                dst: resolve(dst),
-                                dst_offset,
-                                size,
-                            },
-                        })
-                        .collect()
-                })
-                .collect();
-
-        let query_sets = if gpu.has_timestamps() {
-            (0..(2 * graph.nodes.len()).div_ceil(QUERIES_PER_SET))
-                .map(|i| {
-                    let count = (2 * graph.nodes.len() - i * QUERIES_PER_SET).min(QUERIES_PER_SET);
-                    device.create_query_set(&wgpu::QuerySetDescriptor {
-                        label: Some("node times"),
-                        ty: wgpu::QueryType::Timestamp,
-                        count: count as u32,
-                    })
-                })
-                .collect()
-        } else {
-            Vec::new()
-        };
-        let unshared_bytes = graph
-            .tensors
-            .iter()
-            .filter(|t| t.alias_of.is_none() && t.constant.is_none())
-            .map(|t| t.len() as u64 * 4)
-            .sum();
-        let memory = MemoryReport {
-            activation_bytes: slot_sizes.iter().sum(),
-            unshared_bytes,
-            weight_bytes,
-            scratch_bytes: scratch.iter().flatten().map(wgpu::Buffer::size).sum(),
-            buffers: slot_sizes.len(),
-        };
+        let nodes = record(gpu, &buffers, plan_passes(gpu, &graph)?);
+        let memory = buffers.report(&graph, &plan);
         // The uploads leave the host now, so their staging copies are freed (and fail,
         // if they do, in this scope rather than in the first run's).
         gpu.queue().submit([]);
         let allocated = memory.activation_bytes + memory.weight_bytes + memory.scratch_bytes;
         scope.pop(gpu.health(), "the graph's buffers", allocated)?;
         Ok(Self {
-            device: device.clone(),
+            device: gpu.device().clone(),
             queue: gpu.queue().clone(),
+            query_sets: timestamp_queries(gpu, graph.nodes.len()),
             graph,
-            buffer_of,
+            buffer_of: buffers.buffer_of,
             nodes,
-            query_sets,
             timestamp_period: gpu.queue().get_timestamp_period(),
             memory,
             health: gpu.health().clone(),
@@ -540,6 +333,240 @@ impl Executable {
     fn root(&self, t: TensorId) -> TensorId {
         self.graph.tensors[t.0].alias_of.unwrap_or(t)
     }
+}
+
+/// The buffers of a compiled graph: the plan's shared activation buffers, the
+/// uploaded constants, the nodes' private memory.
+struct Buffers {
+    slots: Vec<wgpu::Buffer>,
+    constants: Vec<wgpu::Buffer>,
+    scratch: Vec<Option<wgpu::Buffer>>,
+    dummy: wgpu::Buffer,
+    /// The buffer holding each tensor.
+    buffer_of: Vec<Option<wgpu::Buffer>>,
+}
+
+impl Buffers {
+    /// Allocates the plan's buffers and uploads the graph's constants.
+    fn allocate(gpu: &Gpu, graph: &Graph, plan: &MemoryPlan) -> Result<Self> {
+        let device = gpu.device();
+        let max_buffer = gpu.limits().max_buffer_size;
+        if let Some(info) = graph
+            .tensors
+            .iter()
+            .find(|t| t.len() as u64 * 4 > max_buffer)
+        {
+            return Err(Error::TooLarge {
+                tensor: info.name.clone(),
+                bytes: info.len() as u64 * 4,
+                limit: max_buffer,
+                why: "no buffer of the adapter can hold it",
+            });
+        }
+        let storage = |label: &str, size: u64, usage: wgpu::BufferUsages| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage: wgpu::BufferUsages::STORAGE | usage,
+                mapped_at_creation: false,
+            })
+        };
+        let copies = wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
+        let slots: Vec<wgpu::Buffer> = plan
+            .sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &size)| storage(&format!("activations {i}"), size, copies))
+            .collect();
+        let constants: Vec<wgpu::Buffer> = graph
+            .constants
+            .iter()
+            .map(|values| {
+                let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
+                bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
+                // COPY_SRC: constant tensors can be tapped.
+                let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+                uploaded(gpu, "weights", &bytes, usage)
+            })
+            .collect();
+        let scratch = graph
+            .nodes
+            .iter()
+            .map(|node| {
+                let size = (node.scratch as u64 * 4).next_multiple_of(16);
+                let empty = wgpu::BufferUsages::empty();
+                (node.scratch > 0).then(|| storage(&node.label, size, empty))
+            })
+            .collect();
+        let buffer_of = graph
+            .tensors
+            .iter()
+            .zip(&plan.slot_of)
+            .map(|(info, slot)| {
+                let root = info.alias_of.map_or(info, |r| &graph.tensors[r.0]);
+                match root.constant {
+                    Some(c) => Some(constants[c].clone()),
+                    None => slot.map(|s| slots[s].clone()),
+                }
+            })
+            .collect();
+        Ok(Self {
+            slots,
+            constants,
+            scratch,
+            dummy: storage("unused binding", 16, wgpu::BufferUsages::empty()),
+            buffer_of,
+        })
+    }
+
+    fn resolve(&self, buf: Buf) -> wgpu::Buffer {
+        match buf {
+            Buf::Tensor(t) => self.buffer_of[t]
+                .clone()
+                .expect("every tensor has a buffer"),
+            Buf::Const(c) => self.constants[c].clone(),
+            Buf::Scratch(n) => self.scratch[n]
+                .clone()
+                .expect("the node asked for scratch memory"),
+            Buf::Dummy => self.dummy.clone(),
+        }
+    }
+
+    fn report(&self, graph: &Graph, plan: &MemoryPlan) -> MemoryReport {
+        let unshared_bytes = graph
+            .tensors
+            .iter()
+            .filter(|t| t.alias_of.is_none() && t.constant.is_none())
+            .map(|t| t.len() as u64 * 4)
+            .sum();
+        MemoryReport {
+            activation_bytes: self.slots.iter().map(wgpu::Buffer::size).sum(),
+            unshared_bytes,
+            weight_bytes: self.constants.iter().map(wgpu::Buffer::size).sum(),
+            scratch_bytes: self.scratch.iter().flatten().map(wgpu::Buffer::size).sum(),
+            buffers: plan.sizes.len(),
+        }
+    }
+}
+
+/// Every node's passes for this device's binding limits.
+fn plan_passes(gpu: &Gpu, graph: &Graph) -> Result<Vec<Vec<Pass>>> {
+    let limits = Limits {
+        max_binding: gpu.max_binding(),
+        alignment: gpu.binding_alignment().max(16),
+    };
+    graph
+        .nodes
+        .iter()
+        .enumerate()
+        .map(|(i, node)| {
+            let io = NodeIo {
+                input: Buf::Tensor(node.inputs[0].0),
+                output: Buf::Tensor(node.output.0),
+                output_len: graph.tensors[node.output.0].len(),
+                scratch: Buf::Scratch(i),
+            };
+            node.op.plan(&limits, &node.label, &io)
+        })
+        .collect()
+}
+
+/// Binds the passes to the buffers: their parameter blocks in one uniform buffer, one
+/// bind group per dispatch.
+fn record(gpu: &Gpu, buffers: &Buffers, planned: Vec<Vec<Pass>>) -> Vec<Vec<Recorded>> {
+    let align = u64::from(gpu.limits().min_uniform_buffer_offset_alignment);
+    let mut params_bytes = Vec::new();
+    let mut params_at = Vec::new();
+    for pass in planned.iter().flatten() {
+        if let Pass::Dispatch { params, .. } = pass {
+            params_bytes.resize(
+                (params_bytes.len() as u64).next_multiple_of(align) as usize,
+                0,
+            );
+            params_at.push((params_bytes.len() as u64, params.len() as u64));
+            params_bytes.extend_from_slice(params);
+        }
+    }
+    params_bytes.resize(params_bytes.len().max(16).next_multiple_of(16), 0);
+    let params_buffer = uploaded(
+        gpu,
+        "kernel params",
+        &params_bytes,
+        wgpu::BufferUsages::UNIFORM,
+    );
+    let mut params_at = params_at.into_iter();
+    let mut bind = |pass: Pass| match pass {
+        Pass::Dispatch {
+            shader,
+            bindings,
+            workgroups,
+            ..
+        } => {
+            let (offset, size) = params_at.next().expect("one params block per dispatch");
+            let pipeline = gpu.pipeline(shader);
+            let resolved: Vec<wgpu::Buffer> =
+                bindings.iter().map(|b| buffers.resolve(b.buf)).collect();
+            let mut entries = vec![wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: &params_buffer,
+                    offset,
+                    size: NonZeroU64::new(size),
+                }),
+            }];
+            entries.extend(
+                bindings
+                    .iter()
+                    .zip(&resolved)
+                    .enumerate()
+                    .map(|(i, (b, buffer))| storage_entry(i as u32 + 1, b, buffer)),
+            );
+            let bind_group = gpu.device().create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some(shader.name),
+                layout: &pipeline.get_bind_group_layout(0),
+                entries: &entries,
+            });
+            Recorded::Dispatch {
+                pipeline,
+                bind_group,
+                workgroups,
+            }
+        }
+        Pass::Copy {
+            src,
+            src_offset,
+            dst,
+            dst_offset,
+            size,
+        } => Recorded::Copy {
+            src: buffers.resolve(src),
+            src_offset,
+            dst: buffers.resolve(dst),
+            dst_offset,
+            size,
+        },
+    };
+    planned
+        .into_iter()
+        .map(|passes| passes.into_iter().map(&mut bind).collect())
+        .collect()
+}
+
+/// Query sets for two timestamps per node, where the adapter has them.
+fn timestamp_queries(gpu: &Gpu, nodes: usize) -> Vec<wgpu::QuerySet> {
+    if !gpu.has_timestamps() {
+        return Vec::new();
+    }
+    (0..(2 * nodes).div_ceil(QUERIES_PER_SET))
+        .map(|i| {
+            let count = (2 * nodes - i * QUERIES_PER_SET).min(QUERIES_PER_SET);
+            gpu.device().create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("node times"),
+                ty: wgpu::QueryType::Timestamp,
+                count: count as u32,
+            })
+        })
+        .collect()
 }
 
 fn storage_entry<'a>(
