@@ -17,8 +17,8 @@ use pano_gpu::models::{Model, Network};
 use pano_gpu::{HostTensor, Weights};
 use sha2::Digest;
 
-use crate::cli::{pano_gpu, scratch_dir, succeeded};
 use crate::compare::Dump;
+use crate::run::{pano_gpu, scratch_dir, succeeded};
 
 fn checkpoint_path(file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

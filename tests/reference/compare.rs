@@ -90,35 +90,6 @@ impl Dump {
             .collect()
     }
 
-    /// The state dict as the safetensors file a user would pass with `--weights`,
-    /// written once per test process (tests asking at once wait for the first).
-    pub fn weights_file(&self) -> PathBuf {
-        static WRITING: std::sync::Mutex<()> = std::sync::Mutex::new(());
-        let _one_at_a_time = WRITING.lock().unwrap_or_else(|e| e.into_inner());
-        let dir =
-            std::env::temp_dir().join(format!("pano-gpu-test-weights-{}", std::process::id()));
-        let path = dir.join(format!("{}.safetensors", self.name));
-        if !path.exists() {
-            std::fs::create_dir_all(&dir).unwrap();
-            let state = self.state_dict();
-            let views = state.iter().map(|(k, t)| {
-                let bytes: &[u8] = bytemuck::cast_slice(&t.data);
-                (
-                    k.clone(),
-                    safetensors::tensor::TensorView::new(
-                        safetensors::Dtype::F32,
-                        t.shape.clone(),
-                        bytes,
-                    )
-                    .unwrap(),
-                )
-            });
-            let bytes = safetensors::serialize(views, None).unwrap();
-            pano_gpu::io::write_file(&path, &bytes).unwrap();
-        }
-        path
-    }
-
     pub fn get(&self, key: &str) -> &HostTensor {
         self.tensors.get(key).unwrap_or_else(|e| panic!("{e}"))
     }

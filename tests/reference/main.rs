@@ -5,9 +5,10 @@
 
 #[path = "../support/device.rs"]
 mod device;
+#[path = "../support/run.rs"]
+mod run;
 
 mod checkpoints;
-mod cli;
 mod compare;
 mod networks;
 mod ops;

@@ -9,7 +9,7 @@ use std::sync::mpsc::sync_channel;
 
 use anyhow::{Context, Result, bail};
 
-use crate::{check_outputs, extension};
+use crate::args::{check_outputs, extension};
 
 /// Image files a folder contributes.
 const IMAGE_KINDS: [&str; 3] = ["png", "jpg", "jpeg"];

@@ -1,7 +1,102 @@
-//! `pano-gpu bench --model`: each model's figures, as a table or JSON.
+//! `pano-gpu bench`: the kernels' and the models' figures, as tables or JSON.
+
+use anyhow::{Context, Result};
+use serde_json::{Value, json};
 
 use pano_gpu::Gpu;
-use serde_json::{Value, json};
+
+use crate::args::{parse_size, print_json};
+
+/// Benchmarks (figures, not tests).
+#[derive(clap::Args)]
+pub struct Args {
+    /// GFLOP/s of the convolution and matrix kernels on ResNet-like shapes.
+    #[arg(long)]
+    kernels: bool,
+    /// The networks to run with seeded random weights (no files needed):
+    /// slicenet, dpc, layout or all (the default without --kernels).
+    #[arg(long)]
+    model: Option<String>,
+    /// Input size HxW of the networks.
+    #[arg(long, default_value = "512x1024")]
+    res: String,
+    /// With --model: also list the N slowest nodes.
+    #[arg(long, default_value_t = 0)]
+    nodes: usize,
+    /// Timed runs per benchmark (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        kernels,
+        model,
+        res,
+        nodes,
+        runs,
+        json,
+    } = args;
+    let gpu = Gpu::from_env()?;
+    if !kernels || model.is_some() {
+        let models = match model.as_deref().unwrap_or("all") {
+            "all" => pano_gpu::models::Model::ALL.to_vec(),
+            name => vec![pano_gpu::models::Model::parse(name).with_context(|| {
+                format!("--model {name}: available: slicenet, dpc, layout, all")
+            })?],
+        };
+        let size = parse_size(&res)?;
+        bench_models(&gpu, &models, size, runs, nodes, json);
+        if !kernels {
+            return Ok(());
+        }
+    }
+    let results = pano_gpu::bench::kernels(&gpu, runs, |name| eprintln!("benchmarking {name} ..."))
+        .context("kernel benchmark")?;
+    let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
+    if json {
+        let rows: Vec<serde_json::Value> = results
+            .iter()
+            .map(|r| {
+                serde_json::json!({
+                    "name": r.name,
+                    "gflop": r.flops as f64 / 1e9,
+                    "median_s": r.seconds,
+                    "best_s": r.best_seconds,
+                    "median_gflops": r.gflops(),
+                    "best_gflops": r.best_gflops(),
+                    "timer": r.timer,
+                })
+            })
+            .collect();
+        let report = serde_json::json!({"adapter": adapter, "kernels": rows});
+        print_json(&report);
+    } else {
+        println!("adapter: {adapter}");
+        println!(
+            "{:<48} {:>7} {:>10} {:>10} {:>8} {:>8}",
+            "kernel", "GFLOP", "median ms", "best ms", "GFLOP/s", "best"
+        );
+        for r in &results {
+            println!(
+                "{:<48} {:>7.3} {:>10.2} {:>10.2} {:>8.2} {:>8.2}",
+                r.name,
+                r.flops as f64 / 1e9,
+                r.seconds * 1e3,
+                r.best_seconds * 1e3,
+                r.gflops(),
+                r.best_gflops()
+            );
+        }
+        if let Some(r) = results.first() {
+            println!("timer: {}", r.timer);
+        }
+    }
+    Ok(())
+}
 
 /// Runs each model's benchmark and prints it; a model that cannot run at `size` is
 /// reported with the reason and the others still run.
@@ -36,7 +131,7 @@ pub fn bench_models(
     }
     if json {
         let report = json!({"adapter": adapter, "models": rows});
-        crate::print_json(&report);
+        print_json(&report);
     }
 }
 

@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 
 use pano_gpu::io::DepthMap;
 
-use crate::{extension, parse_size, parse_unit};
+use crate::args::{extension, parse_size, parse_unit, print_json};
 
 #[derive(Subcommand)]
 pub enum Eval {
@@ -260,7 +260,7 @@ fn print_report(rows: &[(String, Vec<(String, f64)>)], report: &Report) -> Resul
             })
             .collect();
         let report = json!({"files": files, "mean": object(&mut mean.iter().copied())});
-        crate::print_json(&report);
+        print_json(&report);
     } else if report.csv {
         let mut csv = csv::Writer::from_writer(std::io::stdout().lock());
         let record = |csv: &mut csv::Writer<_>,

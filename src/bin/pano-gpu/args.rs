@@ -1,0 +1,180 @@
+//! What several commands share: their output and gravity options, reading panoramas,
+//! checking outputs, parsing sizes, units and frames, JSON reports.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+
+use pano_gpu::geometry::Axes;
+use pano_gpu::geometry::gravity::Tilt;
+use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
+
+use crate::batch;
+
+/// Where `depth` and `complete` write their depth map.
+#[derive(clap::Args)]
+pub struct DepthOutputs {
+    /// Output file(s), by extension: .exr (float, metres, channel Y), .png (16-bit,
+    /// see --unit), .ply (coloured point cloud, see --axes). Repeat for several. With
+    /// --out-dir, suffixes of each input's name (e.g. -o .exr -o _cloud.ply).
+    #[arg(short, long, required = true)]
+    pub output: Vec<PathBuf>,
+    /// Run over several inputs, writing their outputs into this folder.
+    #[arg(long)]
+    pub out_dir: Option<PathBuf>,
+    /// Also write a colour-mapped preview PNG.
+    #[arg(long)]
+    preview: Option<PathBuf>,
+    /// Resize the depth back to the input image's size (bilinear).
+    #[arg(long)]
+    resize_back: bool,
+    /// 16-bit PNG encoding: mm (default), cm, m, metres per step, or a dataset's
+    /// (matterport: 1/4000 m, stanford: 1/512 m with 65535 = none, structured3d: mm).
+    #[arg(long, default_value = "mm")]
+    unit: String,
+    /// Frame of the point cloud: network (Z up, image centre along -Y), y-up (OpenGL
+    /// and glTF viewers) or z-up-x-forward (ROS).
+    #[arg(long, default_value = "network", value_parser = parse_axes)]
+    axes: Axes,
+    /// Replace output files that exist.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// The camera's tilt against gravity (e.g. from an IMU): the panorama is levelled inside
+/// the network's graph and the results are turned back into the camera's frame.
+#[derive(clap::Args)]
+pub struct GravityArgs {
+    /// Roll, degrees: rotation about the axis through the image's centre.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    roll: f32,
+    /// Pitch, degrees: rotation about the axis through the image's right quarter.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pitch: f32,
+}
+
+impl GravityArgs {
+    pub fn tilt(&self) -> Tilt {
+        Tilt {
+            roll_deg: self.roll,
+            pitch_deg: self.pitch,
+        }
+    }
+}
+
+impl DepthOutputs {
+    pub const KINDS: [&'static str; 3] = ["exr", "png", "ply"];
+
+    /// The runs asked for (see [`batch::jobs`]); the unit is checked before any work.
+    pub fn jobs(&self, images: &[String]) -> Result<Vec<batch::Job>> {
+        parse_unit(&self.unit)?;
+        batch::jobs(
+            images,
+            self.out_dir.as_deref(),
+            &self.output,
+            self.preview.as_deref(),
+            self.overwrite,
+            &Self::KINDS,
+        )
+    }
+
+    /// Writes the depth map to the job's outputs, by extension, and the preview;
+    /// returns what it wrote.
+    pub fn write(&self, depth: DepthMap, rgb: &RgbImage, job: &batch::Job) -> Result<Vec<String>> {
+        let unit = parse_unit(&self.unit)?;
+        let depth = if self.resize_back {
+            depth.resized([rgb.height, rgb.width])
+        } else {
+            depth
+        };
+        let mut wrote = Vec::new();
+        for path in &job.outputs {
+            match extension(path).as_str() {
+                "exr" => depth.write_exr(path)?,
+                "png" => depth.write_png16(path, unit)?,
+                "ply" => depth.write_ply(path, rgb, self.axes)?,
+                _ => unreachable!("checked by batch::jobs"),
+            }
+            wrote.push(format!("wrote {}", path.display()));
+        }
+        if let Some(path) = &job.preview {
+            depth.write_preview(path)?;
+            wrote.push(format!("wrote {}", path.display()));
+        }
+        Ok(wrote)
+    }
+}
+
+/// A panorama; not 2:1 is an error unless `any_aspect`.
+pub fn read_panorama(path: &Path, any_aspect: bool) -> Result<RgbImage> {
+    let rgb = RgbImage::read(path)?;
+    if !any_aspect {
+        rgb.check_equirectangular(path)?;
+    }
+    Ok(rgb)
+}
+
+pub fn extension(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_lowercase()
+}
+
+/// Refuses unknown output kinds, an output that is the input, and existing files
+/// unless `overwrite`: nothing a user gave is replaced by accident.
+pub fn check_outputs(
+    input: &Path,
+    outputs: &[PathBuf],
+    overwrite: bool,
+    kinds: &[&str],
+) -> Result<()> {
+    for path in outputs {
+        if !kinds.contains(&extension(path).as_str()) {
+            bail!(
+                "{}: unknown output kind (use .{})",
+                path.display(),
+                kinds.join(", .")
+            );
+        }
+        if path
+            .canonicalize()
+            .ok()
+            .is_some_and(|p| input.canonicalize().ok() == Some(p))
+        {
+            bail!("{}: the output would replace the input", path.display());
+        }
+        if path.exists() && !overwrite {
+            bail!("{} exists (pass --overwrite to replace it)", path.display());
+        }
+    }
+    Ok(())
+}
+
+pub fn parse_unit(unit: &str) -> Result<PngDepth> {
+    PngDepth::parse(unit).with_context(|| {
+        format!(
+            "unit {unit:?}: use mm, cm, m, a positive number of metres per step, matterport, stanford or structured3d"
+        )
+    })
+}
+
+pub fn parse_axes(name: &str) -> Result<Axes, String> {
+    Axes::parse(name).ok_or_else(|| format!("{name}: use network, y-up or z-up-x-forward"))
+}
+
+pub fn parse_size(s: &str) -> Result<[usize; 2]> {
+    let parsed = s
+        .split_once('x')
+        .and_then(|(h, w)| Some([h.parse().ok()?, w.parse().ok()?]));
+    match parsed {
+        Some([h, w]) if h > 0 && w > 0 => Ok([h, w]),
+        _ => bail!("size {s:?}: expected HxW, e.g. 256x512"),
+    }
+}
+
+/// A report on stdout as indented JSON (every `--json` of the commands).
+pub fn print_json(report: &serde_json::Value) {
+    let text = serde_json::to_string_pretty(report).expect("a Value always serialises");
+    println!("{text}");
+}

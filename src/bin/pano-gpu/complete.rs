@@ -1,0 +1,118 @@
+//! `pano-gpu complete`: DPC over panoramas and their sparse depth.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, bail};
+
+use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
+use pano_gpu::models::Network;
+use pano_gpu::models::dpc::Dpc;
+use pano_gpu::{Gpu, WeightSource};
+
+use crate::args::{DepthOutputs, GravityArgs, parse_size, parse_unit, read_panorama};
+use crate::batch;
+
+/// Dense depth (metres) from RGB plus optional sparse depth with DPC.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
+    /// folders or glob patterns (several need --out-dir).
+    #[arg(required = true)]
+    images: Vec<String>,
+    /// Sparse depth registered to the image, same size: float EXR in metres (channel
+    /// Y, Z, depth or R, else the first) or 16-bit PNG (see --sparse-unit); 0 = no
+    /// sample. With --out-dir, a folder holding each image's map under the image's
+    /// name (any of .exr, .png). Without it: pure prediction.
+    #[arg(long)]
+    sparse: Option<PathBuf>,
+    /// Encoding of a 16-bit sparse PNG: mm, cm, m, metres per step, matterport,
+    /// stanford or structured3d.
+    #[arg(long, default_value = "mm")]
+    sparse_unit: String,
+    /// DPC weights (safetensors, dpc.md's key names).
+    #[arg(long)]
+    weights: PathBuf,
+    #[command(flatten)]
+    out: DepthOutputs,
+    /// Input size HxW, for weights made for another size than dpc.md's l = 2H.
+    #[arg(long)]
+    size: Option<String>,
+    #[command(flatten)]
+    gravity: GravityArgs,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        images,
+        sparse,
+        sparse_unit,
+        weights,
+        out,
+        size,
+        gravity,
+    } = args;
+    let jobs = out.jobs(&images)?;
+    let sparse_png = parse_unit(&sparse_unit)?;
+    if let Some(path) = &sparse {
+        anyhow::ensure!(
+            path.is_dir() == out.out_dir.is_some(),
+            "{}: --sparse is a map for one image, or a folder of maps with --out-dir",
+            path.display()
+        );
+    }
+    let w = pano_gpu::Weights::load(&weights)?;
+    let mut config = Dpc::config_of(&w)?;
+    if let Some(s) = size {
+        config.size = parse_size(&s)?;
+    }
+    let size = config.size;
+    let gpu = Gpu::from_env()?;
+    let net = Dpc::new(&gpu, &WeightSource::file(&w), &config, gravity.tilt())?;
+    batch::run(
+        &jobs,
+        out.overwrite,
+        &DepthOutputs::KINDS,
+        |job| {
+            let rgb = read_panorama(&job.input, false)?;
+            let sparse_tensor = match &sparse {
+                Some(path) => {
+                    let path = if path.is_dir() {
+                        batch::named_like(path, &job.input, &["exr", "png"])?
+                    } else {
+                        path.clone()
+                    };
+                    read_sparse(&path, sparse_png, &rgb, size)?
+                }
+                None => pano_gpu::HostTensor::zeros(&[1, 1, size[0], size[1]]),
+            };
+            Ok((rgb, sparse_tensor))
+        },
+        |(rgb, sparse_tensor)| {
+            let depth = net.predict(&rgb.to_tensor(size), &sparse_tensor)?;
+            Ok((rgb, DepthMap::from_tensor(&depth)))
+        },
+        |job, (rgb, depth)| out.write(depth, &rgb, job),
+    )?;
+    Ok(())
+}
+
+/// A sparse map registered to `rgb` (same size), as the model's `[1, 1, H, W]` input.
+fn read_sparse(
+    path: &Path,
+    png: PngDepth,
+    rgb: &RgbImage,
+    size: [usize; 2],
+) -> Result<pano_gpu::HostTensor> {
+    let map = DepthMap::read(path, png)?;
+    if (map.width, map.height) != (rgb.width, rgb.height) {
+        bail!(
+            "{}: the sparse depth is {}x{}, the image {}x{}: they must be registered at the same size",
+            path.display(),
+            map.width,
+            map.height,
+            rgb.width,
+            rgb.height
+        );
+    }
+    Ok(map.to_sparse_tensor(path, size)?)
+}

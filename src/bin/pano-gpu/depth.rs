@@ -1,0 +1,73 @@
+//! `pano-gpu depth`: SliceNet over panoramas.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+
+use pano_gpu::io::DepthMap;
+use pano_gpu::models::Network;
+use pano_gpu::models::slicenet::SliceNet;
+use pano_gpu::{Gpu, WeightSource};
+
+use crate::args::{DepthOutputs, GravityArgs, parse_size, read_panorama};
+use crate::batch;
+
+/// Dense depth (metres) from equirectangular panoramas with SliceNet.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
+    /// folders or glob patterns (several need --out-dir).
+    #[arg(required = true)]
+    images: Vec<String>,
+    /// SliceNet weights (safetensors, the authors' key names).
+    #[arg(long)]
+    weights: PathBuf,
+    #[command(flatten)]
+    out: DepthOutputs,
+    /// Accept an input that is not 2:1 (it is resized to the model's size anyway).
+    #[arg(long)]
+    any_aspect: bool,
+    /// Input size HxW, for weights made for another size than 256x512 or 512x1024.
+    #[arg(long)]
+    size: Option<String>,
+    #[command(flatten)]
+    gravity: GravityArgs,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        images,
+        weights,
+        out,
+        any_aspect,
+        size,
+        gravity,
+    } = args;
+    let jobs = out.jobs(&images)?;
+    let gpu = Gpu::from_env()?;
+    let tilt = gravity.tilt();
+    // Built at the first image, so that a bad single input fails before.
+    let mut net = None;
+    batch::run(
+        &jobs,
+        out.overwrite,
+        &DepthOutputs::KINDS,
+        |job| read_panorama(&job.input, any_aspect),
+        |rgb| {
+            if net.is_none() {
+                let w = pano_gpu::Weights::load(&weights)?;
+                let mut config = SliceNet::config_of(&w)?;
+                if let Some(s) = &size {
+                    config = config.at_size(parse_size(s)?)?;
+                }
+                net = Some(SliceNet::new(&gpu, &WeightSource::file(&w), &config, tilt)?);
+            }
+            let net = net.as_ref().expect("built above");
+            let [h, w] = net.size();
+            let depth = net.predict(&rgb.to_tensor([h, w]))?;
+            Ok((rgb, DepthMap::from_tensor(&depth)))
+        },
+        |job, (rgb, depth)| out.write(depth, &rgb, job),
+    )?;
+    Ok(())
+}

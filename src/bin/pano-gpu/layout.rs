@@ -1,0 +1,155 @@
+//! `pano-gpu layout`: Deep3DLayout over panoramas.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+
+use pano_gpu::geometry::Axes;
+use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
+use pano_gpu::models::Network;
+use pano_gpu::models::deep3dlayout::Deep3DLayout;
+use pano_gpu::{Gpu, WeightSource};
+
+use crate::args::{GravityArgs, extension, parse_axes, parse_size, parse_unit, read_panorama};
+use crate::batch;
+
+/// A closed 3D room mesh (metres) from each panorama with Deep3DLayout.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
+    /// folders or glob patterns (several need --out-dir).
+    #[arg(required = true)]
+    images: Vec<String>,
+    /// Deep3DLayout weights (safetensors, the authors' key names).
+    #[arg(long)]
+    weights: PathBuf,
+    /// Output file(s), by extension: a mesh in .obj, .ply or .glb (binary glTF),
+    /// PyTorch3D vertex order, in the frame of --axes; or the mesh's depth map seen
+    /// from the camera at the image's size, .exr (metres) or .png (16-bit, --unit).
+    /// With --out-dir, suffixes of each input's name (e.g. -o .obj -o _depth.exr).
+    #[arg(short, long, required = true)]
+    output: Vec<PathBuf>,
+    /// Run over several inputs, writing their outputs into this folder.
+    #[arg(long)]
+    out_dir: Option<PathBuf>,
+    /// Frame of the mesh: network (the network's own: camera at the origin, Z up,
+    /// image centre along -Y), y-up (OpenGL and glTF viewers) or z-up-x-forward (ROS).
+    #[arg(long, default_value = "network", value_parser = parse_axes)]
+    axes: Axes,
+    /// Encoding of a 16-bit depth PNG: mm (default), cm, m, metres per step, or a
+    /// dataset's (matterport, stanford, structured3d).
+    #[arg(long, default_value = "mm")]
+    unit: String,
+    /// Accept an input that is not 2:1.
+    #[arg(long)]
+    any_aspect: bool,
+    /// Input size HxW and icosphere level (e.g. 128x256:2); default: the weights'
+    /// metadata, else the published 512x1024 on level 3.
+    #[arg(long)]
+    config: Option<String>,
+    #[command(flatten)]
+    gravity: GravityArgs,
+    /// Replace output files that exist.
+    #[arg(long)]
+    overwrite: bool,
+}
+
+pub fn run(args: Args) -> Result<()> {
+    let Args {
+        images,
+        weights,
+        output,
+        out_dir,
+        axes,
+        unit,
+        any_aspect,
+        config,
+        gravity,
+        overwrite,
+    } = args;
+    const KINDS: [&str; 5] = ["obj", "ply", "glb", "exr", "png"];
+    let unit = parse_unit(&unit)?;
+    let jobs = batch::jobs(
+        &images,
+        out_dir.as_deref(),
+        &output,
+        None,
+        overwrite,
+        &KINDS,
+    )?;
+    let w = pano_gpu::Weights::load(&weights)?;
+    let mut network = Deep3DLayout::config_of(&w)?;
+    if let Some(c) = config {
+        let (size, level) = c
+            .split_once(':')
+            .context("--config HxW:LEVEL, e.g. 512x1024:3")?;
+        network.size = parse_size(size)?;
+        network.level = level.parse().context("--config: the level is a number")?;
+    }
+    let size = network.size;
+    let gpu = Gpu::from_env()?;
+    let net = Deep3DLayout::new(&gpu, &WeightSource::file(&w), &network, gravity.tilt())?;
+    batch::run(
+        &jobs,
+        overwrite,
+        &KINDS,
+        |job| read_panorama(&job.input, any_aspect),
+        |rgb| {
+            let mesh = net.predict(&rgb.to_tensor(size))?;
+            if let Some(problem) = mesh.closedness_problem() {
+                bail!("the predicted mesh is not a closed surface: {problem}; nothing written");
+            }
+            Ok((rgb, mesh))
+        },
+        |job, (rgb, mesh)| write_layout(&mesh, &rgb, job, axes, unit),
+    )?;
+    Ok(())
+}
+
+/// Writes a room mesh to the job's outputs: meshes by extension, and `.exr` / `.png`
+/// the mesh's depth map seen from the camera at the image's size; returns what it wrote.
+fn write_layout(
+    mesh: &pano_gpu::geometry::mesh::TriangleMesh,
+    rgb: &RgbImage,
+    job: &batch::Job,
+    axes: Axes,
+    unit: PngDepth,
+) -> Result<Vec<String>> {
+    let mut depth = None;
+    let mut wrote = Vec::new();
+    for path in &job.outputs {
+        match extension(path).as_str() {
+            kind @ ("exr" | "png") => {
+                let depth = match &depth {
+                    Some(d) => d,
+                    None => depth.insert(DepthMap::of_scene(
+                        &pano_gpu::geometry::raycast::Scene::from_mesh(mesh)?,
+                        rgb.width,
+                        rgb.height,
+                    )),
+                };
+                if kind == "exr" {
+                    depth.write_exr(path)?;
+                } else {
+                    depth.write_png16(path, unit)?;
+                }
+                wrote.push(format!(
+                    "wrote {} (the mesh's depth, {}x{})",
+                    path.display(),
+                    depth.width,
+                    depth.height
+                ));
+            }
+            _ => {
+                mesh.write(path, axes)?;
+                wrote.push(format!(
+                    "wrote {} ({} vertices, {} faces)",
+                    path.display(),
+                    mesh.verts.len(),
+                    mesh.faces.len()
+                ));
+            }
+        }
+    }
+    Ok(wrote)
+}

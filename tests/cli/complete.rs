@@ -1,0 +1,99 @@
+//! `pano-gpu complete`: DPC with sparse depth; bad sparse maps refused.
+
+use std::path::Path;
+
+use pano_gpu::io::{DepthMap, RgbImage};
+use pano_gpu::models::dpc::Dpc;
+
+use crate::device::gpu;
+use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::{asset, tiny_weights_of};
+
+#[test]
+fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
+    let dir = scratch_dir("complete");
+    let image = asset("pano3dlayout_apartment1.jpg");
+    let weights = tiny_weights_of("dpc_tiny");
+    let rgb = RgbImage::read(&image).unwrap();
+    // A sparse map at the image's size: a few samples, 0 elsewhere.
+    let mut metres = vec![0.0f32; rgb.width * rgb.height];
+    for (i, m) in metres.iter_mut().enumerate().step_by(97) {
+        *m = 1.0 + (i % 500) as f32 / 100.0;
+    }
+    let sparse = DepthMap {
+        width: rgb.width,
+        height: rgb.height,
+        metres: metres.clone(),
+    };
+    let sparse_path = dir.join("sparse.exr");
+    sparse.write_exr(&sparse_path).unwrap();
+    let exr = dir.join("dense.exr");
+    let run = |sparse: &Path, out: &Path| {
+        pano_gpu(&[
+            "complete",
+            image.to_str().unwrap(),
+            "--sparse",
+            sparse.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+            "--size",
+            "256x512",
+            "-o",
+            out.to_str().unwrap(),
+        ])
+    };
+    let out = run(&sparse_path, &exr);
+    succeeded(&out);
+    let net = Dpc::load(gpu(), &weights).unwrap();
+    let sparse_t = sparse.to_sparse_tensor(&sparse_path, [256, 512]).unwrap();
+    assert!(
+        sparse_t.data.iter().any(|&v| v > 0.0),
+        "samples survive the resize"
+    );
+    let want = net.predict(&rgb.to_tensor([256, 512]), &sparse_t).unwrap();
+    assert_eq!(DepthMap::read_exr(&exr).unwrap().metres, want.data);
+    let pure = net
+        .predict(
+            &rgb.to_tensor([256, 512]),
+            &pano_gpu::HostTensor::zeros(&[1, 1, 256, 512]),
+        )
+        .unwrap();
+    assert_ne!(
+        pure.data, want.data,
+        "the sparse depth changes the prediction"
+    );
+
+    // NaN and negative depths are refused; so is a map of another size.
+    metres[5] = f32::NAN;
+    metres[9] = -1.0;
+    let bad = dir.join("bad.exr");
+    DepthMap {
+        width: rgb.width,
+        height: rgb.height,
+        metres,
+    }
+    .write_exr(&bad)
+    .unwrap();
+    let out = run(&bad, &dir.join("o1.exr"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("2 depths that are not finite or negative"),
+        "{stderr}"
+    );
+    let small = dir.join("small.exr");
+    DepthMap {
+        width: 64,
+        height: 32,
+        metres: vec![0.0; 64 * 32],
+    }
+    .write_exr(&small)
+    .unwrap();
+    let out = run(&small, &dir.join("o2.exr"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("must be registered at the same size"),
+        "{stderr}"
+    );
+    assert!(!dir.join("o1.exr").exists() && !dir.join("o2.exr").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}

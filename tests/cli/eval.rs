@@ -1,0 +1,221 @@
+//! `pano-gpu eval`: the papers' metrics from dataset files and folders; reports that
+//! stay JSON and CSV whatever the file names.
+
+use pano_gpu::io::{DepthMap, PngDepth};
+
+use crate::run::{pano_gpu, scratch_dir, succeeded};
+
+/// A metric of the first file in `eval --json`'s report.
+fn json_number(json: &str, key: &str) -> f64 {
+    let report: serde_json::Value =
+        serde_json::from_str(json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+    report["files"][0][key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} in {json}"))
+}
+
+#[test]
+fn eval_depth_reads_dataset_pngs_and_folders() {
+    let dir = scratch_dir("eval-depth");
+    let (pred_dir, gt_dir) = (dir.join("pred"), dir.join("gt"));
+    std::fs::create_dir_all(&pred_dir).unwrap();
+    std::fs::create_dir_all(&gt_dir).unwrap();
+    // Ground truth in Stanford2D3D's encoding (1/512 m, 65535 = no reading) in its
+    // left third; the prediction 10% too far everywhere, and wild where gt has none.
+    let (w, h) = (96, 48);
+    let gt = DepthMap {
+        width: w,
+        height: h,
+        metres: (0..w * h)
+            .map(|i| {
+                if i % w < w / 3 {
+                    0.0
+                } else {
+                    1.0 + (i % 7) as f32 * 0.25
+                }
+            })
+            .collect(),
+    };
+    let stanford = PngDepth::parse("stanford").unwrap();
+    gt.write_png16(&gt_dir.join("a.png"), stanford).unwrap();
+    let pred = DepthMap {
+        metres: gt
+            .metres
+            .iter()
+            .map(|&d| if d > 0.0 { 1.1 * d } else { 50.0 })
+            .collect(),
+        ..gt
+    };
+    pred.write_exr(&pred_dir.join("a.exr")).unwrap();
+    pred.write_exr(&pred_dir.join("unmatched.exr")).unwrap();
+    std::fs::write(pred_dir.join("b.exr"), b"not an exr").unwrap();
+    gt.write_png16(&gt_dir.join("b.png"), stanford).unwrap();
+    let raw = image::open(gt_dir.join("a.png")).unwrap().into_luma16();
+    assert_eq!(
+        raw.as_raw()[0],
+        u16::MAX,
+        "no reading is 65535 in Stanford2D3D"
+    );
+    fn args<'a>(extra: &[&'a str]) -> Vec<&'a str> {
+        let mut a = vec!["eval", "depth", "--pred"];
+        a.extend_from_slice(extra);
+        a
+    }
+    let one = pano_gpu(
+        &[
+            &args(&[pred_dir.join("a.exr").to_str().unwrap()])[..],
+            &[
+                "--gt",
+                gt_dir.join("a.png").to_str().unwrap(),
+                "--gt-unit",
+                "stanford",
+                "--json",
+            ],
+        ]
+        .concat(),
+    );
+    let json = String::from_utf8_lossy(&one.stdout);
+    succeeded(&one);
+    assert!((json_number(&json, "abs_rel") - 0.1).abs() < 1e-5, "{json}");
+    assert_eq!(json_number(&json, "delta1"), 1.0, "{json}");
+    // Folders: the bad file and the unmatched one are reported, the rest evaluated.
+    let many = pano_gpu(
+        &[
+            &args(&[pred_dir.to_str().unwrap()])[..],
+            &[
+                "--gt",
+                gt_dir.to_str().unwrap(),
+                "--gt-unit",
+                "stanford",
+                "--csv",
+            ],
+        ]
+        .concat(),
+    );
+    let (out, err) = (
+        String::from_utf8_lossy(&many.stdout),
+        String::from_utf8_lossy(&many.stderr),
+    );
+    assert!(many.status.success(), "{err}");
+    assert!(
+        out.starts_with("file,mae,mse,rmse,rmse_log,abs_rel"),
+        "{out}"
+    );
+    assert_eq!(
+        out.lines()
+            .filter(|l| l.starts_with("a,") || l.starts_with("mean,"))
+            .count(),
+        2,
+        "{out}"
+    );
+    assert!(err.contains("b: ") && err.contains("skipped"), "{err}");
+    assert!(err.contains("no ground truth named unmatched"), "{err}");
+    // A mask that leaves nothing is an error, not NaN.
+    let black = image::GrayImage::new(w as u32, h as u32);
+    black.save(dir.join("mask.png")).unwrap();
+    let masked = pano_gpu(
+        &[
+            &args(&[pred_dir.join("a.exr").to_str().unwrap()])[..],
+            &[
+                "--gt",
+                gt_dir.join("a.png").to_str().unwrap(),
+                "--gt-unit",
+                "stanford",
+            ],
+            &["--mask", dir.join("mask.png").to_str().unwrap()],
+        ]
+        .concat(),
+    );
+    let err = String::from_utf8_lossy(&masked.stderr);
+    assert!(
+        !masked.status.success() && err.contains("no valid ground-truth pixel"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn eval_layout_against_a_mesh_and_a_corner_annotation() {
+    let dir = scratch_dir("eval-layout");
+    // A 5 m x 4 m room, the camera 1.6 m above its floor, ceiling 1.2 m above the camera.
+    let room = pano_gpu::geometry::mesh::TriangleMesh::cuboid([-2.0, -1.5, -1.6], [3.0, 2.5, 1.2]);
+    let pred = dir.join("room.obj");
+    room.write(&pred, pano_gpu::geometry::Axes::Network)
+        .unwrap();
+    let pixel = |x: f32, y: f32, z: f32| {
+        let [u, v] = pano_gpu::geometry::pixel_at(glam::Vec3::new(x, y, z), 1024, 512);
+        format!("{u} {v}\n")
+    };
+    let mut cor = String::new();
+    for (x, y) in [(-2.0, -1.5), (3.0, -1.5), (3.0, 2.5), (-2.0, 2.5)] {
+        cor += &pixel(x, y, 1.2);
+        cor += &pixel(x, y, -1.6);
+    }
+    let label = dir.join("room_cor.txt");
+    std::fs::write(&label, cor).unwrap();
+    for gt in [&pred, &label] {
+        let out = pano_gpu(&[
+            "eval",
+            "layout",
+            "--pred",
+            pred.to_str().unwrap(),
+            "--gt",
+            gt.to_str().unwrap(),
+            "--json",
+        ]);
+        let json = String::from_utf8_lossy(&out.stdout);
+        succeeded(&out);
+        assert!(json_number(&json, "iou3d") > 0.97, "{json}");
+        assert!(json_number(&json, "fscore_0.1") > 0.95, "{json}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Reports are JSON and CSV whatever the file names: quotes, backslashes, commas and
+/// control characters are escaped by the writers, not pasted in. (Such names cannot
+/// be made on Windows.)
+#[cfg(unix)]
+#[test]
+fn eval_reports_escape_file_names() {
+    let dir = scratch_dir("eval-names");
+    let (pred_dir, gt_dir) = (dir.join("pred"), dir.join("gt"));
+    std::fs::create_dir_all(&pred_dir).unwrap();
+    std::fs::create_dir_all(&gt_dir).unwrap();
+    let name = "a\"b\\c\u{1}d,e";
+    let depth = DepthMap {
+        width: 32,
+        height: 16,
+        metres: (0..512).map(|i| 1.0 + (i % 5) as f32).collect(),
+    };
+    depth
+        .write_exr(&pred_dir.join(format!("{name}.exr")))
+        .unwrap();
+    depth
+        .write_exr(&gt_dir.join(format!("{name}.exr")))
+        .unwrap();
+    let run = |format: &str| {
+        let out = pano_gpu(&[
+            "eval",
+            "depth",
+            "--pred",
+            pred_dir.to_str().unwrap(),
+            "--gt",
+            gt_dir.to_str().unwrap(),
+            format,
+        ]);
+        succeeded(&out);
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let json = run("--json");
+    let report: serde_json::Value =
+        serde_json::from_str(&json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+    assert_eq!(report["files"][0]["file"], name, "{json}");
+    assert_eq!(report["mean"]["mae"], 0.0, "{json}");
+    let csv = run("--csv");
+    let mut reader = csv::Reader::from_reader(csv.as_bytes());
+    assert_eq!(&reader.headers().unwrap()[0], "file", "{csv}");
+    let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
+    assert_eq!(&rows[0][0], name, "{csv}");
+    assert_eq!(&rows[0][1], "0", "{csv}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

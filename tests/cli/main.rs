@@ -1,0 +1,75 @@
+//! The command line end to end, one module per command: on real panoramas
+//! (../shared/assets) with the tiny dumps' weights, the files each command writes hold
+//! what the library computes, and bad input is refused with the problem named, nothing
+//! overwritten.
+
+use std::path::{Path, PathBuf};
+
+/// The reference dumps, for their tiny networks' weights (the comparison half of the
+/// module is the reference tests').
+#[allow(dead_code)]
+#[path = "../reference/compare.rs"]
+mod compare;
+#[path = "../support/device.rs"]
+mod device;
+#[path = "../support/run.rs"]
+mod run;
+
+mod batch;
+mod bench;
+mod complete;
+mod depth;
+mod eval;
+mod layout;
+mod simulate;
+mod synth;
+
+pub(crate) fn asset(name: &str) -> PathBuf {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/assets")
+        .join(name);
+    assert!(
+        path.exists(),
+        "{} is missing: the tests use ../shared/assets",
+        path.display()
+    );
+    path
+}
+
+/// The weights of a tiny dump (e.g. `slicenet_tiny`) as a safetensors file (a dump itself
+/// also holds its inputs and module outputs, which no layer takes).
+pub(crate) fn tiny_weights_of(case: &str) -> PathBuf {
+    weights_file(&compare::Dump::load_from(&format!("dumps/{case}")))
+}
+
+pub(crate) fn tiny_weights() -> PathBuf {
+    tiny_weights_of("slicenet_tiny")
+}
+
+/// A dump's state dict as the safetensors file a user would pass with `--weights`,
+/// written once per test process (tests asking at once wait for the first).
+fn weights_file(dump: &compare::Dump) -> PathBuf {
+    static WRITING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one_at_a_time = WRITING.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = std::env::temp_dir().join(format!("pano-gpu-test-weights-{}", std::process::id()));
+    let path = dir.join(format!("{}.safetensors", dump.name));
+    if !path.exists() {
+        std::fs::create_dir_all(&dir).unwrap();
+        let state = dump.state_dict();
+        let views = state.iter().map(|(k, t)| {
+            let bytes: &[u8] = bytemuck::cast_slice(&t.data);
+            (
+                k.clone(),
+                safetensors::tensor::TensorView::new(
+                    safetensors::Dtype::F32,
+                    t.shape.clone(),
+                    bytes,
+                )
+                .unwrap(),
+            )
+        });
+        let bytes = safetensors::serialize(views, None).unwrap();
+        pano_gpu::io::write_file(&path, &bytes).unwrap();
+    }
+    path
+}
