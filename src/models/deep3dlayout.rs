@@ -6,10 +6,8 @@
 //! authors' state-dict names.
 
 use crate::error::{Error, Result};
-use crate::geometry::gravity::Tilt;
 use crate::geometry::icosphere::ico_sphere;
 use crate::geometry::mesh::TriangleMesh;
-use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, RunOptions, TensorId};
 use crate::kernels::Activation;
 use crate::layers::conv::{Conv, LR_PAD};
@@ -18,7 +16,7 @@ use crate::layers::resnet::{self, ResNetConfig};
 use crate::layers::{attention, linear};
 use crate::models::{Input, Network, Output, Part, check_model, stated_size, width_of};
 use crate::tensor::HostTensor;
-use crate::weights::{Vars, WeightSource, Weights};
+use crate::weights::{Vars, Weights};
 
 /// The published icosphere level (642 vertices, then 2562).
 pub const LEVEL: usize = 3;
@@ -62,6 +60,14 @@ impl Network for Deep3DLayout {
         ("stage1", &["p2m", "output"]),
     ];
 
+    fn compiled(exe: Executable, config: &LayoutConfig) -> Self {
+        Self {
+            exe,
+            size: config.size,
+            faces: output_faces(config.level),
+        }
+    }
+
     /// The size and level are the metadata's, else the published ones.
     fn config_of(w: &Weights) -> Result<LayoutConfig> {
         check_model(w, Self::MODEL)?;
@@ -91,12 +97,7 @@ impl Network for Deep3DLayout {
     }
 
     fn inputs(config: &LayoutConfig) -> Vec<Input> {
-        let [h, w] = config.size;
-        vec![Input {
-            name: "rgb",
-            shape: vec![1, 3, h, w],
-            depth: false,
-        }]
+        vec![Input::rgb(config.size)]
     }
 
     /// Deep3DLayout on `rgb` `[1, 3, H, W]`: the stage-1 vertices `[n, 3]` (the stage-0
@@ -220,34 +221,6 @@ pub fn output_faces(level: usize) -> Vec<[u32; 3]> {
 impl Deep3DLayout {
     /// The published input size.
     pub const SIZE: [usize; 2] = [512, 1024];
-
-    /// Loads weights (safetensors, the authors' key names) and compiles the network
-    /// for the input size and level they were made for.
-    pub fn load(gpu: &Gpu, path: &std::path::Path) -> Result<Self> {
-        let w = Weights::load(path)?;
-        Self::new(
-            gpu,
-            &WeightSource::file(&w),
-            &Self::config_of(&w)?,
-            Tilt::default(),
-        )
-    }
-
-    /// Compiles the network in `config` with the weights of `source`, for a camera
-    /// under `tilt` (levelled inside the graph; `Tilt::default()`: a level camera).
-    pub fn new(
-        gpu: &Gpu,
-        source: &WeightSource,
-        config: &LayoutConfig,
-        tilt: Tilt,
-    ) -> Result<Self> {
-        let graph = crate::models::graph::<Self>(source, config, tilt)?;
-        Ok(Self {
-            exe: Executable::new(gpu, graph)?,
-            size: config.size,
-            faces: output_faces(config.level),
-        })
-    }
 
     pub fn size(&self) -> [usize; 2] {
         self.size

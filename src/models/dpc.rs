@@ -6,8 +6,6 @@
 //! pre-norm transformer layer and an upsampling decoder.
 
 use crate::error::{Error, Result};
-use crate::geometry::gravity::Tilt;
-use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, RunOptions, TensorId};
 use crate::kernels::resize::ResizeMode;
 use crate::kernels::{Activation, PadMode};
@@ -18,7 +16,7 @@ use crate::layers::resnet;
 use crate::layers::slicing::{self, widen};
 use crate::models::{Input, Network, Output, Part, check_model, count_of, stated_size, width_of};
 use crate::tensor::HostTensor;
-use crate::weights::{Vars, WeightSource, Weights};
+use crate::weights::{Vars, Weights};
 
 /// The encoder's and the compression's padding (`encoder.*`, `compress.*`).
 const SPHERICAL: [PadMode; 2] = [PadMode::Reflect, PadMode::Circular];
@@ -59,6 +57,13 @@ impl Network for Dpc {
         ("decoder", &["decoder", "head", "output"]),
     ];
 
+    fn compiled(exe: Executable, config: &DpcConfig) -> Self {
+        Self {
+            exe,
+            size: config.size,
+        }
+    }
+
     /// The size is the metadata's, else from the decoder, whose log2(H) blocks each
     /// double the height from 1 row.
     fn config_of(w: &Weights) -> Result<DpcConfig> {
@@ -91,19 +96,7 @@ impl Network for Dpc {
     }
 
     fn inputs(config: &DpcConfig) -> Vec<Input> {
-        let [h, w] = config.size;
-        vec![
-            Input {
-                name: "rgb",
-                shape: vec![1, 3, h, w],
-                depth: false,
-            },
-            Input {
-                name: "sparse",
-                shape: vec![1, 1, h, w],
-                depth: true,
-            },
-        ]
+        vec![Input::rgb(config.size), Input::sparse(config.size)]
     }
 
     /// DPC on `rgb` `[1, 3, H, W]` in [0, 1] and `sparse` `[1, 1, H, W]` in metres
@@ -199,28 +192,6 @@ impl Network for Dpc {
 }
 
 impl Dpc {
-    /// Loads weights (safetensors, dpc.md's key names) and compiles the network for the
-    /// input size they were made for.
-    pub fn load(gpu: &Gpu, path: &std::path::Path) -> Result<Self> {
-        let w = Weights::load(path)?;
-        Self::new(
-            gpu,
-            &WeightSource::file(&w),
-            &Self::config_of(&w)?,
-            Tilt::default(),
-        )
-    }
-
-    /// Compiles the network in `config` with the weights of `source`, for a camera
-    /// under `tilt` (levelled inside the graph; `Tilt::default()`: a level camera).
-    pub fn new(gpu: &Gpu, source: &WeightSource, config: &DpcConfig, tilt: Tilt) -> Result<Self> {
-        let graph = crate::models::graph::<Self>(source, config, tilt)?;
-        Ok(Self {
-            exe: Executable::new(gpu, graph)?,
-            size: config.size,
-        })
-    }
-
     pub fn size(&self) -> [usize; 2] {
         self.size
     }

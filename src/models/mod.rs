@@ -6,9 +6,12 @@ pub mod deep3dlayout;
 pub mod dpc;
 pub mod slicenet;
 
+use std::path::Path;
+
 use crate::error::Result;
 use crate::geometry::gravity::Tilt;
-use crate::graph::{Graph, TensorId};
+use crate::gpu::Gpu;
+use crate::graph::{Executable, Graph, TensorId};
 use crate::weights::{Vars, WeightSource, Weights};
 
 /// The three networks, by the name the CLI, the benchmarks and the `model` entry of a
@@ -53,6 +56,26 @@ pub struct Input {
     /// A depth map: levelled for a tilted camera by nearest samples (no blending across
     /// edges; sparse samples stay single), not bilinearly.
     pub depth: bool,
+}
+
+impl Input {
+    /// `rgb` `[1, 3, H, W]` in [0, 1].
+    pub fn rgb([h, w]: [usize; 2]) -> Self {
+        Self {
+            name: "rgb",
+            shape: vec![1, 3, h, w],
+            depth: false,
+        }
+    }
+
+    /// `sparse` `[1, 1, H, W]`: depth in metres where there is a sample, else 0.
+    pub fn sparse([h, w]: [usize; 2]) -> Self {
+        Self {
+            name: "sparse",
+            shape: vec![1, 1, h, w],
+            depth: true,
+        }
+    }
 }
 
 /// What a network's output is, to return it to a tilted camera's frame.
@@ -100,6 +123,36 @@ pub trait Network {
         config: &Self::Config,
         inputs: &[TensorId],
     ) -> Result<TensorId>;
+
+    /// The network compiled into `exe` in `config`.
+    fn compiled(exe: Executable, config: &Self::Config) -> Self
+    where
+        Self: Sized;
+
+    /// Compiles the network in `config` with the weights of `source`, for a camera
+    /// under `tilt` (levelled inside the graph; `Tilt::default()`: a level camera).
+    fn new(gpu: &Gpu, source: &WeightSource, config: &Self::Config, tilt: Tilt) -> Result<Self>
+    where
+        Self: Sized,
+    {
+        let exe = Executable::new(gpu, graph::<Self>(source, config, tilt)?)?;
+        Ok(Self::compiled(exe, config))
+    }
+
+    /// Loads weights (safetensors, the authors' key names; dpc.md's for DPC) and
+    /// compiles the network in the configuration they hold, for a level camera.
+    fn load(gpu: &Gpu, path: &Path) -> Result<Self>
+    where
+        Self: Sized,
+    {
+        let w = Weights::load(path)?;
+        Self::new(
+            gpu,
+            &WeightSource::file(&w),
+            &Self::config_of(&w)?,
+            Tilt::default(),
+        )
+    }
 
     /// The part of a node, from its label.
     fn part_of(label: &str) -> &'static str {

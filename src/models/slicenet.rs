@@ -5,18 +5,14 @@
 //! with a module path only where its tensor is that module's output, element for
 //! element (others get `{path}:{step}` labels).
 
-use std::path::Path;
-
 use crate::error::{Error, Result};
-use crate::geometry::gravity::Tilt;
-use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, RunOptions, TensorId};
 use crate::layers::resnet::{self, ResNetConfig};
 use crate::layers::slicing::{self, conv_bn_prelu, widen};
 use crate::layers::{self};
 use crate::models::{Input, Network, Output, Part, check_model, count_of, stated_size, width_of};
 use crate::tensor::HostTensor;
-use crate::weights::{Vars, WeightSource, Weights};
+use crate::weights::{Vars, Weights};
 
 const ENCODER: &str = "feature_extractor.encoder";
 
@@ -73,6 +69,13 @@ impl Network for SliceNet {
         ("decoder", &["decoder", "output"]),
     ];
 
+    fn compiled(exe: Executable, config: &SliceNetConfig) -> Self {
+        Self {
+            exe,
+            size: config.size,
+        }
+    }
+
     fn config_of(w: &Weights) -> Result<SliceNetConfig> {
         check_model(w, Self::MODEL)?;
         let block = |j: usize| format!("decoder.{j}.layers.0.1.weight");
@@ -120,12 +123,7 @@ impl Network for SliceNet {
     }
 
     fn inputs(config: &SliceNetConfig) -> Vec<Input> {
-        let [h, w] = config.size;
-        vec![Input {
-            name: "rgb",
-            shape: vec![1, 3, h, w],
-            depth: false,
-        }]
+        vec![Input::rgb(config.size)]
     }
 
     /// SliceNet on `rgb` `[1, 3, H, W]` in [0, 1]: depth `[1, H, W]` in metres.
@@ -187,33 +185,6 @@ impl Network for SliceNet {
 }
 
 impl SliceNet {
-    /// Loads weights (safetensors, the authors' key names) and compiles the network for
-    /// the input size they were made for.
-    pub fn load(gpu: &Gpu, path: &Path) -> Result<Self> {
-        let w = Weights::load(path)?;
-        Self::new(
-            gpu,
-            &WeightSource::file(&w),
-            &Self::config_of(&w)?,
-            Tilt::default(),
-        )
-    }
-
-    /// Compiles the network in `config` with the weights of `source`, for a camera
-    /// under `tilt` (levelled inside the graph; `Tilt::default()`: a level camera).
-    pub fn new(
-        gpu: &Gpu,
-        source: &WeightSource,
-        config: &SliceNetConfig,
-        tilt: Tilt,
-    ) -> Result<Self> {
-        let graph = crate::models::graph::<Self>(source, config, tilt)?;
-        Ok(Self {
-            exe: Executable::new(gpu, graph)?,
-            size: config.size,
-        })
-    }
-
     /// The input size (H, W) the network was compiled for.
     pub fn size(&self) -> [usize; 2] {
         self.size

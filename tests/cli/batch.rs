@@ -3,6 +3,7 @@
 use std::process::Command;
 
 use pano_gpu::io::{DepthMap, RgbImage};
+use pano_gpu::models::Network;
 use pano_gpu::models::slicenet::SliceNet;
 
 use crate::device::gpu;

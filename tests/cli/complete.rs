@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use pano_gpu::io::{DepthMap, RgbImage};
+use pano_gpu::models::Network;
 use pano_gpu::models::dpc::Dpc;
 
 use crate::device::gpu;

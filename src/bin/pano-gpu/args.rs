@@ -89,7 +89,7 @@ impl DepthOutputs {
         };
         let mut wrote = Vec::new();
         for path in &job.outputs {
-            match extension(path).as_str() {
+            match batch::extension(path).as_str() {
                 "exr" => depth.write_exr(path)?,
                 "png" => depth.write_png16(path, unit)?,
                 "ply" => depth.write_ply(path, rgb, self.axes)?,
@@ -112,43 +112,6 @@ pub fn read_panorama(path: &Path, any_aspect: bool) -> Result<RgbImage> {
         rgb.check_equirectangular(path)?;
     }
     Ok(rgb)
-}
-
-pub fn extension(path: &Path) -> String {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .unwrap_or("")
-        .to_lowercase()
-}
-
-/// Refuses unknown output kinds, an output that is the input, and existing files
-/// unless `overwrite`: nothing a user gave is replaced by accident.
-pub fn check_outputs(
-    input: &Path,
-    outputs: &[PathBuf],
-    overwrite: bool,
-    kinds: &[&str],
-) -> Result<()> {
-    for path in outputs {
-        if !kinds.contains(&extension(path).as_str()) {
-            bail!(
-                "{}: unknown output kind (use .{})",
-                path.display(),
-                kinds.join(", .")
-            );
-        }
-        if path
-            .canonicalize()
-            .ok()
-            .is_some_and(|p| input.canonicalize().ok() == Some(p))
-        {
-            bail!("{}: the output would replace the input", path.display());
-        }
-        if path.exists() && !overwrite {
-            bail!("{} exists (pass --overwrite to replace it)", path.display());
-        }
-    }
-    Ok(())
 }
 
 pub fn parse_unit(unit: &str) -> Result<PngDepth> {

@@ -9,8 +9,6 @@ use std::sync::mpsc::sync_channel;
 
 use anyhow::{Context, Result, bail};
 
-use crate::args::{check_outputs, extension};
-
 /// Image files a folder contributes.
 const IMAGE_KINDS: [&str; 3] = ["png", "jpg", "jpeg"];
 
@@ -248,5 +246,42 @@ pub fn run<D: Send, R: Send>(
         );
     }
     eprintln!("{} inputs done", jobs.len());
+    Ok(())
+}
+
+pub fn extension(path: &Path) -> String {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_lowercase()
+}
+
+/// Refuses unknown output kinds, an output that is the input, and existing files
+/// unless `overwrite`: nothing a user gave is replaced by accident.
+pub fn check_outputs(
+    input: &Path,
+    outputs: &[PathBuf],
+    overwrite: bool,
+    kinds: &[&str],
+) -> Result<()> {
+    for path in outputs {
+        if !kinds.contains(&extension(path).as_str()) {
+            bail!(
+                "{}: unknown output kind (use .{})",
+                path.display(),
+                kinds.join(", .")
+            );
+        }
+        if path
+            .canonicalize()
+            .ok()
+            .is_some_and(|p| input.canonicalize().ok() == Some(p))
+        {
+            bail!("{}: the output would replace the input", path.display());
+        }
+        if path.exists() && !overwrite {
+            bail!("{} exists (pass --overwrite to replace it)", path.display());
+        }
+    }
     Ok(())
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 
-use crate::args::check_outputs;
+use crate::batch::check_outputs;
 
 /// Convert a PyTorch checkpoint (.pth/.pt: zip or legacy format, the authors'
 /// {'kwargs', 'state_dict'} or a bare state dict, DataParallel's `module.` prefix)

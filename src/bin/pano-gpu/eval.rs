@@ -9,7 +9,8 @@ use serde_json::{Value, json};
 
 use pano_gpu::io::DepthMap;
 
-use crate::args::{extension, parse_size, parse_unit, print_json};
+use crate::args::{parse_size, parse_unit, print_json};
+use crate::batch::extension;
 
 #[derive(Subcommand)]
 pub enum Eval {

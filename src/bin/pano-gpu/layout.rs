@@ -10,8 +10,9 @@ use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::{Gpu, WeightSource};
 
-use crate::args::{GravityArgs, extension, parse_axes, parse_size, parse_unit, read_panorama};
+use crate::args::{GravityArgs, parse_axes, parse_size, parse_unit, read_panorama};
 use crate::batch;
+use crate::batch::extension;
 
 /// A closed 3D room mesh (metres) from each panorama with Deep3DLayout.
 #[derive(clap::Args)]

@@ -6,7 +6,8 @@ use anyhow::{Context, Result, bail};
 
 use pano_gpu::io::{DepthMap, RgbImage};
 
-use crate::args::{check_outputs, extension, parse_size, parse_unit};
+use crate::args::{parse_size, parse_unit};
+use crate::batch::{check_outputs, extension};
 
 /// Sparse depth as a sensor would give it, from a dense depth map.
 #[derive(clap::Args)]
