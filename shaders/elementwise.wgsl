@@ -17,9 +17,8 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> a: array<f32>;
-@group(0) @binding(2) var<storage, read> b: array<f32>;
-@group(0) @binding(3) var<storage, read_write> dst: array<f32>;
+// a, b and dst, and load_a: elementwise_bindings.wgsl, or
+// elementwise_in_place_bindings.wgsl where dst holds a.
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -28,7 +27,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     if (i >= p.len) {
         return;
     }
-    let x = a[p.a_base + i];
+    let x = load_a(p.a_base + i);
     var v: f32;
     switch p.op {
         case 0u: { v = x + b[p.b_base + i]; }

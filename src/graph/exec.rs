@@ -109,7 +109,7 @@ impl Executable {
         let buffers = Buffers::allocate(gpu, &graph, &plan)?;
         // The host copies of the weights are not needed once uploaded.
         graph.constants = Vec::new();
-        let nodes = record(gpu, &buffers, plan_passes(gpu, &graph)?);
+        let nodes = record(gpu, &buffers, plan_passes(gpu, &graph, &plan)?);
         let memory = buffers.report(&graph, &plan);
         // The uploads leave the host now, so their staging copies are freed (and fail,
         // if they do, in this scope rather than in the first run's).
@@ -450,7 +450,7 @@ impl Buffers {
 }
 
 /// Every node's passes for this device's binding limits.
-fn plan_passes(gpu: &Gpu, graph: &Graph) -> Result<Vec<Vec<Pass>>> {
+fn plan_passes(gpu: &Gpu, graph: &Graph, plan: &MemoryPlan) -> Result<Vec<Vec<Pass>>> {
     let limits = Limits {
         max_binding: gpu.max_binding(),
         alignment: gpu.binding_alignment().max(16),
@@ -465,6 +465,7 @@ fn plan_passes(gpu: &Gpu, graph: &Graph) -> Result<Vec<Vec<Pass>>> {
                 output: Buf::Tensor(node.output.0),
                 output_len: graph.tensors[node.output.0].len(),
                 scratch: Buf::Scratch(i),
+                in_place: plan.in_place[i],
             };
             node.op.plan(&limits, &node.label, &io)
         })

@@ -11,6 +11,8 @@ pub(super) struct MemoryPlan {
     pub slot_of: Vec<Option<usize>>,
     /// Bytes of each buffer.
     pub sizes: Vec<u64>,
+    /// Per node: it writes its output over its main input (see [`super::Op::in_place`]).
+    pub in_place: Vec<bool>,
 }
 
 /// Assigns every tensor that needs storage to a shared buffer. Walks the nodes in
@@ -63,14 +65,29 @@ pub(super) fn plan_memory(graph: &Graph) -> MemoryPlan {
             release(t.0, &slot_of, &mut free);
         }
     }
+    let mut in_place = vec![false; graph.nodes.len()];
     for (i, node) in graph.nodes.iter().enumerate() {
         let out = node.output.0;
-        slot_of[out] = Some(allocate(out, &mut sizes, &mut free));
+        // An op that may overwrite its main input does so when nothing reads that input
+        // later and it is the graph's to reuse (no input, output or constant), and no
+        // other input of the node lives in it.
+        let main = root(node.inputs[0]);
+        in_place[i] = node.op.in_place()
+            && last_use[main] == Some(i)
+            && !graph.inputs.iter().any(|t| t.0 == main)
+            && graph.tensors[main].constant.is_none()
+            && graph.tensors[main].len() == graph.tensors[out].len()
+            && node.inputs[1..].iter().all(|&t| root(t) != main);
+        slot_of[out] = Some(if in_place[i] {
+            slot_of[main].expect("a computed tensor has a buffer")
+        } else {
+            allocate(out, &mut sizes, &mut free)
+        });
         let mut done: Vec<usize> = node
             .inputs
             .iter()
             .map(|&t| root(t))
-            .filter(|&t| last_use[t] == Some(i))
+            .filter(|&t| last_use[t] == Some(i) && !(in_place[i] && t == main))
             .collect();
         if last_use[out].is_none() {
             done.push(out);
@@ -86,7 +103,11 @@ pub(super) fn plan_memory(graph: &Graph) -> MemoryPlan {
             slot_of[t] = slot_of[r.0];
         }
     }
-    MemoryPlan { slot_of, sizes }
+    MemoryPlan {
+        slot_of,
+        sizes,
+        in_place,
+    }
 }
 
 #[cfg(test)]
@@ -94,9 +115,10 @@ mod tests {
     use super::*;
     use crate::kernels::Activation;
 
-    /// x -> a -> b -> c, each `[n]` floats: two buffers suffice, used in turn.
+    /// x -> a -> b -> c, each `[n]` floats: elementwise nodes write over their input
+    /// once nothing else reads it, but never over a graph input.
     #[test]
-    fn a_chain_alternates_between_two_buffers() {
+    fn elementwise_chains_run_in_place_but_not_over_inputs() {
         let mut g = Graph::new();
         let x = g.input("x", &[256]).unwrap();
         let a = g.activation("a", x, Activation::Relu).unwrap();
@@ -105,10 +127,28 @@ mod tests {
         g.output(c);
         let plan = plan_memory(&g);
         assert_eq!(plan.sizes, [1024, 1024]);
+        assert_eq!(plan.in_place, [false, true, true]);
         let slot = |t: TensorId| plan.slot_of[t.0].unwrap();
         assert_ne!(slot(x), slot(a));
-        assert_eq!(slot(x), slot(b), "x is dead once a is computed");
-        assert_eq!(slot(a), slot(c));
+        assert_eq!([slot(b), slot(c)], [slot(a); 2]);
+    }
+
+    /// Not in place: over an input read again later, or one the other operand shares.
+    #[test]
+    fn an_input_read_later_or_shared_is_not_overwritten() {
+        let mut g = Graph::new();
+        let x = g.input("x", &[64]).unwrap();
+        let a = g.activation("a", x, Activation::Relu).unwrap();
+        let b = g.activation("b", a, Activation::Relu).unwrap();
+        let twice = g.add("twice", b, b).unwrap();
+        let sum = g.add("sum", twice, a).unwrap();
+        g.output(sum);
+        let plan = plan_memory(&g);
+        assert_eq!(plan.in_place, [false, false, false, true]);
+        let slot = |t: TensorId| plan.slot_of[t.0].unwrap();
+        assert_ne!(slot(b), slot(a), "a is read by sum");
+        assert_ne!(slot(twice), slot(b), "b is both operands");
+        assert_eq!(slot(sum), slot(twice));
     }
 
     /// A tensor read again later keeps its buffer until then, an output to the end,
@@ -131,7 +171,12 @@ mod tests {
         assert_ne!(slot(c), slot(b), "b is an output");
         assert_eq!(slot(view), slot(c));
         assert_eq!(slot(b), slot(x), "x is dead once a is computed");
-        assert_eq!(slot(d), slot(a), "a is dead once c is computed");
+        assert_eq!(
+            slot(d),
+            slot(c),
+            "d writes over c, which nothing reads after it"
+        );
+        assert_eq!(plan.in_place, [false, false, false, true]);
         assert_eq!(plan.sizes.len(), 3);
     }
 

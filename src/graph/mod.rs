@@ -44,6 +44,13 @@ impl TensorInfo {
 pub(crate) trait Op: std::fmt::Debug {
     /// The node's passes on a device with `limits`; `node` names it in errors.
     fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>>;
+
+    /// Whether the op can write its output over its main input (each output element
+    /// depends on the input's element at the same index only), when the memory plan
+    /// finds nothing else reads it ([`NodeIo::in_place`]).
+    fn in_place(&self) -> bool {
+        false
+    }
 }
 
 /// The buffers of a node: its main input (the first of its inputs), its output and its
@@ -54,6 +61,8 @@ pub(crate) struct NodeIo {
     /// Elements of the output.
     pub output_len: usize,
     pub scratch: Buf,
+    /// The output lives in the main input's storage: bind it once, read and write it.
+    pub in_place: bool,
 }
 
 #[derive(Debug)]

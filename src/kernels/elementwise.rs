@@ -10,7 +10,19 @@ use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static ELEMENTWISE: Shader = Shader {
     name: "elementwise",
-    source: |_| wgsl(&[], include_str!("../../shaders/elementwise.wgsl")),
+    source: |_| {
+        let bindings = include_str!("../../shaders/elementwise_bindings.wgsl");
+        wgsl(&[bindings], include_str!("../../shaders/elementwise.wgsl"))
+    },
+};
+
+/// The same, writing over its input (`dst` holds `a`).
+pub(crate) static ELEMENTWISE_IN_PLACE: Shader = Shader {
+    name: "elementwise_in_place",
+    source: |_| {
+        let bindings = include_str!("../../shaders/elementwise_in_place_bindings.wgsl");
+        wgsl(&[bindings], include_str!("../../shaders/elementwise.wgsl"))
+    },
 };
 
 #[repr(C)]
@@ -119,6 +131,10 @@ impl Graph {
 }
 
 impl Op for ElementwiseOp {
+    fn in_place(&self) -> bool {
+        true
+    }
+
     fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
         let (op, a, out, len) = (self, io.input, io.output, io.output_len);
         let step = items_per_window(limits, 1, node, "")? & !63;
@@ -168,12 +184,13 @@ impl Op for ElementwiseOp {
                 groups: groups as u32,
                 _pad: 0,
             };
-            passes.push(dispatch(
-                &ELEMENTWISE,
-                &params,
-                vec![a_bind, b_bind, out_bind],
-                [wx, wy, 1],
-            ));
+            passes.push(if io.in_place {
+                let bindings = vec![b_bind, out_bind];
+                dispatch(&ELEMENTWISE_IN_PLACE, &params, bindings, [wx, wy, 1])
+            } else {
+                let bindings = vec![a_bind, b_bind, out_bind];
+                dispatch(&ELEMENTWISE, &params, bindings, [wx, wy, 1])
+            });
         }
         Ok(passes)
     }
