@@ -29,11 +29,80 @@ fn required_limits() -> wgpu::Limits {
     }
 }
 
+/// Which implementation of the heavy kernels a device runs. What is fast on a CPU
+/// driver (llvmpipe) and on a GPU are opposite designs: the cpu tier keeps many outputs
+/// per lane in registers and no workgroup memory (llvmpipe's barriers are coroutine
+/// switches); the gpu tier stages tiles through workgroup memory with a few outputs
+/// per thread, within a GPU's register file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Tier {
+    Cpu,
+    Gpu,
+}
+
+impl Tier {
+    pub const ALL: [Tier; 2] = [Tier::Cpu, Tier::Gpu];
+
+    /// `cpu` or `gpu`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Tier::Cpu => "cpu",
+            Tier::Gpu => "gpu",
+        }
+    }
+
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|t| t.name() == name)
+    }
+
+    /// CPU adapters (llvmpipe, WARP) get the cpu tier; discrete, integrated, virtual
+    /// and other GPUs the gpu tier.
+    pub fn for_adapter(info: &wgpu::AdapterInfo) -> Self {
+        match info.device_type {
+            wgpu::DeviceType::Cpu => Tier::Cpu,
+            _ => Tier::Gpu,
+        }
+    }
+
+    /// What the tier's kernels need beyond [`required_limits`], if `limits` lack it.
+    fn missing(self, limits: &wgpu::Limits) -> Option<String> {
+        let needs = [
+            (
+                "max_compute_invocations_per_workgroup",
+                limits.max_compute_invocations_per_workgroup,
+                GPU_TIER_THREADS,
+            ),
+            (
+                "max_compute_workgroup_size_x",
+                limits.max_compute_workgroup_size_x,
+                GPU_TIER_THREADS,
+            ),
+            (
+                "max_compute_workgroup_storage_size",
+                limits.max_compute_workgroup_storage_size,
+                GPU_TIER_WORKGROUP_BYTES,
+            ),
+        ];
+        match self {
+            Tier::Cpu => None,
+            Tier::Gpu => needs
+                .iter()
+                .find(|(_, have, need)| have < need)
+                .map(|(name, have, need)| format!("{name} is {have}, the gpu tier needs {need}")),
+        }
+    }
+}
+
+/// Threads per workgroup and workgroup memory of the gpu tier's largest kernel.
+const GPU_TIER_THREADS: u32 = 128;
+const GPU_TIER_WORKGROUP_BYTES: u32 = 8192;
+
 /// A device, its queue and the compiled kernels, shared by every model built on it.
 pub struct Gpu {
     device: wgpu::Device,
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
+    tier: Tier,
     /// Compiled pipelines by shader name.
     pipelines: Mutex<HashMap<&'static str, Arc<wgpu::ComputePipeline>>>,
     health: DeviceHealth,
@@ -140,7 +209,7 @@ impl Gpu {
                 trace: wgpu::Trace::Off,
             })
             .await?;
-        let gpu = Self::new(device, queue, adapter.get_info());
+        let gpu = Self::new(device, queue, adapter.get_info())?;
         let lost = gpu.health.lost.clone();
         gpu.device.set_device_lost_callback(move |reason, message| {
             *lost.lock().unwrap_or_else(|e| e.into_inner()) =
@@ -157,21 +226,54 @@ impl Gpu {
         info: wgpu::AdapterInfo,
     ) -> Result<Self> {
         check_limits(&device.limits())?;
-        Ok(Self::new(device, queue, info))
+        Self::new(device, queue, info)
     }
 
-    fn new(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Self {
+    /// The kernel tier: `PANO_GPU_TIER` (`cpu` or `gpu`) where set, else the adapter's
+    /// ([`Tier::for_adapter`]; the cpu tier where a GPU lacks the gpu tier's limits).
+    fn new(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Result<Self> {
         let health = DeviceHealth {
             adapter: format!("{} ({:?})", info.name, info.backend),
             lost: Arc::default(),
         };
-        Self {
+        let gpu = Self {
+            tier: Tier::for_adapter(&info),
             device,
             queue,
             info,
             pipelines: Mutex::new(HashMap::new()),
             health,
+        };
+        match std::env::var("PANO_GPU_TIER") {
+            Ok(name) => {
+                let tier = Tier::parse(&name)
+                    .ok_or_else(|| Error::Gpu(format!("PANO_GPU_TIER={name:?}: use cpu or gpu")))?;
+                gpu.with_tier(tier)
+            }
+            Err(_) if gpu.tier.missing(&gpu.limits()).is_some() => gpu.with_tier(Tier::Cpu),
+            Err(_) => Ok(gpu),
         }
+    }
+
+    /// The same device running the kernels of `tier` (its own pipelines); an error
+    /// naming the limit where the device cannot run them.
+    pub fn with_tier(&self, tier: Tier) -> Result<Self> {
+        if let Some(missing) = tier.missing(&self.limits()) {
+            return Err(Error::Gpu(format!("{}: {missing}", self.health.adapter)));
+        }
+        Ok(Self {
+            device: self.device.clone(),
+            queue: self.queue.clone(),
+            info: self.info.clone(),
+            tier,
+            pipelines: Mutex::new(HashMap::new()),
+            health: self.health.clone(),
+        })
+    }
+
+    /// Which kernels this device runs.
+    pub fn tier(&self) -> Tier {
+        self.tier
     }
 
     pub(crate) fn health(&self) -> &DeviceHealth {
@@ -231,7 +333,7 @@ impl Gpu {
         let l = self.limits();
         let i = &self.info;
         format!(
-            "adapter: {} ({:?}, {:?})\ndriver: {} {}\n\
+            "adapter: {} ({:?}, {:?})\ndriver: {} {}\nkernel tier: {}\n\
              max_buffer_size: {} MiB\nmax_storage_buffer_binding_size: {} MiB\n\
              min_storage_buffer_offset_alignment: {} B\nmax_storage_buffers_per_shader_stage: {}\n\
              max_compute_workgroups_per_dimension: {}\nmax_compute_invocations_per_workgroup: {}\n\
@@ -242,6 +344,7 @@ impl Gpu {
             i.device_type,
             i.driver,
             i.driver_info,
+            self.tier.name(),
             l.max_buffer_size >> 20,
             l.max_storage_buffer_binding_size >> 20,
             l.min_storage_buffer_offset_alignment,
@@ -302,6 +405,8 @@ fn check_limits(have: &wgpu::Limits) -> Result<()> {
 #[derive(Debug)]
 pub struct Shader {
     pub name: &'static str,
+    /// The tiers that dispatch it.
+    pub tiers: &'static [Tier],
     pub source: fn(subgroups: bool) -> String,
 }
 

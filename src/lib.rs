@@ -22,7 +22,7 @@ pub mod tensor;
 pub mod weights;
 
 pub use error::{Error, Result};
-pub use gpu::{Gpu, instance_descriptor};
+pub use gpu::{Gpu, Tier, instance_descriptor};
 pub use graph::{Executable, Graph, MemoryReport, NodeTime, RunOptions, RunOutput, TensorId};
 pub use kernels::conv2d::{BatchNorm, Conv2d};
 pub use kernels::lstm::LstmLayer;

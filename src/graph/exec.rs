@@ -454,6 +454,7 @@ fn plan_passes(gpu: &Gpu, graph: &Graph, plan: &MemoryPlan) -> Result<Vec<Vec<Pa
     let limits = Limits {
         max_binding: gpu.max_binding(),
         alignment: gpu.binding_alignment().max(16),
+        tier: gpu.tier(),
     };
     graph
         .nodes

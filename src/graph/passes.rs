@@ -4,7 +4,7 @@
 //! kernels plan them with.
 
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 
 /// Where a binding's bytes live; resolved to buffers when the graph is compiled.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -52,6 +52,8 @@ pub(crate) enum Pass {
 pub(crate) struct Limits {
     pub max_binding: u64,
     pub alignment: u64,
+    /// Which kernels plan the heavy ops.
+    pub tier: Tier,
 }
 
 impl Limits {

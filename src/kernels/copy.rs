@@ -5,12 +5,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::wgsl;
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, Limits, Pass, dispatch, spread};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static COPY: Shader = Shader {
     name: "copy",
+    tiers: &Tier::ALL,
     source: |_| wgsl(&[], include_str!("../../shaders/copy.wgsl")),
 };
 

@@ -4,12 +4,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::{Activation, wgsl};
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, items_per_window, spread, whole};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static ELEMENTWISE: Shader = Shader {
     name: "elementwise",
+    tiers: &Tier::ALL,
     source: |_| {
         let bindings = include_str!("../../shaders/elementwise_bindings.wgsl");
         wgsl(&[bindings], include_str!("../../shaders/elementwise.wgsl"))
@@ -19,6 +20,7 @@ pub(crate) static ELEMENTWISE: Shader = Shader {
 /// The same, writing over its input (`dst` holds `a`).
 pub(crate) static ELEMENTWISE_IN_PLACE: Shader = Shader {
     name: "elementwise_in_place",
+    tiers: &Tier::ALL,
     source: |_| {
         let bindings = include_str!("../../shaders/elementwise_in_place_bindings.wgsl");
         wgsl(&[bindings], include_str!("../../shaders/elementwise.wgsl"))

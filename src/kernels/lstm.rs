@@ -6,12 +6,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::{Activation, BROADCAST8, wgsl};
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, Limits, Pass, dispatch, items_per_window};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static LSTM_STEP: Shader = Shader {
     name: "lstm_step",
+    tiers: &Tier::ALL,
     source: |subgroups| {
         let variant: &[&str] = if subgroups {
             &[

@@ -7,17 +7,19 @@ use bytemuck::{Pod, Zeroable};
 use super::wgsl;
 use crate::error::{Error, Result};
 use crate::geometry::mesh::SparseRows;
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, items_per_window, spread, whole};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static GRID_SAMPLE: Shader = Shader {
     name: "grid_sample",
+    tiers: &Tier::ALL,
     source: |_| wgsl(&[], include_str!("../../shaders/grid_sample.wgsl")),
 };
 
 pub(crate) static GATHER_ROWS: Shader = Shader {
     name: "gather_rows",
+    tiers: &Tier::ALL,
     source: |_| wgsl(&[], include_str!("../../shaders/gather_rows.wgsl")),
 };
 

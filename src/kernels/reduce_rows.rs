@@ -4,12 +4,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::wgsl;
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, items_per_window, spread, whole};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static REDUCE_ROWS: Shader = Shader {
     name: "reduce_rows",
+    tiers: &Tier::ALL,
     source: |_| wgsl(&[], include_str!("../../shaders/reduce_rows.wgsl")),
 };
 

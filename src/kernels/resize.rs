@@ -4,12 +4,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::wgsl;
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Limits, Pass, plane_passes};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static RESIZE: Shader = Shader {
     name: "resize",
+    tiers: &Tier::ALL,
     source: |_| wgsl(&[], include_str!("../../shaders/resize.wgsl")),
 };
 

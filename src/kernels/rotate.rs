@@ -5,12 +5,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::wgsl;
 use crate::error::Result;
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Limits, Pass, plane_passes};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static ROTATE_EQUIRECT: Shader = Shader {
     name: "rotate_equirect",
+    tiers: &Tier::ALL,
     source: |_| wgsl(&[], include_str!("../../shaders/rotate_equirect.wgsl")),
 };
 

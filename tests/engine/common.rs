@@ -1,11 +1,11 @@
 //! Shared device, seeded random data and the comparison used by every test.
 
-use pano_gpu::{Executable, Graph, HostTensor, RunOptions, TensorId};
+use pano_gpu::{Activation, Executable, Gpu, Graph, HostTensor, PadMode, RunOptions, TensorId};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
 #[path = "../support/device.rs"]
 mod device;
-pub use device::gpu;
+pub use device::{gpu, tiers};
 
 pub fn random(seed: u64, n: usize) -> Vec<f32> {
     let mut rng = StdRng::seed_from_u64(seed);
@@ -17,6 +17,15 @@ pub fn run_graph(
     inputs: &[(&str, &HostTensor)],
     build: impl FnOnce(&mut Graph, &[TensorId]) -> TensorId,
 ) -> HostTensor {
+    run_graph_on(gpu(), inputs, build)
+}
+
+/// [`run_graph`] on `device`.
+pub fn run_graph_on(
+    device: &Gpu,
+    inputs: &[(&str, &HostTensor)],
+    build: impl FnOnce(&mut Graph, &[TensorId]) -> TensorId,
+) -> HostTensor {
     let mut g = Graph::new();
     let ids: Vec<TensorId> = inputs
         .iter()
@@ -24,7 +33,7 @@ pub fn run_graph(
         .collect();
     let y = build(&mut g, &ids);
     g.output(y);
-    let exe = Executable::new(gpu(), g).expect("graph compiles");
+    let exe = Executable::new(device, g).expect("graph compiles");
     let mut out = exe
         .run(inputs, &RunOptions::default())
         .expect("graph runs")
@@ -61,4 +70,40 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32)
         got[at],
         want[at]
     );
+}
+
+/// Maps an index into `0..n` per the padding mode, or None for zero padding.
+pub fn pad_index(i: isize, n: usize, mode: PadMode) -> Option<usize> {
+    let n = n as isize;
+    if (0..n).contains(&i) {
+        return Some(i as usize);
+    }
+    match mode {
+        PadMode::Zeros => None,
+        PadMode::Circular => Some(i.rem_euclid(n) as usize),
+        PadMode::Reflect => {
+            let j = i.abs();
+            Some(if j >= n { 2 * (n - 1) - j } else { j } as usize)
+        }
+    }
+}
+
+pub fn activate(x: f64, act: &Activation, c: usize) -> f64 {
+    match act {
+        Activation::Identity => x,
+        Activation::Relu => x.max(0.0),
+        Activation::Prelu(a) => {
+            let a = f64::from(if a.len() == 1 { a[0] } else { a[c] });
+            x.max(0.0) + a * x.min(0.0)
+        }
+        Activation::Elu { alpha } => {
+            if x > 0.0 {
+                x
+            } else {
+                f64::from(*alpha) * (x.exp() - 1.0)
+            }
+        }
+        Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
+        Activation::Tanh => x.tanh(),
+    }
 }

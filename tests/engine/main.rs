@@ -3,6 +3,7 @@
 //! storage binding. One device is shared by the whole binary.
 
 mod common;
+mod conv;
 mod graph;
 mod gravity;
 mod kernels;

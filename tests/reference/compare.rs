@@ -3,9 +3,9 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-use pano_gpu::{Executable, Graph, HostTensor, RunOptions, Weights};
+use pano_gpu::{Executable, Gpu, Graph, HostTensor, RunOptions, Weights};
 
-use crate::device::gpu;
+use crate::device::tiers;
 
 /// One reference dump: its tensors plus the case's configuration and module order.
 pub struct Dump {
@@ -140,11 +140,32 @@ struct Row {
 /// panic message is a table of the first layer that diverges and its neighbours.
 /// Returns the worst relative error and the worst ratio of error to PyTorch's own
 /// float32 noise (for the tolerance comments).
+/// Both kernel tiers are checked, each on a graph of its own.
 pub fn check(
     dump: &Dump,
     tol: Tolerance,
-    build: impl FnOnce(&mut Graph, &[pano_gpu::TensorId]),
+    build: impl Fn(&mut Graph, &[pano_gpu::TensorId]),
 ) -> (f32, f32) {
+    tiers()
+        .map(|device| {
+            let worst = check_on(device, dump, tol, &build);
+            report(
+                &format!("{} ({} tier)", dump.name, device.tier().name()),
+                worst,
+            );
+            worst
+        })
+        .into_iter()
+        .fold((0.0, 0.0), |(a, b), (c, d)| (a.max(c), b.max(d)))
+}
+
+fn check_on(
+    device: &Gpu,
+    dump: &Dump,
+    tol: Tolerance,
+    build: &impl Fn(&mut Graph, &[pano_gpu::TensorId]),
+) -> (f32, f32) {
+    let name = format!("{} ({} tier)", dump.name, device.tier().name());
     let mut g = Graph::new();
     let names: Vec<String> = dump.inputs.iter().map(|n| format!("input.{n}")).collect();
     let ids: Vec<_> = names
@@ -160,10 +181,9 @@ pub fn check(
         .collect();
     assert!(
         !taps.is_empty(),
-        "{}: the graph computes none of the dump's modules",
-        dump.name
+        "{name}: the graph computes none of the dump's modules"
     );
-    let exe = Executable::new(gpu(), g).unwrap_or_else(|e| panic!("{}: {e}", dump.name));
+    let exe = Executable::new(device, g).unwrap_or_else(|e| panic!("{name}: {e}"));
     let inputs: Vec<(&str, &HostTensor)> =
         names.iter().map(|n| (n.as_str(), dump.get(n))).collect();
     let options = RunOptions {
@@ -172,7 +192,7 @@ pub fn check(
     };
     let out = exe
         .run(&inputs, &options)
-        .unwrap_or_else(|e| panic!("{}: {e}", dump.name));
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
     let rows: Vec<Row> = taps
         .iter()
         .map(|&path| {
@@ -201,9 +221,8 @@ pub fn check(
         .collect();
     if let Some(bad) = rows.iter().position(|r| !r.ok) {
         let mut table = format!(
-            "{}: layer {} diverges from PyTorch (atol {:e}, rtol {:e}, {NOISE_FACTOR} x noise)\n\
+            "{name}: layer {} diverges from PyTorch (atol {:e}, rtol {:e}, {NOISE_FACTOR} x noise)\n\
              {:<36} {:<18} {:>12} {:>12} {:>12}\n",
-            dump.name,
             rows[bad].path,
             tol.atol,
             tol.rtol,

@@ -14,22 +14,28 @@ pub(crate) use plan::{
 use super::copy::{Strided, contiguous_strides};
 use super::{Activation, BROADCAST8, PadMode, VEC4_LOADS, Window2d, slide, wgsl};
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, Limits, Pass};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
+const PARAMS: &str = include_str!("../../../shaders/conv2d_params.wgsl");
+
+/// The cpu tier's convolution.
 pub(crate) static CONV2D: Shader = Shader {
     name: "conv2d",
+    tiers: &[Tier::Cpu],
     source: |subgroups| {
         let variant: &[&str] = if subgroups {
             &[
                 VEC4_LOADS,
+                PARAMS,
                 BROADCAST8,
                 include_str!("../../../shaders/conv2d_subgroup.wgsl"),
             ]
         } else {
             &[
                 VEC4_LOADS,
+                PARAMS,
                 include_str!("../../../shaders/conv2d_without_subgroups.wgsl"),
             ]
         };
@@ -37,8 +43,21 @@ pub(crate) static CONV2D: Shader = Shader {
     },
 };
 
+/// The gpu tier's convolution.
+pub(crate) static CONV2D_TILED: Shader = Shader {
+    name: "conv2d_tiled",
+    tiers: &[Tier::Gpu],
+    source: |_| {
+        wgsl(
+            &[VEC4_LOADS, PARAMS],
+            include_str!("../../../shaders/conv2d_tiled.wgsl"),
+        )
+    },
+};
+
 pub(crate) static DEPTHWISE_CONV2D: Shader = Shader {
     name: "depthwise_conv2d",
+    tiers: &Tier::ALL,
     source: |_| {
         wgsl(
             &[VEC4_LOADS],

@@ -4,8 +4,9 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{CONV2D, DEPTHWISE_CONV2D};
+use super::{CONV2D, CONV2D_TILED, DEPTHWISE_CONV2D};
 use crate::error::Result;
+use crate::gpu::Tier;
 use crate::graph::passes::{
     Buf, DUMMY, Limits, Pass, dispatch, items_per_window, plane_windows, spread, whole,
 };
@@ -390,8 +391,8 @@ fn sweeps(g: &ConvGeometry) -> Vec<Segments> {
 }
 
 /// Plans the passes of a dense or grouped (not depthwise) convolution: for each
-/// output block and window of input channels, one dispatch over the interior columns
-/// and one over the border columns.
+/// output block and window of input channels, on the cpu tier one dispatch over the
+/// interior columns and one over the border columns, on the gpu tier one over all.
 pub(crate) fn plan(
     limits: &Limits,
     node: &str,
@@ -486,7 +487,14 @@ pub(crate) fn plan(
     } else {
         vec![(geometry, 0, 0)]
     };
-    let sweeps = sweeps(g);
+    // The gpu tier sweeps every column of a row in tiles of 64 pixels.
+    let (sweeps, shader) = match limits.tier {
+        Tier::Cpu => (sweeps(g), &CONV2D),
+        Tier::Gpu => {
+            let all = Segments::new(0, [0, 0, g.out_w], [0, 0, 0], 0);
+            (vec![all], &CONV2D_TILED)
+        }
+    };
     let ci_windows: Vec<u64> = (0..cin_g as u64).step_by(ci_step as usize).collect();
     let mut passes = Vec::new();
     for blk in g.output_blocks(co_step) {
@@ -532,7 +540,12 @@ pub(crate) fn plan(
                     flags |= Combine::flag(bufs.combine);
                 }
                 for &cols in &sweeps {
-                    let [wx, wy] = cols.workgroups(phase.rows as usize, node)?;
+                    let [wx, wy] = match limits.tier {
+                        Tier::Cpu => cols.workgroups(phase.rows as usize, node)?,
+                        Tier::Gpu => {
+                            spread((phase.rows as u64 * g.out_w as u64).div_ceil(64), node)?
+                        }
+                    };
                     let params = Conv2dParams {
                         cols,
                         in_base,
@@ -547,7 +560,7 @@ pub(crate) fn plan(
                         ..phase
                     };
                     passes.push(dispatch(
-                        &CONV2D,
+                        shader,
                         &params,
                         vec![in_bind, w_bind, channel, res_bind, out_bind],
                         [wx, wy, blk.groups as u32],
@@ -636,6 +649,7 @@ mod tests {
         let l = Limits {
             max_binding: 1 << 20,
             alignment: 256,
+            tier: crate::gpu::Tier::Cpu,
         };
         let (b, base) = l.window(Buf::Dummy, 1000, 77);
         assert_eq!(b.offset % 256, 0);

@@ -1,0 +1,478 @@
+//! The convolution kernels (dense, grouped, depthwise; every padding mode, stride
+//! (2,1), folded batch norm, fused epilogues, upsampled rows) and linear layers against
+//! a plain CPU reference (f64 sums) on random data over awkward shapes: odd sizes, width
+//! 1, channel counts that are not multiples of 4 or of the 32-channel group.
+//!
+//! Tolerances: the GPU sums in f32 in another order than the f64 reference. Measured
+//! on lavapipe, conv and linear errors stay below 2e-6 relative to max|ref| for these
+//! reduction lengths (<= 450); 1e-5 leaves margin without hiding an indexing bug, which
+//! shows as errors of order 1.
+
+use pano_gpu::{Activation, BatchNorm, Conv2d, Graph, HostTensor, PadMode};
+
+use crate::common::{activate, assert_close, pad_index, random, run_graph_on, tiers};
+
+pub const CONV_RTOL: f32 = 1e-5;
+pub const CONV_ATOL: f32 = 1e-6;
+
+#[derive(Clone)]
+struct ConvCase {
+    shape: [usize; 4],
+    cout: usize,
+    kernel: [usize; 2],
+    stride: [usize; 2],
+    padding: [usize; 2],
+    mode: [PadMode; 2],
+    groups: usize,
+    activation: Activation,
+    residual: bool,
+    /// Multiply the activated output by a tensor (gated convolutions).
+    gate: bool,
+    bias: bool,
+    /// The input upsampled x2 along H (nearest) first, by `conv2d_upsampled_rows`.
+    upsample_rows: bool,
+}
+
+impl Default for ConvCase {
+    fn default() -> Self {
+        Self {
+            shape: [1, 5, 9, 11],
+            cout: 7,
+            kernel: [3, 3],
+            stride: [1, 1],
+            padding: [1, 1],
+            mode: [PadMode::Zeros; 2],
+            groups: 1,
+            activation: Activation::Identity,
+            residual: false,
+            gate: false,
+            bias: true,
+            upsample_rows: false,
+        }
+    }
+}
+
+/// PyTorch's conv2d (+ residual, activation, gate) on the CPU, in f64.
+fn conv_cpu(
+    c: &ConvCase,
+    x: &[f32],
+    w: &[f32],
+    b: Option<&[f32]>,
+    (res, gate): (Option<&[f32]>, Option<&[f32]>),
+) -> (Vec<f32>, [usize; 4]) {
+    let [n, cin, h, wd] = c.shape;
+    let [kh, kw] = c.kernel;
+    let oh = (h + 2 * c.padding[0] - kh) / c.stride[0] + 1;
+    let ow = (wd + 2 * c.padding[1] - kw) / c.stride[1] + 1;
+    let (cin_g, cout_g) = (cin / c.groups, c.cout / c.groups);
+    let mut out = vec![0.0f32; n * c.cout * oh * ow];
+    for b_ in 0..n {
+        for co in 0..c.cout {
+            let g = co / cout_g;
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let mut acc = b.map_or(0.0, |b| f64::from(b[co]));
+                    for ci in 0..cin_g {
+                        for ky in 0..kh {
+                            let iy = (oy * c.stride[0] + ky) as isize - c.padding[0] as isize;
+                            let Some(iy) = pad_index(iy, h, c.mode[0]) else {
+                                continue;
+                            };
+                            for kx in 0..kw {
+                                let ix = (ox * c.stride[1] + kx) as isize - c.padding[1] as isize;
+                                let Some(ix) = pad_index(ix, wd, c.mode[1]) else {
+                                    continue;
+                                };
+                                let xv = x[((b_ * cin + g * cin_g + ci) * h + iy) * wd + ix];
+                                let wv = w[((co * cin_g + ci) * kh + ky) * kw + kx];
+                                acc += f64::from(xv) * f64::from(wv);
+                            }
+                        }
+                    }
+                    let o = ((b_ * c.cout + co) * oh + oy) * ow + ox;
+                    if let Some(r) = res {
+                        acc += f64::from(r[o]);
+                    }
+                    let y = activate(acc, &c.activation, co);
+                    out[o] = gate.map_or(y, |g| y * f64::from(g[o])) as f32;
+                }
+            }
+        }
+    }
+    (out, [n, c.cout, oh, ow])
+}
+
+/// The engine's convolution of `c` against `conv_cpu`; with `upsample_rows`, against
+/// the CPU convolution of the input with every row repeated (`c.shape` is the input
+/// before upsampling).
+fn check_conv(name: &str, c: ConvCase) {
+    let [n, cin, h, wd] = c.shape;
+    let x = HostTensor::new(&c.shape, random(1, n * cin * h * wd));
+    let (cpu_case, cpu_x) = if c.upsample_rows {
+        let up = x
+            .data
+            .chunks_exact(wd)
+            .flat_map(|row| row.iter().chain(row).copied())
+            .collect();
+        let tall = ConvCase {
+            shape: [n, cin, 2 * h, wd],
+            ..c.clone()
+        };
+        (tall, up)
+    } else {
+        (c.clone(), x.data.clone())
+    };
+    let w = random(2, c.cout * cin / c.groups * c.kernel[0] * c.kernel[1]);
+    let b = random(3, c.cout);
+    let bias = c.bias.then_some(b.as_slice());
+    let (_, out_shape) = conv_cpu(&cpu_case, &cpu_x, &w, bias, (None, None));
+    let res = random(4, out_shape.iter().product());
+    let other = (c.residual || c.gate).then_some(res.as_slice());
+    let combine = if c.residual {
+        (other, None)
+    } else {
+        (None, other)
+    };
+    let (want, _) = conv_cpu(&cpu_case, &cpu_x, &w, bias, combine);
+    let r = HostTensor::new(&out_shape, res.clone());
+    let mut inputs = vec![("x", &x)];
+    if other.is_some() {
+        inputs.push(("r", &r));
+    }
+    let mut outputs = Vec::new();
+    for device in tiers() {
+        let got = run_graph_on(device, &inputs, |g, ids| {
+            let spec = Conv2d {
+                weight: &w,
+                weight_shape: [c.cout, cin / c.groups, c.kernel[0], c.kernel[1]],
+                bias,
+                stride: c.stride,
+                padding: c.padding,
+                pad_mode: c.mode,
+                groups: c.groups,
+                activation: c.activation.clone(),
+                residual: ids.get(1).copied().filter(|_| c.residual),
+                gate: ids.get(1).copied().filter(|_| c.gate),
+                ..Default::default()
+            };
+            if c.upsample_rows {
+                g.conv2d_upsampled_rows("y", ids[0], &spec).unwrap()
+            } else {
+                g.conv2d("y", ids[0], &spec).unwrap()
+            }
+        });
+        let name = format!("{name} ({} tier)", device.tier().name());
+        assert_eq!(got.shape, out_shape, "{name}: shape");
+        assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+        outputs.push(got.data);
+    }
+    // Both tiers reduce in the same order (kernel row, input channel, kernel column):
+    // the same sums, rounded alike.
+    assert_eq!(outputs[0], outputs[1], "{name}: the tiers differ");
+}
+
+#[test]
+fn conv_on_upsampled_rows_folds_the_kernel_exactly() {
+    // SliceNet's decoder block: 3x3, zeros along H, circular along W; one input row.
+    check_conv(
+        "upsampled rows 3x3, one row, 40 out channels",
+        ConvCase {
+            shape: [1, 5, 1, 12],
+            cout: 40,
+            mode: [PadMode::Zeros, PadMode::Circular],
+            activation: Activation::Prelu(random(9, 40)),
+            residual: true,
+            upsample_rows: true,
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "upsampled rows 5x3, odd height",
+        ConvCase {
+            shape: [2, 3, 5, 9],
+            cout: 7,
+            kernel: [5, 3],
+            padding: [2, 1],
+            mode: [PadMode::Zeros, PadMode::Zeros],
+            activation: Activation::Elu { alpha: 1.0 },
+            residual: true,
+            upsample_rows: true,
+            ..Default::default()
+        },
+    );
+    // Reflection along H does not commute with the folding: refused, not approximated.
+    let mut g = Graph::new();
+    let x = g.input("x", &[1, 2, 3, 4]).unwrap();
+    let w = random(2, 2 * 2 * 9);
+    let spec = Conv2d {
+        weight: &w,
+        weight_shape: [2, 2, 3, 3],
+        padding: [1, 1],
+        pad_mode: [PadMode::Reflect, PadMode::Circular],
+        ..Default::default()
+    };
+    let err = g
+        .conv2d_upsampled_rows("y", x, &spec)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("zero padding of half of it"), "{err}");
+}
+
+#[test]
+fn conv_zero_padding_odd_sizes() {
+    check_conv("conv 3x3 zeros", ConvCase::default());
+}
+
+#[test]
+fn conv_stride_2_1_circular_width_crosses_channel_blocks() {
+    check_conv(
+        "conv stride (2,1) circular W, 70 out channels",
+        ConvCase {
+            shape: [1, 6, 8, 5],
+            cout: 70,
+            stride: [2, 1],
+            mode: [PadMode::Zeros, PadMode::Circular],
+            activation: Activation::Prelu(random(9, 70)),
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn conv_reflect_5x5_elu() {
+    check_conv(
+        "conv 5x5 reflect ELU",
+        ConvCase {
+            shape: [1, 3, 6, 7],
+            cout: 9,
+            kernel: [5, 5],
+            padding: [2, 2],
+            mode: [PadMode::Reflect; 2],
+            activation: Activation::Elu { alpha: 1.0 },
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn conv_width_one_circular() {
+    check_conv(
+        "conv on width 1, circular W",
+        ConvCase {
+            shape: [1, 4, 7, 1],
+            cout: 5,
+            mode: [PadMode::Reflect, PadMode::Circular],
+            activation: Activation::Tanh,
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn conv_grouped_and_asymmetric_kernel() {
+    check_conv(
+        "conv groups=2, 3x1 kernel, stride (1,2)",
+        ConvCase {
+            shape: [1, 6, 7, 9],
+            cout: 10,
+            kernel: [3, 1],
+            stride: [1, 2],
+            padding: [1, 0],
+            groups: 2,
+            activation: Activation::Sigmoid,
+            bias: false,
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn conv_1x1_batch_2_residual_relu() {
+    check_conv(
+        "conv 1x1, batch 2, residual + ReLU",
+        ConvCase {
+            shape: [2, 13, 5, 6],
+            cout: 66,
+            kernel: [1, 1],
+            padding: [0, 0],
+            activation: Activation::Relu,
+            residual: true,
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn conv_gated_activation_times_a_tensor() {
+    check_conv(
+        "conv 1x1 sigmoid, times a gate tensor",
+        ConvCase {
+            shape: [1, 30, 6, 20],
+            cout: 40,
+            kernel: [1, 1],
+            padding: [0, 0],
+            activation: Activation::Sigmoid,
+            gate: true,
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 3x3 ELU, times a gate tensor",
+        ConvCase {
+            shape: [1, 4, 5, 9],
+            cout: 4,
+            groups: 4,
+            mode: [PadMode::Reflect, PadMode::Circular],
+            activation: Activation::Elu { alpha: 1.0 },
+            gate: true,
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn conv_7x7_stride_2_stem() {
+    check_conv(
+        "conv 7x7 stride 2 pad 3 circular W (stem)",
+        ConvCase {
+            shape: [1, 3, 17, 30],
+            cout: 64,
+            kernel: [7, 7],
+            stride: [2, 2],
+            padding: [3, 3],
+            mode: [PadMode::Zeros, PadMode::Circular],
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn depthwise_conv_spherical_padding() {
+    check_conv(
+        "depthwise 7x7 stride 2, reflect H, circular W, shared PReLU",
+        ConvCase {
+            shape: [2, 5, 9, 12],
+            cout: 5,
+            kernel: [7, 7],
+            stride: [2, 2],
+            padding: [3, 3],
+            mode: [PadMode::Reflect, PadMode::Circular],
+            groups: 5,
+            activation: Activation::Prelu(vec![0.25]),
+            residual: false,
+            ..Default::default()
+        },
+    );
+    // Rows wide enough for interior segments (8 outputs per lane) and a tail.
+    check_conv(
+        "depthwise 3x3 stride 1, 43 wide, reflect H, circular W",
+        ConvCase {
+            shape: [1, 3, 6, 43],
+            cout: 3,
+            groups: 3,
+            mode: [PadMode::Reflect, PadMode::Circular],
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 7x7 stride 2, 61 wide, zeros",
+        ConvCase {
+            shape: [1, 2, 9, 61],
+            cout: 2,
+            kernel: [7, 7],
+            stride: [2, 2],
+            padding: [3, 3],
+            groups: 2,
+            activation: Activation::Sigmoid,
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 3x3 with residual",
+        ConvCase {
+            shape: [1, 3, 4, 1],
+            cout: 3,
+            groups: 3,
+            residual: true,
+            ..Default::default()
+        },
+    );
+}
+
+#[test]
+fn batch_norm_is_folded_exactly() {
+    let (cin, cout) = (4, 6);
+    let x = HostTensor::new(&[1, cin, 5, 7], random(11, cin * 35));
+    let w = random(12, cout * cin * 9);
+    let gamma = random(13, cout);
+    let beta = random(14, cout);
+    let mean = random(15, cout);
+    let var: Vec<f32> = random(16, cout).iter().map(|v| v.abs() + 0.1).collect();
+    let case = ConvCase {
+        shape: [1, cin, 5, 7],
+        cout,
+        bias: false,
+        ..Default::default()
+    };
+    let (conv, _) = conv_cpu(&case, &x.data, &w, None, (None, None));
+    let plane = 35;
+    let want: Vec<f32> = conv
+        .iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let c = i / plane;
+            let g = f64::from(gamma[c]) / (f64::from(var[c]) + 1e-5).sqrt();
+            ((f64::from(v) - f64::from(mean[c])) * g + f64::from(beta[c])) as f32
+        })
+        .collect();
+    for device in tiers() {
+        let got = run_graph_on(device, &[("x", &x)], |g, ids| {
+            let x = ids[0];
+            let bn = BatchNorm {
+                weight: &gamma,
+                bias: &beta,
+                running_mean: &mean,
+                running_var: &var,
+                eps: 1e-5,
+            };
+            let spec = Conv2d {
+                weight: &w,
+                weight_shape: [cout, cin, 3, 3],
+                stride: [1, 1],
+                padding: [1, 1],
+                batch_norm: Some(bn),
+                ..Default::default()
+            };
+            g.conv2d("y", x, &spec).unwrap()
+        });
+        // var + 0.1 >= 0.1 amplifies by at most ~3x: the same relative bound holds.
+        let name = format!("conv + folded batch norm ({} tier)", device.tier().name());
+        assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+    }
+}
+
+#[test]
+fn linear_over_rows() {
+    let (rows, k, n) = (15, 37, 70);
+    let x = HostTensor::new(&[3, 5, k], random(21, rows * k));
+    let w = random(22, n * k);
+    let b = random(23, n);
+    let want: Vec<f32> = (0..rows * n)
+        .map(|i| {
+            let (r, o) = (i / n, i % n);
+            let dot: f64 = (0..k)
+                .map(|j| f64::from(x.data[r * k + j]) * f64::from(w[o * k + j]))
+                .sum();
+            (dot + f64::from(b[o])).max(0.0) as f32
+        })
+        .collect();
+    for device in tiers() {
+        let got = run_graph_on(device, &[("x", &x)], |g, ids| {
+            g.linear("y", ids[0], &w, Some(&b), Activation::Relu)
+                .unwrap()
+        });
+        assert_eq!(got.shape, vec![3, 5, n]);
+        let name = format!("linear + ReLU ({} tier)", device.tier().name());
+        assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+    }
+}
