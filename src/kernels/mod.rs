@@ -17,7 +17,7 @@ pub mod resize;
 pub(crate) mod rotate;
 
 use crate::error::{Error, Result};
-use crate::gpu::Shader;
+use crate::gpu::{Shader, Tier};
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub(crate) const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
@@ -39,6 +39,22 @@ pub const SHADERS: [&Shader; 13] = [
     &mesh::GATHER_ROWS,
     &rotate::ROTATE_EQUIRECT,
 ];
+
+/// Every pipeline variant the kernels of `tier` compile, as `(name, WGSL)`: each of its
+/// shaders as a device without usable subgroups compiles it (`{shader}`) and, where
+/// that differs, as one with them (`{shader}.subgroups`).
+pub fn variants(tier: Tier) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    for shader in SHADERS.iter().filter(|s| s.tiers.contains(&tier)) {
+        let plain = (shader.source)(false);
+        let with_subgroups = (shader.source)(true);
+        if with_subgroups != plain {
+            out.push((format!("{}.subgroups", shader.name), with_subgroups));
+        }
+        out.push((shader.name.to_string(), plain));
+    }
+    out
+}
 
 /// A shader's full WGSL text: the shared prelude `common.wgsl`, then `preludes`, then
 /// the kernel's own `body`.

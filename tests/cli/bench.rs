@@ -1,8 +1,9 @@
-//! `pano-gpu bench` and `info`: clean output, sizes a model cannot take reported.
+//! `pano-gpu bench`, `info` and `shaders`: clean output, sizes a model cannot take
+//! reported, the kernel tier named and its modules written.
 
 use std::process::Command;
 
-use crate::run::{pano_gpu, succeeded};
+use crate::run::{pano_gpu, scratch_dir, succeeded};
 
 /// A healthy run prints no "error:" line: GL/EGL, whose probe complains about
 /// XDG_RUNTIME_DIR on headless machines, is opened only with `WGPU_BACKEND=gl`.
@@ -38,4 +39,63 @@ fn bench_json_reports_a_size_a_model_cannot_take() {
     assert_eq!(row["res"], "64x96", "{json}");
     let error = row["error"].as_str().unwrap_or_else(|| panic!("{json}"));
     assert!(error.contains("power of two from 32"), "{json}");
+}
+
+/// `info` names the kernel tier, which `PANO_GPU_TIER` overrides; a value that is no
+/// tier is refused, named. `shaders` writes each tier's modules, and keeps files.
+#[test]
+fn tiers_are_named_and_their_shaders_written() {
+    let info = |tier: Option<&str>| {
+        let mut command = Command::new(env!("CARGO_BIN_EXE_pano-gpu"));
+        command.arg("info").env("RUST_BACKTRACE", "0");
+        if let Some(tier) = tier {
+            command.env("PANO_GPU_TIER", tier);
+        }
+        command.output().unwrap()
+    };
+    let out = info(None);
+    succeeded(&out);
+    // lavapipe is a CPU adapter.
+    assert!(String::from_utf8_lossy(&out.stdout).contains("kernel tier: cpu"));
+    let out = info(Some("gpu"));
+    succeeded(&out);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("kernel tier: gpu"));
+    let out = info(Some("fast"));
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("PANO_GPU_TIER=\"fast\": use cpu or gpu"),
+        "{stderr}"
+    );
+
+    let dir = scratch_dir("shaders");
+    for (tier, own, other) in [
+        ("gpu", "conv2d_tiled", "conv2d"),
+        ("cpu", "conv2d", "conv2d_tiled"),
+    ] {
+        let out_dir = dir.join(tier);
+        succeeded(&pano_gpu(&[
+            "shaders",
+            "--tier",
+            tier,
+            "-o",
+            out_dir.to_str().unwrap(),
+        ]));
+        let conv = std::fs::read_to_string(out_dir.join(format!("{own}.wgsl"))).unwrap();
+        assert!(
+            conv.contains("fn main"),
+            "{tier}: {own}.wgsl is a whole module"
+        );
+        assert!(
+            !out_dir.join(format!("{other}.wgsl")).exists(),
+            "{tier}: not {other}"
+        );
+        assert!(
+            out_dir.join("lstm_step.subgroups.wgsl").exists(),
+            "{tier}: both variants"
+        );
+        let again = pano_gpu(&["shaders", "--tier", tier, "-o", out_dir.to_str().unwrap()]);
+        assert!(!again.status.success(), "{tier}: existing files are kept");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }

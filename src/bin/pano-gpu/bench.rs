@@ -56,7 +56,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let results = pano_gpu::bench::kernels(&gpu, runs, |name| eprintln!("benchmarking {name} ..."))
         .context("kernel benchmark")?;
-    let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
+    let adapter = adapter_name(&gpu);
     if json {
         let rows: Vec<serde_json::Value> = results
             .iter()
@@ -72,10 +72,10 @@ pub fn run(args: Args) -> Result<()> {
                 })
             })
             .collect();
-        let report = serde_json::json!({"adapter": adapter, "kernels": rows});
+        let report = json!({"adapter": adapter, "tier": gpu.tier().name(), "kernels": rows});
         print_json(&report);
     } else {
-        println!("adapter: {adapter}");
+        println!("adapter: {adapter}, {} tier", gpu.tier().name());
         println!(
             "{:<48} {:>7} {:>10} {:>10} {:>8} {:>8}",
             "kernel", "GFLOP", "median ms", "best ms", "GFLOP/s", "best"
@@ -108,10 +108,10 @@ pub fn bench_models(
     nodes: usize,
     json: bool,
 ) {
-    let adapter = format!("{} ({:?})", gpu.info().name, gpu.info().backend);
+    let adapter = adapter_name(gpu);
     let mut rows = Vec::new();
     if !json {
-        println!("adapter: {adapter}");
+        println!("adapter: {adapter}, {} tier", gpu.tier().name());
     }
     for &m in models {
         let [h, w] = size;
@@ -130,7 +130,7 @@ pub fn bench_models(
         }
     }
     if json {
-        let report = json!({"adapter": adapter, "models": rows});
+        let report = json!({"adapter": adapter, "tier": gpu.tier().name(), "models": rows});
         print_json(&report);
     }
 }
@@ -197,4 +197,9 @@ fn print_model_bench(b: &pano_gpu::bench::ModelBench, nodes: usize) {
             t.label
         );
     }
+}
+
+/// The adapter's name and backend, as every report names it.
+fn adapter_name(gpu: &Gpu) -> String {
+    format!("{} ({:?})", gpu.info().name, gpu.info().backend)
 }

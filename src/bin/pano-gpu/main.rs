@@ -13,6 +13,7 @@ mod convert;
 mod depth;
 mod eval;
 mod layout;
+mod shaders;
 mod simulate;
 mod synth;
 
@@ -57,6 +58,9 @@ enum Command {
     Synth(synth::Args),
     /// Benchmarks (figures, not tests).
     Bench(bench::Args),
+    /// Write every WGSL module a kernel tier compiles, exactly as compiled, one file
+    /// per pipeline variant.
+    Shaders(shaders::Args),
 }
 
 /// Mesa's Vulkan device-select layer connects to the desktop's Wayland display to
@@ -85,6 +89,7 @@ fn main() -> Result<()> {
         Command::Convert(args) => convert::run(args)?,
         Command::Synth(args) => synth::run(args)?,
         Command::Bench(args) => bench::run(args)?,
+        Command::Shaders(args) => shaders::run(args)?,
     }
     Ok(())
 }
