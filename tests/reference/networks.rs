@@ -290,7 +290,8 @@ mod vertical {
 
     /// Measured (smallest column range, within-column share of the variance): the tiny
     /// dump's PyTorch output 1.869 m / 0.768, the engine's the same; seeded random
-    /// weights at 256x512 (seed 7, random RGB, 2% samples) 0.765 / 0.909. A
+    /// weights at 256x512 (seed 7, random RGB, 2% samples) 0.584 / 0.862 (a
+    /// `WeightSource::random(7)`; the earlier per-model random weights gave 0.765 / 0.909). A
     /// column-constant map gives 0 / 0; the bounds leave a wide margin below the
     /// measured figures.
     #[test]
