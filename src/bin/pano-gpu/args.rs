@@ -11,6 +11,15 @@ use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
 
 use crate::batch;
 
+/// The panoramas `depth`, `complete` and `layout` run over.
+#[derive(clap::Args)]
+pub struct Panoramas {
+    /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
+    /// folders or glob patterns (several need --out-dir).
+    #[arg(required = true)]
+    pub images: Vec<String>,
+}
+
 /// Where `depth` and `complete` write their depth map.
 #[derive(clap::Args)]
 pub struct DepthOutputs {

@@ -9,16 +9,14 @@ use pano_gpu::models::Network;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::{Gpu, WeightSource};
 
-use crate::args::{DepthOutputs, GravityArgs, parse_size, parse_unit, read_panorama};
+use crate::args::{DepthOutputs, GravityArgs, Panoramas, parse_size, parse_unit, read_panorama};
 use crate::batch;
 
 /// Dense depth (metres) from RGB plus optional sparse depth with DPC.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
-    /// folders or glob patterns (several need --out-dir).
-    #[arg(required = true)]
-    images: Vec<String>,
+    #[command(flatten)]
+    panoramas: Panoramas,
     /// Sparse depth registered to the image, same size: float EXR in metres (channel
     /// Y, Z, depth or R, else the first) or 16-bit PNG (see --sparse-unit); 0 = no
     /// sample. With --out-dir, a folder holding each image's map under the image's
@@ -43,7 +41,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let Args {
-        images,
+        panoramas: Panoramas { images },
         sparse,
         sparse_unit,
         weights,

@@ -9,16 +9,14 @@ use pano_gpu::models::Network;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Gpu, WeightSource};
 
-use crate::args::{DepthOutputs, GravityArgs, parse_size, read_panorama};
+use crate::args::{DepthOutputs, GravityArgs, Panoramas, parse_size, read_panorama};
 use crate::batch;
 
 /// Dense depth (metres) from equirectangular panoramas with SliceNet.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
-    /// folders or glob patterns (several need --out-dir).
-    #[arg(required = true)]
-    images: Vec<String>,
+    #[command(flatten)]
+    panoramas: Panoramas,
     /// SliceNet weights (safetensors, the authors' key names).
     #[arg(long)]
     weights: PathBuf,
@@ -36,7 +34,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let Args {
-        images,
+        panoramas: Panoramas { images },
         weights,
         out,
         any_aspect,

@@ -10,17 +10,15 @@ use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::{Gpu, WeightSource};
 
-use crate::args::{GravityArgs, parse_axes, parse_size, parse_unit, read_panorama};
+use crate::args::{GravityArgs, Panoramas, parse_axes, parse_size, parse_unit, read_panorama};
 use crate::batch;
 use crate::batch::extension;
 
 /// A closed 3D room mesh (metres) from each panorama with Deep3DLayout.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Equirectangular panorama(s): PNG (8 or 16 bits) or JPEG, 2:1; files,
-    /// folders or glob patterns (several need --out-dir).
-    #[arg(required = true)]
-    images: Vec<String>,
+    #[command(flatten)]
+    panoramas: Panoramas,
     /// Deep3DLayout weights (safetensors, the authors' key names).
     #[arg(long)]
     weights: PathBuf,
@@ -57,7 +55,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> Result<()> {
     let Args {
-        images,
+        panoramas: Panoramas { images },
         weights,
         output,
         out_dir,
