@@ -56,6 +56,12 @@ fn gpu_tier_shaders_fit_amds_register_file() {
         for line in stdout.lines().filter_map(|l| l.strip_prefix("stats ")) {
             let (name, json) = line.split_once(' ').unwrap();
             let (tiers, stats): (String, Stats) = serde_json::from_str(json).unwrap();
+            assert!(
+                ["VGPRs", "Spilled VGPRs"]
+                    .iter()
+                    .all(|k| stats.contains_key(*k)),
+                "{family} {name}: the driver reported no register statistics: {stats:?}"
+            );
             let get = |k: &str| stats.get(k).copied().unwrap_or(0);
             println!(
                 "{:<32} {:>5} {:>6} {:>7} {:>6} {:>5}",
