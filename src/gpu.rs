@@ -93,7 +93,8 @@ impl Tier {
     }
 }
 
-/// Threads per workgroup and workgroup memory of the gpu tier's largest kernel.
+/// What the gpu tier's kernels may use: threads per workgroup and workgroup memory
+/// (conv2d_tiled uses 128 and 6 KiB).
 const GPU_TIER_THREADS: u32 = 128;
 const GPU_TIER_WORKGROUP_BYTES: u32 = 8192;
 
@@ -103,6 +104,8 @@ pub struct Gpu {
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     tier: Tier,
+    /// Largest byte range the kernels bind at once: the device's limit, or less.
+    max_binding: u64,
     /// Compiled pipelines by shader name.
     pipelines: Mutex<HashMap<&'static str, Arc<wgpu::ComputePipeline>>>,
     health: DeviceHealth,
@@ -238,6 +241,7 @@ impl Gpu {
         };
         let gpu = Self {
             tier: Tier::for_adapter(&info),
+            max_binding: device.limits().max_storage_buffer_binding_size,
             device,
             queue,
             info,
@@ -261,14 +265,26 @@ impl Gpu {
         if let Some(missing) = tier.missing(&self.limits()) {
             return Err(Error::Gpu(format!("{}: {missing}", self.health.adapter)));
         }
-        Ok(Self {
+        Ok(self.derived(tier, self.max_binding))
+    }
+
+    /// The same device binding at most `bytes` at once (at least 4 KiB), so that
+    /// smaller tensors than the device's limit go through bound windows: the
+    /// windowed paths of every kernel, tested at small sizes.
+    pub fn with_max_binding(&self, bytes: u64) -> Self {
+        self.derived(self.tier, bytes.clamp(4096, self.max_binding))
+    }
+
+    fn derived(&self, tier: Tier, max_binding: u64) -> Self {
+        Self {
             device: self.device.clone(),
             queue: self.queue.clone(),
             info: self.info.clone(),
             tier,
+            max_binding,
             pipelines: Mutex::new(HashMap::new()),
             health: self.health.clone(),
-        })
+        }
     }
 
     /// Which kernels this device runs.
@@ -312,7 +328,7 @@ impl Gpu {
 
     /// Largest byte range one storage binding may cover on this device.
     pub(crate) fn max_binding(&self) -> u64 {
-        self.device.limits().max_storage_buffer_binding_size
+        self.max_binding
     }
 
     pub(crate) fn binding_alignment(&self) -> u64 {

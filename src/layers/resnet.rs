@@ -55,7 +55,10 @@ impl ResNetConfig {
         Ok(Self {
             bottleneck: w.contains(&format!("{prefix}.layer1.0.conv3.weight")),
             blocks,
-            base: w.shape_of(&format!("{prefix}.conv1.1.weight"))?[0],
+            base: match w.shape_of(&format!("{prefix}.conv1.1.weight"))?.first() {
+                Some(&base) if base > 0 => base,
+                _ => return Err(w.error(format!("{prefix}.conv1.1.weight has no channels"))),
+            },
         })
     }
 

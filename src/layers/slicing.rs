@@ -9,14 +9,6 @@ use crate::kernels::resize::ResizeMode;
 use crate::layers::conv::{Conv, LR_PAD};
 use crate::weights::Vars;
 
-/// Height of a level after `n` stride-2 3x3 convolutions with padding 1.
-pub fn sliced_height(mut h: usize, n: usize) -> usize {
-    for _ in 0..n {
-        h = (h - 1) / 2 + 1;
-    }
-    h
-}
-
 /// SliceNet's block, module `vs`: Conv2d 3x3 (+bias) at `layers.0.1`, BatchNorm2d at
 /// `layers.1`, per-channel PReLU at `layers.2`, to `out` channels, stride `stride`,
 /// on `x` upsampled x2 along H (nearest) if `upsample_rows`.

@@ -14,7 +14,9 @@ use crate::layers::conv::Conv;
 use crate::layers::gated::{gated_conv, gated_residual};
 use crate::layers::resnet;
 use crate::layers::slicing::{self, widen};
-use crate::models::{Input, Network, Output, Part, check_model, count_of, stated_size, width_of};
+use crate::models::{
+    Input, Network, Output, Part, check_model, count_of, doubled_height, stated_size, width_of,
+};
 use crate::tensor::HostTensor;
 use crate::weights::{Vars, Weights};
 
@@ -77,7 +79,8 @@ impl Network for Dpc {
                         "{blocks} decoder blocks (decoder.{{j}}.weight): DPC needs at least 5 (height 32)"
                     )));
                 }
-                [1 << blocks, 2 << blocks]
+                let height = doubled_height(w, blocks)?;
+                [height, 2 * height]
             }
         };
         Ok(DpcConfig {

@@ -246,9 +246,23 @@ fn stated_size(w: &Weights) -> Result<Option<[usize; 2]>> {
         .ok_or_else(|| w.error(format!("metadata input_size {s:?} is not HxW")))
 }
 
-/// The first axis of tensor `key`: a layer's output width.
+/// The first axis of tensor `key`: a layer's output width (an error where it is 0).
 fn width_of(w: &Weights, key: &str) -> Result<usize> {
-    Ok(w.shape_of(key)?.first().copied().unwrap_or(0))
+    match w.shape_of(key)?.first() {
+        Some(&width) if width > 0 => Ok(width),
+        _ => Err(w.error(format!("{key} has no output channels"))),
+    }
+}
+
+/// Height 2^blocks of a decoder that doubles a 1-row map `blocks` times (an error past
+/// any size a graph can take).
+fn doubled_height(w: &Weights, blocks: usize) -> Result<usize> {
+    match blocks {
+        0..=16 => Ok(1 << blocks),
+        _ => Err(w.error(format!(
+            "{blocks} decoder blocks: more than any input height"
+        ))),
+    }
 }
 
 /// How many `pattern(j)` keys `w` holds for j = 0, 1, ...

@@ -10,7 +10,9 @@ use crate::graph::{Executable, Graph, RunOptions, TensorId};
 use crate::layers::resnet::{self, ResNetConfig};
 use crate::layers::slicing::{self, conv_bn_prelu, widen};
 use crate::layers::{self};
-use crate::models::{Input, Network, Output, Part, check_model, count_of, stated_size, width_of};
+use crate::models::{
+    Input, Network, Output, Part, check_model, count_of, doubled_height, stated_size, width_of,
+};
 use crate::tensor::HostTensor;
 use crate::weights::{Vars, Weights};
 
@@ -85,7 +87,8 @@ impl Network for SliceNet {
         if decoder.is_empty() {
             return Err(w.error("no decoder blocks (decoder.0.layers.0.1.weight)"));
         }
-        let own = [1 << decoder.len(), 2 << decoder.len()];
+        let height = doubled_height(w, decoder.len())?;
+        let own = [height, 2 * height];
         let size = stated_size(w)?.unwrap_or(own);
         let config = SliceNetConfig {
             size: own,
@@ -144,13 +147,15 @@ impl Network for SliceNet {
                 ),
             ));
         }
-        if 1 << config.decoder.len() != h {
+        let blocks = config.decoder.len();
+        let height = u32::try_from(blocks)
+            .ok()
+            .and_then(|b| 1usize.checked_shl(b));
+        if height != Some(h) {
             return Err(Error::shape(
                 "decoder",
                 format!(
-                    "the weights' decoder has {} blocks, giving height {}; the input has height {h}",
-                    config.decoder.len(),
-                    1 << config.decoder.len()
+                    "the weights' decoder has {blocks} blocks, giving height 2^{blocks}; the input has height {h}"
                 ),
             ));
         }

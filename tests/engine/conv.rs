@@ -8,7 +8,7 @@
 //! reduction lengths (<= 450); 1e-5 leaves margin without hiding an indexing bug, which
 //! shows as errors of order 1.
 
-use pano_gpu::{Activation, BatchNorm, Conv2d, Graph, HostTensor, PadMode};
+use pano_gpu::{Activation, BatchNorm, Conv2d, Gpu, Graph, HostTensor, PadMode};
 
 use crate::common::{activate, assert_close, pad_index, random, run_graph_on, tiers};
 
@@ -106,6 +106,12 @@ fn conv_cpu(
 /// the CPU convolution of the input with every row repeated (`c.shape` is the input
 /// before upsampling).
 fn check_conv(name: &str, c: ConvCase) {
+    check_conv_on(name, c, &[tiers()]);
+}
+
+/// [`check_conv`] on pairs of devices (the cpu and the gpu tier of one binding limit),
+/// whose two outputs must be bit-identical.
+fn check_conv_on(name: &str, c: ConvCase, pairs: &[[&Gpu; 2]]) {
     let [n, cin, h, wd] = c.shape;
     let x = HostTensor::new(&c.shape, random(1, n * cin * h * wd));
     let (cpu_case, cpu_x) = if c.upsample_rows {
@@ -140,7 +146,7 @@ fn check_conv(name: &str, c: ConvCase) {
         inputs.push(("r", &r));
     }
     let mut outputs = Vec::new();
-    for device in tiers() {
+    for &device in pairs.iter().flatten() {
         let got = run_graph_on(device, &inputs, |g, ids| {
             let spec = Conv2d {
                 weight: &w,
@@ -168,7 +174,42 @@ fn check_conv(name: &str, c: ConvCase) {
     }
     // Both tiers reduce in the same order (kernel row, input channel, kernel column):
     // the same sums, rounded alike.
-    assert_eq!(outputs[0], outputs[1], "{name}: the tiers differ");
+    for pair in outputs.chunks(2) {
+        assert_eq!(pair[0], pair[1], "{name}: the tiers differ");
+    }
+}
+
+/// Both tiers through bound windows at a small size: with 64 KiB bindings, input
+/// channels are reduced in several windows (split-K, accumulating into the output)
+/// and output channels written in slices of one channel group.
+#[test]
+fn conv_in_binding_windows_on_both_tiers() {
+    let capped = tiers().map(|d| d.with_max_binding(64 << 10));
+    let devices = [tiers(), [&capped[0], &capped[1]]];
+    check_conv_on(
+        "3x3 circular over windows, 40 -> 40 channels, residual",
+        ConvCase {
+            shape: [1, 40, 24, 40],
+            cout: 40,
+            mode: [PadMode::Zeros, PadMode::Circular],
+            activation: Activation::Relu,
+            residual: true,
+            ..Default::default()
+        },
+        &devices,
+    );
+    check_conv_on(
+        "upsampled rows over windows",
+        ConvCase {
+            shape: [1, 24, 20, 48],
+            cout: 9,
+            mode: [PadMode::Zeros, PadMode::Circular],
+            activation: Activation::Elu { alpha: 1.0 },
+            upsample_rows: true,
+            ..Default::default()
+        },
+        &devices,
+    );
 }
 
 #[test]

@@ -28,6 +28,12 @@ fn gpu_tier_shaders_fit_amds_register_file() {
         compile_all(&family);
         return;
     }
+    let Some(icd) = radv_icd() else {
+        // Machines without Mesa's RADV (macOS, Windows, other drivers) cannot run it;
+        // CI installs it with lavapipe (mesa-vulkan-drivers).
+        eprintln!("skipped: RADV is not installed (apt-get install mesa-vulkan-drivers)");
+        return;
+    };
     let mut failures = Vec::new();
     for family in FAMILIES {
         let out = Command::new(std::env::current_exe().unwrap())
@@ -38,7 +44,7 @@ fn gpu_tier_shaders_fit_amds_register_file() {
             ])
             .env("PANO_SHADER_STATS_FAMILY", family)
             .env("RADV_FORCE_FAMILY", family)
-            .env("VK_ICD_FILENAMES", radv_icd())
+            .env("VK_ICD_FILENAMES", &icd)
             .output()
             .unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
@@ -94,22 +100,24 @@ fn gpu_tier_shaders_fit_amds_register_file() {
     );
 }
 
-/// RADV's ICD file, so that the loader offers the null device and nothing else.
-fn radv_icd() -> String {
-    let found = std::fs::read_dir("/usr/share/vulkan/icd.d")
-        .ok()
-        .into_iter()
-        .flatten()
+/// RADV's ICD file for this machine's architecture, so that the loader offers the
+/// null device and nothing else.
+fn radv_icd() -> Option<String> {
+    let files: Vec<std::path::PathBuf> = std::fs::read_dir("/usr/share/vulkan/icd.d")
+        .ok()?
         .flatten()
         .map(|e| e.path())
-        .find(|p| {
+        .filter(|p| {
             p.file_name()
                 .is_some_and(|n| n.to_string_lossy().starts_with("radeon_icd"))
-        });
-    found
-        .unwrap_or_else(|| panic!("RADV is not installed (apt-get install mesa-vulkan-drivers)"))
-        .display()
-        .to_string()
+        })
+        .collect();
+    let arch = std::env::consts::ARCH;
+    let file = files
+        .iter()
+        .find(|p| p.to_string_lossy().contains(arch))
+        .or(files.first())?;
+    Some(file.display().to_string())
 }
 
 /// Every module of both tiers (each variant once), compiled on `family`'s null

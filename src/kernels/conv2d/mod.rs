@@ -1,6 +1,7 @@
 //! `nn.Conv2d` with its fused epilogue (bias, folded batch norm, activation, residual
-//! or gate; nearest row upsampling folded in): `shaders/conv2d.wgsl` for dense and
-//! grouped convolutions, `depthwise_conv2d.wgsl` for groups == channels. The same
+//! or gate; nearest row upsampling folded in): `shaders/conv2d.wgsl` (the cpu tier) or
+//! `conv2d_tiled.wgsl` (the gpu tier) for dense and grouped convolutions,
+//! `depthwise_conv2d.wgsl` for groups == channels. The same
 //! kernel runs linear layers and matrix products as 1x1 convolutions over rows
 //! (`kernels::matmul`).
 
@@ -172,6 +173,12 @@ impl Graph {
     ) -> Result<TensorId> {
         let [n, c, h, w] = self.nchw(label, x)?;
         let [cout, cin_g, kh, kw] = conv.weight_shape;
+        if conv.weight_shape.contains(&0) {
+            return Err(Error::shape(
+                label,
+                format!("weight shape {:?} is empty", conv.weight_shape),
+            ));
+        }
         let groups = conv.groups.max(1);
         if c % groups != 0 || cout % groups != 0 || cin_g * groups != c {
             return Err(Error::shape(
