@@ -186,7 +186,7 @@ pub fn graph<N: Network>(source: &WeightSource, config: &N::Config, tilt: Tilt) 
     }
     g.output(output);
     if let Some(w) = source.weights()
-        && let Some(key) = w.unused().first()
+        && let Some(key) = source.unused().first()
     {
         return Err(w.error(format!(
             "{key} {:?} is part of no {} layer",

@@ -8,9 +8,8 @@ mod source;
 
 pub use source::{Init, Vars, WeightSource};
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 use std::path::Path;
-use std::sync::Mutex;
 
 use safetensors::{Dtype, SafeTensors};
 
@@ -25,9 +24,6 @@ pub struct Weights {
     /// Integer and boolean tensors of the file, by name, which no layer takes.
     ignored: HashMap<String, Dtype>,
     metadata: HashMap<String, String>,
-    /// The keys a model builder has looked up, so that conversion can refuse tensors
-    /// that are part of no layer.
-    used: Mutex<HashSet<String>>,
 }
 
 impl Weights {
@@ -101,7 +97,6 @@ impl Weights {
             tensors,
             ignored,
             metadata: header.metadata().clone().unwrap_or_default(),
-            used: Mutex::default(),
         })
     }
 
@@ -121,7 +116,6 @@ impl Weights {
             tensors,
             ignored: HashMap::new(),
             metadata,
-            used: Mutex::default(),
         }
     }
 
@@ -136,10 +130,6 @@ impl Weights {
                 )),
                 None => self.error(format!("no tensor {key}")),
             })?;
-        self.used
-            .lock()
-            .expect("no panics while holding the lock")
-            .insert(key.to_string());
         Ok(t)
     }
 
@@ -160,8 +150,8 @@ impl Weights {
         Ok(t)
     }
 
-    /// The shape of tensor `key`, without counting it as used (configurations are read
-    /// from shapes before a graph is built).
+    /// The shape of tensor `key` (configurations are read from shapes before a graph
+    /// is built).
     pub fn shape_of(&self, key: &str) -> Result<&[usize]> {
         match self.tensors.get(key) {
             Some(t) => Ok(&t.shape),
@@ -180,13 +170,5 @@ impl Weights {
 
     pub fn keys(&self) -> impl Iterator<Item = &str> {
         self.tensors.keys().map(String::as_str)
-    }
-
-    /// The keys no [`Weights::get`] has asked for yet, sorted.
-    pub fn unused(&self) -> Vec<&str> {
-        let used = self.used.lock().expect("no panics while holding the lock");
-        let mut keys: Vec<&str> = self.keys().filter(|k| !used.contains(*k)).collect();
-        keys.sort_unstable();
-        keys
     }
 }

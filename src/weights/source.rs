@@ -79,6 +79,20 @@ impl<'w> WeightSource<'w> {
             .sum()
     }
 
+    /// A file's tensors that no layer has taken from this source, sorted.
+    pub fn unused(&self) -> Vec<&'w str> {
+        let Backend::File(w) = self.backend else {
+            return Vec::new();
+        };
+        let drawn = self.drawn.lock().expect("no panics while holding the lock");
+        let mut keys: Vec<&str> = w
+            .keys()
+            .filter(|k| !drawn.iter().any(|(d, _)| d == k))
+            .collect();
+        keys.sort_unstable();
+        keys
+    }
+
     fn get(&self, key: String, shape: &[usize], init: Init) -> Result<Cow<'w, HostTensor>> {
         let tensor = match self.backend {
             Backend::File(w) => Cow::Borrowed(w.get_shaped(&key, shape)?),
