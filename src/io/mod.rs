@@ -261,6 +261,7 @@ impl PngDepth {
 }
 
 /// A depth map in metres, row-major `[height, width]`.
+#[derive(Clone, Debug)]
 pub struct DepthMap {
     pub width: usize,
     pub height: usize,
@@ -350,9 +351,13 @@ impl DepthMap {
         })
     }
 
-    /// Sparse depth resized to `[h, w]` by nearest samples (so that samples stay
-    /// samples), as `[1, 1, h, w]`. Values that are not finite or negative are an error
-    /// naming how many there are and the first: a sparse map holds depths or 0.
+    /// Sparse depth resized to `[h, w]` so that samples stay samples, as `[1, 1, h, w]`:
+    /// every sample goes to the cell that holds its centre and, where several land in
+    /// one cell, the one nearest the cell's centre is kept (a cell never mixes depths
+    /// from either side of an edge, and shrinking a map by 2 keeps a sample in each cell
+    /// that had one, not only those on even pixels). Values that are not finite or
+    /// negative are an error naming how many there are and the first: a sparse map holds
+    /// depths or 0.
     pub fn to_sparse_tensor(&self, path: &Path, [h, w]: [usize; 2]) -> Result<HostTensor> {
         if let Some(i) = self.metres.iter().position(|d| !d.is_finite() || *d < 0.0) {
             let bad = self
@@ -370,11 +375,25 @@ impl DepthMap {
                 ),
             ));
         }
+        let (sx, sy) = (w as f64 / self.width as f64, h as f64 / self.height as f64);
         let mut data = vec![0.0; h * w];
-        for y in 0..h {
-            for x in 0..w {
-                let (sx, sy) = (x * self.width / w, y * self.height / h);
-                data[y * w + x] = self.metres[sy * self.width + sx];
+        let mut best = vec![f64::INFINITY; h * w];
+        for (i, &d) in self.metres.iter().enumerate() {
+            if d == 0.0 {
+                continue;
+            }
+            // The sample's centre in the target grid, the cell holding it, and its
+            // squared distance to that cell's centre.
+            let (x, y) = (
+                ((i % self.width) as f64 + 0.5) * sx,
+                ((i / self.width) as f64 + 0.5) * sy,
+            );
+            let (cx, cy) = ((x as usize).min(w - 1), (y as usize).min(h - 1));
+            let off = (x - cx as f64 - 0.5).powi(2) + (y - cy as f64 - 0.5).powi(2);
+            let cell = cy * w + cx;
+            if off < best[cell] {
+                best[cell] = off;
+                data[cell] = d;
             }
         }
         Ok(HostTensor::new(&[1, 1, h, w], data))
@@ -571,6 +590,47 @@ mod tests {
             metres: vec![1.5, 9.5],
         };
         assert_eq!(tall.resized([4, 1]).metres, vec![1.5, 3.5, 7.5, 9.5]);
+    }
+
+    /// Shrinking a sparse map keeps a sample in every cell that had one (the earlier
+    /// nearest-pixel pick read only even pixels and lost 3 samples in 4 at half size),
+    /// keeps the sample nearest a cell's centre, and growing one adds no samples.
+    #[test]
+    fn resizing_sparse_depth_keeps_its_samples() {
+        let path = Path::new("sparse");
+        // 4x8, samples on odd pixels only: one per 2x2 block.
+        let mut metres = vec![0.0; 32];
+        for (k, i) in [9, 11, 13, 15, 25, 27, 29, 31].into_iter().enumerate() {
+            metres[i] = 1.0 + k as f32;
+        }
+        let odd = DepthMap {
+            width: 8,
+            height: 4,
+            metres,
+        };
+        let half = odd.to_sparse_tensor(path, [2, 4]).unwrap();
+        assert_eq!(half.data, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+        let grown = odd.to_sparse_tensor(path, [8, 16]).unwrap();
+        let mut kept: Vec<f32> = grown.data.iter().copied().filter(|&d| d > 0.0).collect();
+        kept.sort_by(f32::total_cmp);
+        assert_eq!(kept, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
+        // A 3x3 block shrunk to one cell: its centre sample wins over a corner's.
+        let mut block = vec![0.0; 9];
+        block[0] = 7.0;
+        block[4] = 2.5;
+        let one = DepthMap {
+            width: 3,
+            height: 3,
+            metres: block,
+        };
+        assert_eq!(one.to_sparse_tensor(path, [1, 1]).unwrap().data, vec![2.5]);
+        let bad = DepthMap {
+            width: 1,
+            height: 1,
+            metres: vec![f32::NAN],
+        };
+        let err = bad.to_sparse_tensor(path, [1, 1]).unwrap_err().to_string();
+        assert!(err.contains("not finite"), "{err}");
     }
 
     /// Replaces a file whole, leaves nothing beside it, keeps the old file when the

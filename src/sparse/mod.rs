@@ -2,6 +2,7 @@
 //! random subsampling would give from a dense depth map. Deterministic for a seed
 //! (`rand`'s StdRng). A sparse map holds depths in metres and 0 where there is none.
 
+pub mod anchor;
 pub mod features;
 
 use rand::rngs::StdRng;

@@ -29,8 +29,8 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
     let sparse_path = dir.join("sparse.exr");
     sparse.write_exr(&sparse_path).unwrap();
     let exr = dir.join("dense.exr");
-    let run = |sparse: &Path, out: &Path| {
-        pano_gpu(&[
+    let run_with = |sparse: &Path, out: &Path, more: &[&str]| {
+        let mut args = vec![
             "complete",
             image.to_str().unwrap(),
             "--sparse",
@@ -41,10 +41,14 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
             "256x512",
             "-o",
             out.to_str().unwrap(),
-        ])
+        ];
+        args.extend_from_slice(more);
+        pano_gpu(&args)
     };
-    let out = run(&sparse_path, &exr);
-    succeeded(&out);
+    let run = |sparse: &Path, out: &Path| run_with(sparse, out, &[]);
+    succeeded(&run(&sparse_path, &exr));
+    let raw = dir.join("raw.exr");
+    succeeded(&run_with(&sparse_path, &raw, &["--no-anchor"]));
     let net = Dpc::load(gpu(), &weights).unwrap();
     let sparse_t = sparse.to_sparse_tensor(&sparse_path, [256, 512]).unwrap();
     assert!(
@@ -52,7 +56,31 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
         "samples survive the resize"
     );
     let want = net.predict(&rgb.to_tensor([256, 512]), &sparse_t).unwrap();
-    assert_eq!(DepthMap::read_exr(&exr).unwrap().metres, want.data);
+    assert_eq!(DepthMap::read_exr(&raw).unwrap().metres, want.data);
+    // By default the depth is anchored to the samples: nearer them than the network's.
+    let samples = DepthMap::from_tensor(&sparse_t);
+    let anchored =
+        pano_gpu::sparse::anchor::anchor(&DepthMap::from_tensor(&want), &samples).unwrap();
+    let written = DepthMap::read_exr(&exr).unwrap();
+    assert_eq!(written.metres, anchored.metres);
+    let error_at_samples = |depth: &[f32]| {
+        let (mut sum, mut n) = (0.0, 0);
+        for (d, s) in depth.iter().zip(&samples.metres) {
+            if *s > 0.0 {
+                sum += (d.max(1e-3).ln() - s.ln()).abs();
+                n += 1;
+            }
+        }
+        sum / n as f32
+    };
+    let (before, after) = (
+        error_at_samples(&want.data),
+        error_at_samples(&written.metres),
+    );
+    assert!(
+        after < 0.5 * before,
+        "log error at the samples: {before} -> {after}"
+    );
     let pure = net
         .predict(
             &rgb.to_tensor([256, 512]),

@@ -16,9 +16,10 @@
 # OUT_DIR/metrics.json (per file and the mean). `validation` scores every shipped
 # default (DPC with each sparse input, OUT_DIR/dpc/) and the box on the validation set
 # (OUT_DIR/<task>_<model>/) and prints the table. `dpc` scores a DPC network on TEST_DIR with each sparse input of SPARSE below
-# (simulated from the truth with `pano-gpu simulate`, seed 7; OUT_DIR/sparse/<input>/)
-# and the shipped SliceNet on the same rooms, and prints the table
-# (OUT_DIR/<input>/metrics.json). PANO_GPU defaults to the release build.
+# (simulated from the truth with `pano-gpu simulate`, seed 7; OUT_DIR/sparse/<input>/),
+# the network's own depth (OUT_DIR/<input>/metrics.json) and, given samples, the depth
+# anchored to them (`complete`'s default; OUT_DIR/<input>_anchored/), and the shipped
+# SliceNet on the same rooms, and prints the table. PANO_GPU defaults to the release build.
 set -euo pipefail
 here=$(dirname "$(realpath "$0")")
 repo=$(dirname "$(dirname "$here")")
@@ -40,7 +41,7 @@ if [ "${1:-}" = dpc ]; then
     fi
     for entry in "${SPARSE[@]}"; do
         name=${entry%%|*} options=${entry#*|}
-        mkdir -p "$out/sparse/$name" "$out/$name"
+        mkdir -p "$out/sparse/$name"
         sparse=()
         if [ -n "$options" ]; then
             for t in "$out/slicenet/gt"/*; do
@@ -53,19 +54,29 @@ if [ "${1:-}" = dpc ]; then
             done
             sparse=(--sparse "$out/sparse/$name")
         fi
-        "$pano_gpu" complete "$out/slicenet/input" "${sparse[@]}" --weights "$weights" \
-            --out-dir "$out/$name/pred" -o .exr --overwrite
-        "$pano_gpu" eval depth --pred "$out/$name/pred" --gt "$out/slicenet/gt" "${gt_unit[@]}" \
-            --json > "$out/$name/metrics.json"
+        # The network's own depth (--no-anchor), and with a sparse input also the
+        # depth anchored to it (complete's default; OUT_DIR/<input>_anchored).
+        runs=("$name|--no-anchor")
+        [ -n "$options" ] && runs+=("${name}_anchored|")
+        for run in "${runs[@]}"; do
+            folder=${run%%|*} flags=${run#*|}
+            mkdir -p "$out/$folder"
+            # shellcheck disable=SC2086  # the flags are words
+            "$pano_gpu" complete "$out/slicenet/input" "${sparse[@]}" --weights "$weights" $flags \
+                --out-dir "$out/$folder/pred" -o .exr --overwrite
+            "$pano_gpu" eval depth --pred "$out/$folder/pred" --gt "$out/slicenet/gt" "${gt_unit[@]}" \
+                --json > "$out/$folder/metrics.json"
+        done
     done
     python3 - "$out" "${SPARSE[@]%%|*}" <<'PY'
 import json, sys
 out, names = sys.argv[1], sys.argv[2:]
 print("| network | sparse input | MAE (m) | AbsRel | RMSE (m) | delta1 |")
 print("|---|---|---|---|---|---|")
-for net, name in [("SliceNet", "slicenet")] + [("DPC", n) for n in names]:
+runs = [("SliceNet", "slicenet", "none")] + [("DPC", n, n) for n in names]
+runs += [("DPC, anchored", f"{n}_anchored", n) for n in names if n != "none"]
+for net, name, label in runs:
     m = json.load(open(f"{out}/{name}/metrics.json"))["mean"]
-    label = "none" if name == "slicenet" else name
     print(f"| {net} | {label} | " + " | ".join(f"{m[k]:.3f}" for k in ("mae", "abs_rel", "rmse", "delta1")) + " |")
 PY
     exit 0
@@ -86,6 +97,7 @@ if [ "${1:-}" = validation ]; then
 import json, sys
 out, inputs = sys.argv[1], sys.argv[2:]
 rows = [("depth", "slicenet", "dpc/slicenet")] + [("depth", f"dpc, {i}", f"dpc/{i}") for i in inputs]
+rows += [("depth", f"dpc, {i}, anchored", f"dpc/{i}_anchored") for i in inputs if i != "none"]
 rows += [("depth", "box", "depth_box"), ("layout", "deep3dlayout", "layout_deep3dlayout"), ("layout", "box", "layout_box")]
 print("| task | model | " + " | ".join(["MAE (m)", "AbsRel", "delta1", "3D IoU", "2D IoU"]) + " |")
 print("|---|---|---|---|---|---|---|")

@@ -27,6 +27,11 @@ pub struct Args {
     /// stanford or structured3d.
     #[arg(long, default_value = "mm")]
     sparse_unit: String,
+    /// Write the network's depth as it is. By default, with --sparse, the depth is
+    /// anchored to the samples: scaled to agree with them, the correction spreading
+    /// over the surfaces they lie on (pano_gpu::sparse::anchor).
+    #[arg(long)]
+    no_anchor: bool,
     /// DPC weights (safetensors, dpc.md's key names).
     #[arg(long)]
     weights: PathBuf,
@@ -44,6 +49,7 @@ pub fn run(args: Args) -> Result<()> {
         panoramas: Panoramas { images },
         sparse,
         sparse_unit,
+        no_anchor,
         weights,
         out,
         size,
@@ -86,8 +92,12 @@ pub fn run(args: Args) -> Result<()> {
             Ok((rgb, sparse_tensor))
         },
         |(rgb, sparse_tensor)| {
-            let depth = net.predict(&rgb.to_tensor(size), &sparse_tensor)?;
-            Ok((rgb, DepthMap::from_tensor(&depth)))
+            let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?);
+            if no_anchor || sparse.is_none() {
+                return Ok((rgb, depth));
+            }
+            let samples = DepthMap::from_tensor(&sparse_tensor);
+            Ok((rgb, pano_gpu::sparse::anchor::anchor(&depth, &samples)?))
         },
         |job, (rgb, depth)| out.write(depth, &rgb, job),
     )?;

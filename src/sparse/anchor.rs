@@ -1,0 +1,231 @@
+//! Anchoring a dense depth prediction to the sparse depth it was given.
+//!
+//! A network's depth is right in its shapes more often than in its distances: on the
+//! validation set the shipped DPC, given a 32-beam LiDAR, still drew whole walls 30-60%
+//! too far. The samples are measurements, so the output should agree with them, and
+//! their correction should spread to the surfaces they lie on and no further.
+//! `anchor` multiplies the prediction by `exp(r)`, with the log-depth correction `r`
+//! minimising, over the equirectangular grid,
+//!
+//! ```text
+//!   sum over samples p        (r_p - ln(s_p / d_p))^2
+//! + sum over neighbours p, q  w_pq (r_p - r_q)^2,   w_pq = exp(-|ln d_p - ln d_q| / e)
+//! + eps * sum over pixels p   r_p^2
+//! ```
+//!
+//! `d` the prediction, `s` the samples, 4-connected neighbours with the longitude
+//! wrapping. The weights stop the correction at depth edges of the prediction
+//! (e = EDGE_LOG_DEPTH_PER_RADIAN times a pixel's angle), and eps makes it fade to no
+//! correction about DECAY_DEGREES away from the nearest sample. The system is symmetric
+//! positive definite; it is solved by conjugate gradients with a Jacobi preconditioner.
+//! Both constants were chosen on held-out synthetic rooms (20 of `synth --seed
+//! 1000019`, 32-beam LiDAR), not on the validation set; the figures are in
+//! weights/dpc_synth_256x512.md.
+
+use crate::error::{Error, Result};
+use crate::io::DepthMap;
+
+/// Edge sensitivity: a log-depth step of this much per radian of view between two
+/// pixels weakens their coupling by e (a wall seen head-on changes by far less, a
+/// depth edge by far more).
+pub const EDGE_LOG_DEPTH_PER_RADIAN: f64 = 0.8;
+/// How far from its samples a correction reaches (the decay length), degrees of view.
+pub const DECAY_DEGREES: f64 = 70.0;
+/// The solve stops at this residual, relative to the right-hand side's norm.
+const TOLERANCE: f64 = 1e-4;
+const MAX_ITERATIONS: usize = 3000;
+/// Predictions are clamped to at least this many metres before their logarithm.
+const MIN_DEPTH_M: f32 = 1e-3;
+
+/// `prediction` anchored to the samples of `sparse` (same size; 0 = no sample). With no
+/// samples the prediction comes back unchanged.
+pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
+    let (w, h) = (prediction.width, prediction.height);
+    if (sparse.width, sparse.height) != (w, h) {
+        return Err(Error::shape(
+            "anchor",
+            format!(
+                "the sparse depth is {}x{}, the prediction {w}x{h}",
+                sparse.width, sparse.height
+            ),
+        ));
+    }
+    if !sparse.metres.iter().any(|&s| s > 0.0 && s.is_finite()) {
+        return Ok(prediction.clone());
+    }
+    let log_d: Vec<f64> = prediction
+        .metres
+        .iter()
+        .map(|&d| f64::from(d.max(MIN_DEPTH_M)).ln())
+        .collect();
+    let pixel = std::f64::consts::TAU / w as f64;
+    let edge = EDGE_LOG_DEPTH_PER_RADIAN * pixel;
+    let eps = (pixel / DECAY_DEGREES.to_radians()).powi(2);
+    let n = w * h;
+    // Couplings to the right-hand neighbour (wrapping) and to the one below.
+    let coupling = |a: usize, b: usize| (-(log_d[a] - log_d[b]).abs() / edge).exp();
+    let right: Vec<f64> = (0..n)
+        .map(|i| coupling(i, i - i % w + (i % w + 1) % w))
+        .collect();
+    let down: Vec<f64> = (0..n)
+        .map(|i| if i + w < n { coupling(i, i + w) } else { 0.0 })
+        .collect();
+    let is_sample: Vec<f64> = sparse
+        .metres
+        .iter()
+        .map(|&s| f64::from(u8::from(s > 0.0 && s.is_finite())))
+        .collect();
+    let rhs: Vec<f64> = (0..n)
+        .map(|i| {
+            if is_sample[i] > 0.0 {
+                f64::from(sparse.metres[i]).ln() - log_d[i]
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let left_of = |i: usize| i - i % w + (i % w + w - 1) % w;
+    let apply = |r: &[f64], out: &mut [f64]| {
+        for i in 0..n {
+            let (l, mut v) = (left_of(i), (is_sample[i] + eps) * r[i]);
+            v += right[i] * (r[i] - r[i - i % w + (i % w + 1) % w]);
+            v += right[l] * (r[i] - r[l]);
+            if i + w < n {
+                v += down[i] * (r[i] - r[i + w]);
+            }
+            if i >= w {
+                v += down[i - w] * (r[i] - r[i - w]);
+            }
+            out[i] = v;
+        }
+    };
+    let diagonal: Vec<f64> = (0..n)
+        .map(|i| {
+            let above = if i >= w { down[i - w] } else { 0.0 };
+            is_sample[i] + eps + right[i] + right[left_of(i)] + down[i] + above
+        })
+        .collect();
+    let r = conjugate_gradients(apply, &diagonal, &rhs)?;
+    let metres = log_d
+        .iter()
+        .zip(&r)
+        .map(|(l, c)| (l + c).exp() as f32)
+        .collect();
+    Ok(DepthMap {
+        width: w,
+        height: h,
+        metres,
+    })
+}
+
+/// Solves `A x = b` for a symmetric positive definite `A` given as `apply(x, out)`,
+/// preconditioned by its diagonal, from x = 0.
+fn conjugate_gradients(
+    apply: impl Fn(&[f64], &mut [f64]),
+    diagonal: &[f64],
+    b: &[f64],
+) -> Result<Vec<f64>> {
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let n = b.len();
+    let stop = TOLERANCE * dot(b, b).sqrt();
+    let mut x = vec![0.0; n];
+    let mut residual = b.to_vec();
+    let mut z: Vec<f64> = residual.iter().zip(diagonal).map(|(r, d)| r / d).collect();
+    let mut direction = z.clone();
+    let mut rz = dot(&residual, &z);
+    let mut a_dir = vec![0.0; n];
+    for _ in 0..MAX_ITERATIONS {
+        if dot(&residual, &residual).sqrt() <= stop {
+            return Ok(x);
+        }
+        apply(&direction, &mut a_dir);
+        let alpha = rz / dot(&direction, &a_dir);
+        for i in 0..n {
+            x[i] += alpha * direction[i];
+            residual[i] -= alpha * a_dir[i];
+            z[i] = residual[i] / diagonal[i];
+        }
+        let rz_next = dot(&residual, &z);
+        let beta = rz_next / rz;
+        rz = rz_next;
+        for i in 0..n {
+            direction[i] = z[i] + beta * direction[i];
+        }
+    }
+    Err(Error::Input {
+        name: "sparse".into(),
+        message: format!("anchoring did not converge in {MAX_ITERATIONS} iterations"),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn map(width: usize, height: usize, metres: Vec<f32>) -> DepthMap {
+        DepthMap {
+            width,
+            height,
+            metres,
+        }
+    }
+
+    /// A prediction 20% too far everywhere, measured on one row: the whole surface
+    /// moves to the measurement, the farther from the row the less, and no sample
+    /// leaves the prediction unchanged.
+    #[test]
+    fn a_flat_scale_error_is_corrected_from_one_row_of_samples() {
+        let (w, h) = (256, 128);
+        let prediction = map(w, h, vec![3.6; w * h]);
+        let mut samples = vec![0.0; w * h];
+        samples[64 * w..65 * w].fill(3.0);
+        let anchored = anchor(&prediction, &map(w, h, samples)).unwrap();
+        let at = |y: usize| anchored.metres[y * w + 7];
+        assert!((at(64) - 3.0).abs() < 0.02, "on the samples: {}", at(64));
+        // 22 degrees away, some 3/4 of the correction (exp(-22 / 70)); at the pole, 90
+        // degrees away, about half.
+        assert!(at(48) < 3.2, "near them: {}", at(48));
+        assert!(at(0) < 3.4, "the correction reaches the pole: {}", at(0));
+        assert!(
+            at(64) < at(48) && at(48) < at(20) && at(20) < at(0),
+            "and fades"
+        );
+        let none = anchor(&prediction, &map(w, h, vec![0.0; w * h])).unwrap();
+        assert_eq!(none.metres, prediction.metres);
+    }
+
+    /// A correction measured on a near object spreads over it and stops at its depth
+    /// edges: the wall behind keeps its (right) depth, and the longitude wraps.
+    #[test]
+    fn corrections_stop_at_depth_edges_and_wrap_the_longitude() {
+        let (w, h) = (256, 64);
+        // A near column band at x 248..256 and 0..8 (across the seam), a wall elsewhere.
+        let near = |x: usize| !(8..248).contains(&x);
+        let prediction = map(
+            w,
+            h,
+            (0..w * h)
+                .map(|i| if near(i % w) { 1.0 } else { 4.0 })
+                .collect(),
+        );
+        let mut samples = vec![0.0; w * h];
+        for x in 250..256 {
+            samples[32 * w + x] = 1.3; // the object is 30% farther than predicted
+        }
+        let anchored = anchor(&prediction, &map(w, h, samples)).unwrap();
+        let at = |x: usize, y: usize| anchored.metres[y * w + x];
+        assert!(at(3, 32) > 1.2, "across the seam: {}", at(3, 32));
+        let above = at(252, 20); // 17 degrees above the samples
+        assert!(above > 1.2 && above < 1.3, "object: {above}");
+        assert!((at(9, 32) - 4.0).abs() < 0.01, "wall: {}", at(9, 32));
+        assert!((at(246, 32) - 4.0).abs() < 0.01, "wall: {}", at(246, 32));
+    }
+
+    #[test]
+    fn mismatched_sizes_are_an_error() {
+        let err = anchor(&map(4, 2, vec![1.0; 8]), &map(2, 1, vec![1.0; 2]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("2x1") && err.contains("4x2"), "{err}");
+    }
+}
