@@ -62,11 +62,16 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
     let edge = EDGE_LOG_DEPTH_PER_RADIAN * pixel;
     let eps = (pixel / DECAY_DEGREES.to_radians()).powi(2);
     let n = w * h;
-    // Couplings to the right-hand neighbour (wrapping) and to the one below.
-    let coupling = |a: usize, b: usize| (-(log_d[a] - log_d[b]).abs() / edge).exp();
-    let right: Vec<f64> = (0..n)
-        .map(|i| coupling(i, i - i % w + (i % w + 1) % w))
+    // The neighbours of pixel i to its right and left (the longitude wraps), and the
+    // couplings to the right-hand neighbour and to the one below.
+    let right_of: Vec<usize> = (0..n)
+        .map(|i| if (i + 1) % w == 0 { i + 1 - w } else { i + 1 })
         .collect();
+    let left_of: Vec<usize> = (0..n)
+        .map(|i| if i % w == 0 { i + w - 1 } else { i - 1 })
+        .collect();
+    let coupling = |a: usize, b: usize| (-(log_d[a] - log_d[b]).abs() / edge).exp();
+    let right: Vec<f64> = (0..n).map(|i| coupling(i, right_of[i])).collect();
     let down: Vec<f64> = (0..n)
         .map(|i| if i + w < n { coupling(i, i + w) } else { 0.0 })
         .collect();
@@ -84,11 +89,10 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
             }
         })
         .collect();
-    let left_of = |i: usize| i - i % w + (i % w + w - 1) % w;
     let apply = |r: &[f64], out: &mut [f64]| {
         for i in 0..n {
-            let (l, mut v) = (left_of(i), (is_sample[i] + eps) * r[i]);
-            v += right[i] * (r[i] - r[i - i % w + (i % w + 1) % w]);
+            let (l, mut v) = (left_of[i], (is_sample[i] + eps) * r[i]);
+            v += right[i] * (r[i] - r[right_of[i]]);
             v += right[l] * (r[i] - r[l]);
             if i + w < n {
                 v += down[i] * (r[i] - r[i + w]);
@@ -102,7 +106,7 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
     let diagonal: Vec<f64> = (0..n)
         .map(|i| {
             let above = if i >= w { down[i - w] } else { 0.0 };
-            is_sample[i] + eps + right[i] + right[left_of(i)] + down[i] + above
+            is_sample[i] + eps + right[i] + right[left_of[i]] + down[i] + above
         })
         .collect();
     let r = conjugate_gradients(apply, &diagonal, &rhs)?;
