@@ -218,6 +218,7 @@ impl Sample {
 mod tests {
     use super::*;
     use crate::geometry::raycast::Scene;
+    use crate::synth::texture::{Material, Pattern};
 
     /// Volume by the divergence theorem: positive when the faces wind outward.
     fn signed_volume(m: &TriangleMesh) -> f32 {
@@ -352,7 +353,8 @@ mod tests {
 
     #[test]
     fn sunlight_enters_through_the_windows_and_only_adds_light() {
-        let room = room_where(11, |r| r.sun.is_some());
+        let mut room = room_where(11, |r| r.sun.is_some());
+        room.bounces = 0; // the direct light alone: the bounces spread it everywhere
         let [sunny, dark] = radiance_before_and_after(&room, |r| r.sun = None);
         assert!(dark.iter().zip(&sunny).all(|(d, s)| s.cmpge(*d).all()));
         let lit = dark
@@ -370,7 +372,8 @@ mod tests {
 
     #[test]
     fn glossy_floors_mirror_the_light_sources_and_nothing_else_changes() {
-        let room = room_where(12, |r| r.materials[room::FLOOR].gloss == 0.0);
+        let mut room = room_where(12, |r| r.materials[room::FLOOR].gloss == 0.0);
+        room.bounces = 0; // the reflection alone: the bounces spread its light
         let [matt, glossy] =
             radiance_before_and_after(&room, |r| r.materials[room::FLOOR].gloss = 0.3);
         let mut brighter = 0;
@@ -382,6 +385,43 @@ mod tests {
             }
         }
         assert!(brighter > 0, "no reflection in a glossy floor");
+    }
+
+    /// The bounces only add light, to every surface, and carry colour: a red floor
+    /// tints the white ceiling above it (the light it throws up is red), and not the
+    /// ceiling's own shading alone.
+    #[test]
+    fn indirect_light_brightens_every_surface_and_carries_the_floors_colour() {
+        let mut room = room_where(13, |r| r.bounces > 0);
+        room.materials[room::FLOOR] =
+            Material::new(Pattern::Plain, Vec3::new(0.8, 0.1, 0.1), Vec3::ZERO, 1.0);
+        room.materials[room::CEILING] =
+            Material::new(Pattern::Plain, Vec3::splat(0.8), Vec3::ZERO, 1.0);
+        let [lit, flat] = radiance_before_and_after(&room, |r| r.bounces = 0);
+        assert!(lit.iter().zip(&flat).all(|(l, f)| l.cmpge(*f).all()));
+        let brighter = lit
+            .iter()
+            .zip(&flat)
+            .filter(|(l, f)| l.x > f.x * 1.02)
+            .count();
+        assert!(
+            brighter > lit.len() / 2,
+            "{brighter} of {} pixels",
+            lit.len()
+        );
+        // The ceiling is the top rows (48 rows: above 60 degrees of elevation).
+        let redness = |image: &[Vec3]| {
+            let ceiling: Vec<f32> = (image[..8 * 96].iter())
+                .filter(|c| c.y < 5.0) // not the lamps
+                .map(|c| c.x / c.y)
+                .collect();
+            ceiling.iter().sum::<f32>() / ceiling.len() as f32
+        };
+        let (with, without) = (redness(&lit), redness(&flat));
+        assert!(
+            with > 1.1 * without,
+            "red / green on the ceiling: {without} -> {with}"
+        );
     }
 
     #[test]

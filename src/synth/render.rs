@@ -3,7 +3,8 @@
 //! baseboards on the walls and rugs on the floor, point lights with shadow rays (lamps
 //! and the daylight of windows), sunlight where a ray towards the sun leaves through a
 //! window, mirror reflections of the lamps and the outdoors in glossy floors, ambient
-//! light with ambient occlusion, the outdoors by direction; then the camera: exposure,
+//! light and a few bounces of indirect light (`Irradiance`), both with ambient
+//! occlusion, the outdoors by direction; then the camera: exposure,
 //! vignetting, white balance, tone mapping, blur, sensor noise, sRGB, JPEG.
 
 use glam::{Vec2, Vec3};
@@ -79,19 +80,19 @@ pub fn render(
             (b - a).cross(c - a).normalize_or_zero()
         })
         .collect();
-    let shade = |x: usize, y: usize| -> (Vec3, f32) {
+    let shade = |x: usize, y: usize| -> Shaded {
         let dir = pixel_ray(x, y, w, h);
         let Some((t, face)) = scene.hit(Vec3::ZERO, dir) else {
-            return (Vec3::ZERO, 0.0);
+            return Shaded::light(Vec3::ZERO, 0.0);
         };
         let mut chosen = materials[face];
         if chosen == OUTDOORS {
             let dir_room = to_room(dir) - to_room(Vec3::ZERO);
-            return (outdoors(&room.sky, dir_room, seed), 0.0);
+            return Shaded::light(outdoors(&room.sky, dir_room, seed), 0.0);
         }
         let material = &room.materials[chosen];
         if material.emission != Vec3::ZERO {
-            return (material.emission, t);
+            return Shaded::light(material.emission, t);
         }
         let p = dir * t;
         let mut n = normals[face];
@@ -162,8 +163,7 @@ pub fn render(
                 light_sum += sun.colour * (sun.power * cos);
             }
         }
-        let ambient = room.ambient * (1.0 - 0.7 * blocked as f32 / AO_RAYS as f32);
-        let mut colour = albedo * (light_sum + Vec3::splat(ambient));
+        let mut reflected = Vec3::ZERO;
         if material.gloss > 0.0 {
             let mirror = dir - 2.0 * dir.dot(n) * n;
             // Only the light sources are reflected: the rest is dim beside them.
@@ -174,30 +174,143 @@ pub fn render(
                 Some((_, f)) => room.materials[materials[f]].emission,
                 None => Vec3::ZERO,
             };
-            colour += material.gloss * seen;
+            reflected = material.gloss * seen;
         }
-        (colour, t)
+        Shaded {
+            emitted: reflected,
+            albedo,
+            direct: light_sum,
+            exposed: 1.0 - 0.7 * blocked as f32 / AO_RAYS as f32,
+            normal: n,
+            depth: t,
+        }
     };
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let rows_per_thread = h.div_ceil(threads);
-    let mut radiance = vec![Vec3::ZERO; h * w];
-    let mut depth = vec![0.0; h * w];
+    let mut shaded = vec![Shaded::light(Vec3::ZERO, 0.0); h * w];
     std::thread::scope(|s| {
-        for (chunk, (r, d)) in radiance
-            .chunks_mut(rows_per_thread * w)
-            .zip(depth.chunks_mut(rows_per_thread * w))
-            .enumerate()
-        {
+        for (chunk, rows) in shaded.chunks_mut(rows_per_thread * w).enumerate() {
             let shade = &shade;
             s.spawn(move || {
-                for (i, (r, d)) in r.iter_mut().zip(d.iter_mut()).enumerate() {
+                for (i, out) in rows.iter_mut().enumerate() {
                     let pixel = chunk * rows_per_thread * w + i;
-                    (*r, *d) = shade(pixel % w, pixel / w);
+                    *out = shade(pixel % w, pixel / w);
                 }
             });
         }
     });
+    let radiance_with = |indirect: &dyn Fn(Vec3) -> Vec3| -> Vec<Vec3> {
+        let ambient = Vec3::splat(room.ambient);
+        shaded
+            .iter()
+            .map(|s| s.emitted + s.albedo * (s.direct + s.exposed * (ambient + indirect(s.normal))))
+            .collect()
+    };
+    let mut radiance = radiance_with(&|_| Vec3::ZERO);
+    for _ in 0..room.bounces {
+        let light = Irradiance::of(&radiance, [h, w]);
+        radiance = radiance_with(&|n| light.at(n) / std::f32::consts::PI);
+    }
+    let depth = shaded.iter().map(|s| s.depth).collect();
     Ok(Frame { radiance, depth })
+}
+
+/// One pixel's light before the indirect bounces: `emitted` reaches the camera as it
+/// is (light sources, the outdoors, mirror reflections); a surface adds `albedo` times
+/// its `direct` light plus the ambient and indirect light, the latter two weakened by
+/// occlusion (`exposed`, 0.3-1), arriving about its `normal` (camera frame).
+#[derive(Clone, Copy)]
+struct Shaded {
+    emitted: Vec3,
+    albedo: Vec3,
+    direct: Vec3,
+    exposed: f32,
+    normal: Vec3,
+    depth: f32,
+}
+
+impl Shaded {
+    /// A light source (or nothing) seen at range `depth`.
+    fn light(emitted: Vec3, depth: f32) -> Self {
+        Shaded {
+            emitted,
+            albedo: Vec3::ZERO,
+            direct: Vec3::ZERO,
+            exposed: 0.0,
+            normal: Vec3::Z,
+            depth,
+        }
+    }
+}
+
+/// Irradiance from the panorama's radiance, by its spherical harmonics up to order 2
+/// (Ramamoorthi & Hanrahan 2001, "An efficient representation for irradiance
+/// environment maps"): every surface is taken to see the room as the camera does,
+/// which holds at the camera and roughly elsewhere in a room. What order 2 keeps is
+/// the light's broad direction and colour (a lit floor brightens the ceiling, a red
+/// wall tints the room), not its shadows: the occlusion term stands in for those.
+struct Irradiance {
+    /// Coefficients times the cosine lobe's convolution weights, per channel.
+    weighted: [Vec3; 9],
+}
+
+impl Irradiance {
+    fn of(radiance: &[Vec3], [h, w]: [usize; 2]) -> Self {
+        let mut sum = [Vec3::ZERO; 9];
+        let pixel = std::f32::consts::TAU / w as f32 * (std::f32::consts::PI / h as f32);
+        for y in 0..h {
+            // Solid angle of a pixel: cos(latitude) times its angular area.
+            let solid = pixel
+                * (std::f32::consts::FRAC_PI_2
+                    - (y as f32 + 0.5) * std::f32::consts::PI / h as f32)
+                    .cos();
+            for x in 0..w {
+                let basis = sh9(pixel_ray(x, y, w, h));
+                let l = radiance[y * w + x] * solid;
+                for (s, b) in sum.iter_mut().zip(basis) {
+                    *s += l * b;
+                }
+            }
+        }
+        // The clamped cosine's zonal weights: pi, 2 pi / 3, pi / 4 for orders 0, 1, 2.
+        let band = |k: usize| match k {
+            0 => std::f32::consts::PI,
+            1..=3 => std::f32::consts::TAU / 3.0,
+            _ => std::f32::consts::FRAC_PI_4,
+        };
+        let mut weighted = sum;
+        for (k, c) in weighted.iter_mut().enumerate() {
+            *c *= band(k);
+        }
+        Irradiance { weighted }
+    }
+
+    /// Irradiance on a surface facing `n` (never negative: order 2 rings near bright
+    /// small lights).
+    fn at(&self, n: Vec3) -> Vec3 {
+        let basis = sh9(n);
+        self.weighted
+            .iter()
+            .zip(basis)
+            .fold(Vec3::ZERO, |e, (c, b)| e + *c * b)
+            .max(Vec3::ZERO)
+    }
+}
+
+/// The real spherical harmonics of orders 0-2 at unit direction `d`.
+fn sh9(d: Vec3) -> [f32; 9] {
+    let Vec3 { x, y, z } = d;
+    [
+        0.282_095,
+        0.488_603 * y,
+        0.488_603 * z,
+        0.488_603 * x,
+        1.092_548 * x * y,
+        1.092_548 * y * z,
+        0.315_392 * (3.0 * z * z - 1.0),
+        1.092_548 * x * z,
+        0.546_274 * (x * x - y * y),
+    ]
 }
 
 /// What the camera does to the light that reaches it.

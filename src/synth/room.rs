@@ -234,6 +234,12 @@ pub const TRIM: usize = 8;
 /// Floor areas (m², log-uniform) of rectangular rooms, from a small bathroom to a
 /// large living room, and of the bounding rectangle of Manhattan ones.
 const BOX_AREA: std::ops::Range<f32> = 4.0..40.0;
+/// Bounces of indirect light rendered: the second adds about a tenth of the first
+/// (a room reflects some 40% of the light it gets), a third too little to see.
+const BOUNCES: u32 = 2;
+/// The share of the ambient light kept beside the bounces: what comes from beyond the
+/// room (the rest of the home, doorways); the bounces give the rest of the fill light.
+const AMBIENT_SHARE: f32 = 0.5;
 const MANHATTAN_AREA: std::ops::Range<f32> = 12.0..60.0;
 
 /// How far the volume behind an opening stays from the ends of its wall, metres.
@@ -261,8 +267,10 @@ pub struct Room {
     /// Height of the baseboards (0: none).
     pub baseboard: f32,
     pub sky: Sky,
-    /// Light reaching every surface from the others (before occlusion).
+    /// Light reaching every surface from beyond the room (before occlusion).
     pub ambient: f32,
+    /// Bounces of indirect light the render adds (0: the ambient light alone).
+    pub bounces: u32,
 }
 
 /// Sides of a rectangle of floor area log-uniform in `area` (m²) and aspect ratio
@@ -605,7 +613,8 @@ impl Room {
             yaw: rng.random_range(0.0..std::f32::consts::TAU),
             baseboard: 0.0,
             sky: sky(rng),
-            ambient: rng.random_range(0.3..0.7),
+            ambient: rng.random_range(0.3..0.7) * AMBIENT_SHARE,
+            bounces: BOUNCES,
         };
         // Keep 2.2 m of headroom everywhere.
         room.ceiling.height += (2.2 - room.lowest_ceiling()).max(0.0);
