@@ -398,8 +398,7 @@ fn huge_claims_are_refused_before_allocation() {
     for err in [
         RgbImage::read(&path).err().expect("refused").to_string(),
         DepthMap::read(&path, PngDepth::parse("mm").unwrap())
-            .err()
-            .expect("refused")
+            .expect_err("refused")
             .to_string(),
     ] {
         assert!(
