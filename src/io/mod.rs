@@ -616,8 +616,8 @@ mod tests {
         assert_eq!(kept, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
         // A 3x3 block shrunk to one cell: its centre sample wins over a corner's.
         let mut block = vec![0.0; 9];
-        block[0] = 7.0;
         block[4] = 2.5;
+        block[8] = 7.0; // after the centre in scan order: the last written does not win
         let one = DepthMap {
             width: 3,
             height: 3,

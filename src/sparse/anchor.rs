@@ -38,7 +38,8 @@ const MAX_ITERATIONS: usize = 3000;
 const MIN_DEPTH_M: f32 = 1e-3;
 
 /// `prediction` anchored to the samples of `sparse` (same size; 0 = no sample). With no
-/// samples the prediction comes back unchanged.
+/// samples the prediction comes back unchanged; with some, depths under 1 mm count as
+/// 1 mm. A prediction that is not finite somewhere is an error naming the pixel.
 pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
     let (w, h) = (prediction.width, prediction.height);
     if (sparse.width, sparse.height) != (w, h) {
@@ -47,6 +48,16 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
             format!(
                 "the sparse depth is {}x{}, the prediction {w}x{h}",
                 sparse.width, sparse.height
+            ),
+        ));
+    }
+    if let Some(bad) = prediction.metres.iter().position(|d| !d.is_finite()) {
+        return Err(Error::shape(
+            "anchor",
+            format!(
+                "the prediction is not finite at x={}, y={}",
+                bad % w,
+                bad / w
             ),
         ));
     }
@@ -71,7 +82,10 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
         .map(|i| if i % w == 0 { i + w - 1 } else { i - 1 })
         .collect();
     let coupling = |a: usize, b: usize| (-(log_d[a] - log_d[b]).abs() / edge).exp();
-    let right: Vec<f64> = (0..n).map(|i| coupling(i, right_of[i])).collect();
+    // (A single column is its own neighbour: no coupling.)
+    let right: Vec<f64> = (0..n)
+        .map(|i| if w > 1 { coupling(i, right_of[i]) } else { 0.0 })
+        .collect();
     let down: Vec<f64> = (0..n)
         .map(|i| if i + w < n { coupling(i, i + w) } else { 0.0 })
         .collect();
@@ -186,8 +200,9 @@ mod tests {
         let anchored = anchor(&prediction, &map(w, h, samples)).unwrap();
         let at = |y: usize| anchored.metres[y * w + 7];
         assert!((at(64) - 3.0).abs() < 0.02, "on the samples: {}", at(64));
-        // 22 degrees away, some 3/4 of the correction (exp(-22 / 70)); at the pole, 90
-        // degrees away, about half.
+        // Between the samples and the pole, with nothing beyond it, a correction c
+        // falls off as c cosh((90 - x) / 70) / cosh(90 / 70) at x degrees: 0.77 c at 22
+        // degrees, 0.51 c at the pole.
         assert!(at(48) < 3.2, "near them: {}", at(48));
         assert!(at(0) < 3.4, "the correction reaches the pole: {}", at(0));
         assert!(
@@ -202,7 +217,7 @@ mod tests {
     /// edges: the wall behind keeps its (right) depth, and the longitude wraps.
     #[test]
     fn corrections_stop_at_depth_edges_and_wrap_the_longitude() {
-        let (w, h) = (256, 64);
+        let (w, h) = (256, 128);
         // A near column band at x 248..256 and 0..8 (across the seam), a wall elsewhere.
         let near = |x: usize| !(8..248).contains(&x);
         let prediction = map(
@@ -214,22 +229,40 @@ mod tests {
         );
         let mut samples = vec![0.0; w * h];
         for x in 250..256 {
-            samples[32 * w + x] = 1.3; // the object is 30% farther than predicted
+            samples[64 * w + x] = 1.3; // the object is 30% farther than predicted
         }
         let anchored = anchor(&prediction, &map(w, h, samples)).unwrap();
         let at = |x: usize, y: usize| anchored.metres[y * w + x];
-        assert!(at(3, 32) > 1.2, "across the seam: {}", at(3, 32));
-        let above = at(252, 20); // 17 degrees above the samples
+        assert!(at(3, 64) > 1.2, "across the seam: {}", at(3, 64));
+        let above = at(252, 52); // 17 degrees above the samples
         assert!(above > 1.2 && above < 1.3, "object: {above}");
-        assert!((at(9, 32) - 4.0).abs() < 0.01, "wall: {}", at(9, 32));
-        assert!((at(246, 32) - 4.0).abs() < 0.01, "wall: {}", at(246, 32));
+        assert!((at(9, 64) - 4.0).abs() < 0.01, "wall: {}", at(9, 64));
+        assert!((at(246, 64) - 4.0).abs() < 0.01, "wall: {}", at(246, 64));
     }
 
+    /// Maps of two sizes and a prediction that is not finite are errors; a single
+    /// column (its own neighbour) still solves.
     #[test]
-    fn mismatched_sizes_are_an_error() {
+    fn mismatched_sizes_and_broken_predictions_are_errors() {
         let err = anchor(&map(4, 2, vec![1.0; 8]), &map(2, 1, vec![1.0; 2]))
             .unwrap_err()
             .to_string();
         assert!(err.contains("2x1") && err.contains("4x2"), "{err}");
+        let mut broken = vec![2.0; 8];
+        broken[5] = f32::NAN;
+        let err = anchor(&map(4, 2, broken), &map(4, 2, vec![1.0; 8]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("x=1, y=1"), "{err}");
+        let column = anchor(
+            &map(1, 4, vec![2.0; 4]),
+            &map(1, 4, vec![2.2, 0.0, 0.0, 0.0]),
+        )
+        .unwrap();
+        let m = &column.metres;
+        assert!(
+            m[0] > 2.0 && m[0] <= 2.2 && m.iter().all(|d| *d >= 2.0),
+            "{m:?}"
+        );
     }
 }

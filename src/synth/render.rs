@@ -208,7 +208,15 @@ pub fn render(
     };
     let mut radiance = radiance_with(&|_| Vec3::ZERO);
     for _ in 0..room.bounces {
-        let light = Irradiance::of(&radiance, [h, w]);
+        // Only what the surfaces reflect diffusely bounces: the lamps' and windows'
+        // own light is in `direct` already (as point lights), and the mirror
+        // reflections are of them.
+        let reflected: Vec<Vec3> = radiance
+            .iter()
+            .zip(&shaded)
+            .map(|(r, s)| *r - s.emitted)
+            .collect();
+        let light = Irradiance::of(&reflected, [h, w]);
         radiance = radiance_with(&|n| light.at(n) / std::f32::consts::PI);
     }
     let depth = shaded.iter().map(|s| s.depth).collect();
@@ -243,7 +251,8 @@ impl Shaded {
     }
 }
 
-/// Irradiance from the panorama's radiance, by its spherical harmonics up to order 2
+/// Irradiance from the panorama's (reflected) radiance, by its spherical harmonics up
+/// to order 2
 /// (Ramamoorthi & Hanrahan 2001, "An efficient representation for irradiance
 /// environment maps"): every surface is taken to see the room as the camera does,
 /// which holds at the camera and roughly elsewhere in a room. What order 2 keeps is

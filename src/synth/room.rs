@@ -234,8 +234,8 @@ pub const TRIM: usize = 8;
 /// Floor areas (m², log-uniform) of rectangular rooms, from a small bathroom to a
 /// large living room, and of the bounding rectangle of Manhattan ones.
 const BOX_AREA: std::ops::Range<f32> = 4.0..40.0;
-/// Bounces of indirect light rendered: the second adds about a tenth of the first
-/// (a room reflects some 40% of the light it gets), a third too little to see.
+/// Bounces of indirect light rendered: each carries the last one's light times the
+/// surfaces' albedo (mostly under 0.6 here), so a third would add little.
 const BOUNCES: u32 = 2;
 /// The share of the ambient light kept beside the bounces: what comes from beyond the
 /// room (the rest of the home, doorways); the bounces give the rest of the fill light.

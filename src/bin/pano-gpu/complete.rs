@@ -30,7 +30,7 @@ pub struct Args {
     /// Write the network's depth as it is. By default, with --sparse, the depth is
     /// anchored to the samples: scaled to agree with them, the correction spreading
     /// over the surfaces they lie on (pano_gpu::sparse::anchor).
-    #[arg(long)]
+    #[arg(long, requires = "sparse")]
     no_anchor: bool,
     /// DPC weights (safetensors, dpc.md's key names).
     #[arg(long)]
@@ -93,13 +93,19 @@ pub fn run(args: Args) -> Result<()> {
         },
         |(rgb, sparse_tensor)| {
             let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?);
-            if no_anchor || sparse.is_none() {
-                return Ok((rgb, depth));
-            }
-            let samples = DepthMap::from_tensor(&sparse_tensor);
-            Ok((rgb, pano_gpu::sparse::anchor::anchor(&depth, &samples)?))
+            let samples =
+                (sparse.is_some() && !no_anchor).then(|| DepthMap::from_tensor(&sparse_tensor));
+            Ok((rgb, depth, samples))
         },
-        |job, (rgb, depth)| out.write(depth, &rgb, job),
+        // Anchoring runs on the CPU, beside the next image's network.
+        |job, (rgb, depth, samples)| match samples {
+            Some(samples) => out.write(
+                pano_gpu::sparse::anchor::anchor(&depth, &samples)?,
+                &rgb,
+                job,
+            ),
+            None => out.write(depth, &rgb, job),
+        },
     )?;
     Ok(())
 }
