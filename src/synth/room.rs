@@ -235,7 +235,7 @@ pub const TRIM: usize = 8;
 /// large living room, and of the bounding rectangle of Manhattan ones.
 const BOX_AREA: std::ops::Range<f32> = 4.0..40.0;
 /// Bounces of indirect light rendered: each carries the last one's light times the
-/// surfaces' albedo (mostly under 0.6 here), so a third would add little.
+/// surfaces' albedo (below 1), so each adds less than the one before.
 const BOUNCES: u32 = 2;
 /// The share of the ambient light kept beside the bounces: what comes from beyond the
 /// room (the rest of the home, doorways); the bounces give the rest of the fill light.
