@@ -66,7 +66,7 @@ fn the_default_network_predicts_the_example_room() {
     let rgb = RgbImage::read(&example).unwrap().to_tensor([256, 512]);
     let depth = net.predict(&rgb).unwrap();
     let (mae, delta1) = depth_scores(&depth.data, &scene.depth.metres);
-    // Measured 0.152 m and 0.969 (weights/slicenet_synth_256x512.md); the fixed box
+    // Measured 0.155 m and 0.966 (weights/slicenet_synth_256x512.md); the fixed box
     // (`eval depth --box 4x4x2.6`) scores 0.534 m and 0.455 on this room.
     assert!(mae < 0.2 && delta1 > 0.95, "MAE {mae} m, delta1 {delta1}");
 }
@@ -114,7 +114,7 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&mesh, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (iou3d, fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.722 and 0.920 on this room (weights/layout_synth_256x512.md); the
+    // Measured 0.732 and 0.930 on this room (weights/layout_synth_256x512.md); the
     // fixed box (`eval layout --box 4x4x2.6`) scores 0.540 and 0.733.
     assert!(
         iou3d > 0.62 && fscore > 0.82,
