@@ -8,12 +8,13 @@ use std::path::Path;
 
 use pano_gpu::HostTensor;
 use pano_gpu::geometry::gravity::Tilt;
-use pano_gpu::io::RgbImage;
+use pano_gpu::io::{DepthMap, RgbImage};
 use pano_gpu::metrics::layout::{LayoutParams, layout_metrics};
 use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
+use pano_gpu::sparse::anchor::anchor;
 use pano_gpu::sparse::{LidarHead, Room, lidar};
 use pano_gpu::synth;
 use pano_gpu::{WeightSource, Weights};
@@ -92,11 +93,22 @@ fn the_default_dpc_completes_the_example_room_from_a_lidar() {
         .unwrap();
     let (mae, delta1) = depth_scores(&completed.data, &scene.depth.metres);
     let (mae_alone, delta1_alone) = depth_scores(&predicted.data, &scene.depth.metres);
-    // Measured 0.259 m and 0.933 with the LiDAR, 0.298 m and 0.902 without
-    // (weights/dpc_synth_256x512.md); SliceNet 0.152 m and 0.969.
+    // Measured 0.162 m and 0.953 with the LiDAR, 0.211 m and 0.921 without
+    // (weights/dpc_synth_256x512.md); SliceNet 0.155 m and 0.966.
     assert!(
-        mae < 0.32 && delta1 > 0.88 && mae < mae_alone,
+        mae < 0.2 && delta1 > 0.92 && mae < mae_alone,
         "MAE {mae} m, delta1 {delta1} with the LiDAR; {mae_alone} m, {delta1_alone} without"
+    );
+    // `complete`'s default: anchored to the beams. Measured 0.115 m and 0.975.
+    let anchored = anchor(
+        &DepthMap::from_tensor(&completed),
+        &DepthMap::from_tensor(&sparse),
+    )
+    .unwrap();
+    let (mae_anchored, delta1_anchored) = depth_scores(&anchored.metres, &scene.depth.metres);
+    assert!(
+        mae_anchored < 0.15 && delta1_anchored > 0.95 && mae_anchored < mae,
+        "anchored: MAE {mae_anchored} m, delta1 {delta1_anchored}"
     );
 }
 

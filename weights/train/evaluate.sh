@@ -56,8 +56,8 @@ if [ "${1:-}" = dpc ]; then
         fi
         # The network's own depth (--no-anchor), and with a sparse input also the
         # depth anchored to it (complete's default; OUT_DIR/<input>_anchored).
-        runs=("$name|--no-anchor")
-        [ -n "$options" ] && runs+=("${name}_anchored|")
+        runs=("$name|")
+        [ -n "$options" ] && runs=("$name|--no-anchor" "${name}_anchored|")
         for run in "${runs[@]}"; do
             folder=${run%%|*} flags=${run#*|}
             mkdir -p "$out/$folder"
