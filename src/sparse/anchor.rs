@@ -1,8 +1,8 @@
 //! Anchoring a dense depth prediction to the sparse depth it was given.
 //!
 //! A network's depth is right in its shapes more often than in its distances: on the
-//! validation set the shipped DPC, given a 32-beam LiDAR, still drew whole walls 30-60%
-//! too far. The samples are measurements, so the output should agree with them, and
+//! validation set session 17's DPC, given a 32-beam LiDAR, still drew the walls of
+//! three rooms in nine a third too far or more (more than twice, in one). The samples are measurements, so the output should agree with them, and
 //! their correction should spread to the surfaces they lie on and no further.
 //! `anchor` multiplies the prediction by `exp(r)`, with the log-depth correction `r`
 //! minimising, over the equirectangular grid,
@@ -61,7 +61,12 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
             ),
         ));
     }
-    if !sparse.metres.iter().any(|&s| s > 0.0 && s.is_finite()) {
+    let is_sample: Vec<f64> = sparse
+        .metres
+        .iter()
+        .map(|&s| f64::from(u8::from(s > 0.0 && s.is_finite())))
+        .collect();
+    if !is_sample.contains(&1.0) {
         return Ok(prediction.clone());
     }
     let log_d: Vec<f64> = prediction
@@ -88,11 +93,6 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
         .collect();
     let down: Vec<f64> = (0..n)
         .map(|i| if i + w < n { coupling(i, i + w) } else { 0.0 })
-        .collect();
-    let is_sample: Vec<f64> = sparse
-        .metres
-        .iter()
-        .map(|&s| f64::from(u8::from(s > 0.0 && s.is_finite())))
         .collect();
     let rhs: Vec<f64> = (0..n)
         .map(|i| {

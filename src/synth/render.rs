@@ -252,9 +252,8 @@ impl Shaded {
 }
 
 /// Irradiance from the panorama's (reflected) radiance, by its spherical harmonics up
-/// to order 2
-/// (Ramamoorthi & Hanrahan 2001, "An efficient representation for irradiance
-/// environment maps"): every surface is taken to see the room as the camera does,
+/// to order 2 (Ramamoorthi & Hanrahan 2001, "An efficient representation for
+/// irradiance environment maps"): every surface is taken to see the room as the camera does,
 /// which holds at the camera and roughly elsewhere in a room. What order 2 keeps is
 /// the light's broad direction and colour (a lit floor brightens the ceiling, a red
 /// wall tints the room), not its shadows: the occlusion term stands in for those.
