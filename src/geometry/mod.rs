@@ -7,6 +7,7 @@
 //! Deep3DLayout's vertex pooling (`u = atan2(x, -y) / pi`) returns its meshes.
 //! Depth is the distance along the pixel's ray (range), in metres.
 
+pub mod fit;
 pub mod gravity;
 pub mod icosphere;
 pub mod mesh;

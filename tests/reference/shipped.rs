@@ -7,6 +7,7 @@
 use std::path::Path;
 
 use pano_gpu::HostTensor;
+use pano_gpu::geometry::fit::fit_to_depth;
 use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::io::{DepthMap, RgbImage};
 use pano_gpu::metrics::layout::{LayoutParams, layout_metrics};
@@ -131,5 +132,22 @@ fn the_default_layout_network_meshes_the_example_room() {
     assert!(
         iou3d > 0.62 && fscore > 0.82,
         "3D IoU {iou3d}, F-score@0.5 {fscore}"
+    );
+
+    // The README's command: the mesh fitted to the default SliceNet's depth.
+    let slicenet = SliceNet::load(
+        gpu(),
+        &root.join("weights/slicenet_synth_256x512.safetensors"),
+    )
+    .unwrap();
+    let depth = DepthMap::from_tensor(&slicenet.predict(&rgb).unwrap());
+    let fitted = fit_to_depth(&mesh, &depth.metres, depth.width).unwrap();
+    let metrics = layout_metrics(&fitted, &scene.layout, &LayoutParams::default()).unwrap();
+    let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
+    let (fitted_iou3d, fitted_fscore) = (get("iou3d"), get("fscore_0.5"));
+    // Measured 0.842 and 0.995 (Chamfer 0.043 m² against the network's 0.134).
+    assert!(
+        fitted_iou3d > 0.78 && fitted_fscore > 0.95 && fitted_iou3d > iou3d,
+        "fitted: 3D IoU {fitted_iou3d}, F-score@0.5 {fitted_fscore}"
     );
 }

@@ -3,7 +3,7 @@
 # a depth or a layout network (or takes the fixed box room) and scores it against the
 # folder's ground truth.
 #
-#   weights/train/evaluate.sh depth|layout WEIGHTS.safetensors|box TEST_DIR OUT_DIR [PANO_GPU]
+#   weights/train/evaluate.sh depth|layout WEIGHTS.safetensors|box TEST_DIR OUT_DIR [PANO_GPU [FIT_DEPTH]]
 #   weights/train/evaluate.sh dpc DPC_WEIGHTS TEST_DIR OUT_DIR [PANO_GPU]
 #   weights/train/evaluate.sh validation OUT_DIR [PANO_GPU]
 #
@@ -11,6 +11,8 @@
 # Structured3D validation set's (../shared/data/s3d_validation: STEM_depth.png in mm,
 # STEM_layout.txt corners, camera 1.6 m high). WEIGHTS `box` scores the fixed box room,
 # 4 m x 4 m x 2.6 m, the camera centred 1.6 m above its floor: the baseline to beat.
+# FIT_DEPTH (layout only): SliceNet weights whose depth the mesh is fitted to
+# (`pano-gpu layout --depth-weights`).
 # Writes OUT_DIR/input (links to the panoramas), OUT_DIR/pred/STEM.{exr,obj}, OUT_DIR/gt
 # (links to the truth, named like the predictions: `eval` pairs files by name) and
 # OUT_DIR/metrics.json (per file and the mean). `validation` scores every shipped
@@ -88,17 +90,20 @@ if [ "${1:-}" = validation ]; then
     s3d=${S3D_DIR:-$repo/../shared/data/s3d_validation}
     # The DPC run scores the SliceNet default too (OUT_DIR/dpc/slicenet).
     "$0" dpc "$repo/weights/dpc_synth_256x512.safetensors" "$s3d" "$out/dpc" "$pano_gpu" > /dev/null
-    for run in "depth box box" "layout deep3dlayout $repo/weights/layout_synth_256x512.safetensors" \
+    layout=$repo/weights/layout_synth_256x512.safetensors
+    for run in "depth box box" "layout deep3dlayout $layout" \
+               "layout deep3dlayout_fitted $layout $repo/weights/slicenet_synth_256x512.safetensors" \
                "layout box box"; do
         set -- $run
-        "$0" "$1" "$3" "$s3d" "$out/$1_$2" "$pano_gpu" > /dev/null
+        "$0" "$1" "$3" "$s3d" "$out/$1_$2" "$pano_gpu" ${4:-} > /dev/null
     done
     python3 - "$out" "${SPARSE[@]%%|*}" <<'PY'
 import json, sys
 out, inputs = sys.argv[1], sys.argv[2:]
 rows = [("depth", "slicenet", "dpc/slicenet")] + [("depth", f"dpc, {i}", f"dpc/{i}") for i in inputs]
 rows += [("depth", f"dpc, {i}, anchored", f"dpc/{i}_anchored") for i in inputs if i != "none"]
-rows += [("depth", "box", "depth_box"), ("layout", "deep3dlayout", "layout_deep3dlayout"), ("layout", "box", "layout_box")]
+rows += [("depth", "box", "depth_box"), ("layout", "deep3dlayout", "layout_deep3dlayout"),
+         ("layout", "deep3dlayout, fitted to SliceNet's depth", "layout_deep3dlayout_fitted"), ("layout", "box", "layout_box")]
 print("| task | model | " + " | ".join(["MAE (m)", "AbsRel", "delta1", "3D IoU", "2D IoU"]) + " |")
 print("|---|---|---|---|---|---|---|")
 for task, model, folder in rows:
@@ -114,6 +119,8 @@ weights=$2
 test_dir=$3
 out=$4
 pano_gpu=${5:-target/release/pano-gpu}
+fit=()
+[ -n "${6:-}" ] && fit=(--depth-weights "$6")
 if compgen -G "$test_dir/*_layout.txt" > /dev/null; then
     # Structured3D: 16-bit depth in millimetres, corner annotations.
     case $task in
@@ -142,7 +149,8 @@ if [ "$weights" = box ]; then
     predicted=(--box $box)
     [ "$task" = depth ] && predicted+=(--camera-height $camera_height)
 else
-    "$pano_gpu" "$task" "$out/input" --weights "$weights" --out-dir "$out/pred" -o "$pred_ext" --overwrite
+    "$pano_gpu" "$task" "$out/input" --weights "$weights" "${fit[@]}" --out-dir "$out/pred" \
+        -o "$pred_ext" --overwrite
     predicted=(--pred "$out/pred")
 fi
 "$pano_gpu" eval "$task" "${predicted[@]}" --gt "$out/gt" "${score[@]}" --json > "$out/metrics.json"

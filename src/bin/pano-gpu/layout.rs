@@ -1,13 +1,15 @@
-//! `pano-gpu layout`: Deep3DLayout over panoramas.
+//! `pano-gpu layout`: Deep3DLayout over panoramas, optionally fitted to depth.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
 use pano_gpu::geometry::Axes;
+use pano_gpu::geometry::fit::fit_to_depth;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
 use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
+use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Gpu, WeightSource};
 
 use crate::args::{GravityArgs, Panoramas, parse_axes, parse_size, parse_unit, read_panorama};
@@ -46,6 +48,22 @@ pub struct Args {
     /// metadata, else the published 512x1024 on level 3.
     #[arg(long)]
     config: Option<String>,
+    /// Fit the mesh to a depth map of the same view: its walls, floor and ceiling moved
+    /// to the distances the depth gives, the network's shape kept
+    /// (pano_gpu::geometry::fit). A map registered to the image (2:1, any size): float
+    /// EXR in metres or 16-bit PNG (see --depth-unit); 0 = no depth. With --out-dir, a
+    /// folder holding each image's map under the image's name (any of .exr, .png).
+    #[arg(long, conflicts_with = "depth_weights")]
+    depth: Option<PathBuf>,
+    /// Encoding of a 16-bit --depth PNG: mm, cm, m, metres per step, matterport,
+    /// stanford or structured3d.
+    #[arg(long, default_value = "mm", requires = "depth")]
+    depth_unit: String,
+    /// Fit the mesh to the depth these SliceNet weights predict from the same image
+    /// (as --depth does with a given map). The shipped layout network's walls stand
+    /// far off without it: weights/layout_synth_256x512.md.
+    #[arg(long)]
+    depth_weights: Option<PathBuf>,
     #[command(flatten)]
     gravity: GravityArgs,
     /// Replace output files that exist.
@@ -63,11 +81,28 @@ pub fn run(args: Args) -> Result<()> {
         unit,
         any_aspect,
         config,
+        depth,
+        depth_unit,
+        depth_weights,
         gravity,
         overwrite,
     } = args;
     const KINDS: [&str; 5] = ["obj", "ply", "glb", "exr", "png"];
     let unit = parse_unit(&unit)?;
+    let depth_png = parse_unit(&depth_unit)?;
+    if let Some(path) = &depth {
+        anyhow::ensure!(
+            path.is_dir() == out_dir.is_some(),
+            "{}: --depth is a map for one image, or a folder of maps with --out-dir",
+            path.display()
+        );
+    }
+    if (depth.is_some() || depth_weights.is_some()) && !gravity.tilt().is_level() {
+        bail!(
+            "fitting the mesh to depth needs a level camera: level the panorama first \
+             (pano-gpu's meshes and depth of a tilted camera are in the camera's frame)"
+        );
+    }
     let jobs = batch::jobs(
         &images,
         out_dir.as_deref(),
@@ -88,21 +123,72 @@ pub fn run(args: Args) -> Result<()> {
     let size = network.size;
     let gpu = Gpu::from_env()?;
     let net = Deep3DLayout::new(&gpu, &WeightSource::file(&w), &network, gravity.tilt())?;
+    let depth_net = match &depth_weights {
+        Some(path) => {
+            let w = pano_gpu::Weights::load(path)?;
+            let config = SliceNet::config_of(&w)?;
+            Some(SliceNet::new(
+                &gpu,
+                &WeightSource::file(&w),
+                &config,
+                gravity.tilt(),
+            )?)
+        }
+        None => None,
+    };
     batch::run(
         &jobs,
         overwrite,
         &KINDS,
-        |job| read_panorama(&job.input, any_aspect),
-        |rgb| {
+        |job| {
+            let rgb = read_panorama(&job.input, any_aspect)?;
+            let given = match &depth {
+                Some(path) => {
+                    let path = if path.is_dir() {
+                        batch::named_like(path, &job.input, &["exr", "png"])?
+                    } else {
+                        path.clone()
+                    };
+                    Some(read_depth(&path, depth_png)?)
+                }
+                None => None,
+            };
+            Ok((rgb, given))
+        },
+        |(rgb, given)| {
             let mesh = net.predict(&rgb.to_tensor(size))?;
             if let Some(problem) = mesh.closedness_problem() {
                 bail!("the predicted mesh is not a closed surface: {problem}; nothing written");
             }
-            Ok((rgb, mesh))
+            let depth = match &depth_net {
+                Some(d) => Some(DepthMap::from_tensor(&d.predict(&rgb.to_tensor(d.size()))?)),
+                None => given,
+            };
+            Ok((rgb, mesh, depth))
         },
-        |job, (rgb, mesh)| write_layout(&mesh, &rgb, job, axes, unit),
+        // The fit runs on the CPU, beside the next image's networks.
+        |job, (rgb, mesh, depth)| {
+            let mesh = match depth {
+                Some(d) => fit_to_depth(&mesh, &d.metres, d.width)?,
+                None => mesh,
+            };
+            write_layout(&mesh, &rgb, job, axes, unit)
+        },
     )?;
     Ok(())
+}
+
+/// A depth map of a panorama's view: 2:1, as every equirectangular map.
+fn read_depth(path: &Path, png: PngDepth) -> Result<DepthMap> {
+    let map = DepthMap::read(path, png)?;
+    anyhow::ensure!(
+        map.width == 2 * map.height,
+        "{}: the depth map is {}x{}, not an equirectangular 2:1 map",
+        path.display(),
+        map.width,
+        map.height
+    );
+    Ok(map)
 }
 
 /// Writes a room mesh to the job's outputs: meshes by extension, and `.exr` / `.png`

@@ -1,0 +1,262 @@
+//! Fitting a room mesh to a depth map of the same view: the layout network's shape, at
+//! the distances the depth gives.
+//!
+//! The shipped Deep3DLayout draws a room's shape better than its size: on the validation
+//! set its walls stood about 1.5 times too far (floor areas 2-5 times too large) while
+//! its floor and ceiling heights were right, and the shipped SliceNet's depth of the
+//! same views was within 5% in six rooms of nine. `fit_to_depth` takes the size from
+//! the depth:
+//!
+//! - **Walls.** In each image column the wall's horizontal distance is where the
+//!   ceiling meets it: the farthest horizontal distance `d cos(latitude)` in the run
+//!   of the column's pixels, down from the zenith, that lie near the ceiling's height
+//!   (within CEILING_TOLERANCE of the column's ceiling height, taken near the zenith),
+//!   up to the first that does not. Lower down a column sees past furniture and
+//!   through doorways, windows and alcoves to what lies beyond the room (a high
+//!   percentile of a column's distances put two of the example room's walls about 2.5
+//!   times too far); the ceiling's edge is seldom hidden. The mesh's own wall distance
+//!   is where a horizontal ray from the camera meets it at that longitude. The log of
+//!   their ratio, smoothed along the longitude (SMOOTHING_DEGREES, wrapping; columns
+//!   without depth or without a hit count for nothing), scales every vertex
+//!   horizontally at its longitude.
+//! - **Floor and ceiling.** The median ratio of the depth's height (`d sin(latitude)`) to
+//!   the mesh's, over pixels within CAP_DEGREES of the nadir (zenith), scales the
+//!   vertices below (above) the camera vertically.
+//!
+//! The constants were chosen on held-out synthetic rooms (20 of `synth --seed
+//! 1000019`) with the shipped SliceNet's depth, not on the validation set; the figures
+//! are in weights/layout_synth_256x512.md.
+
+use glam::Vec3;
+
+use crate::error::{Error, Result};
+use crate::geometry::mesh::TriangleMesh;
+use crate::geometry::raycast::Scene;
+use crate::geometry::{blur, pixel_ray};
+
+/// A column's ceiling height is the median height of its pixels between these
+/// latitudes, degrees.
+pub const CEILING_FROM_DEGREES: f32 = 60.0;
+pub const CEILING_TO_DEGREES: f32 = 85.0;
+/// Pixels above the horizon and below this latitude, no lower than this fraction of
+/// the column's ceiling height below it, are the ceiling and the top of the walls.
+pub const WALL_TOP_DEGREES: f32 = 80.0;
+pub const CEILING_TOLERANCE: f32 = 0.25;
+/// Standard deviation of the smoothing of the wall scale along the longitude, degrees.
+pub const SMOOTHING_DEGREES: f32 = 11.25;
+/// Pixels within this angle of the nadir (zenith) give the floor's (ceiling's) height.
+pub const CAP_DEGREES: f32 = 30.0;
+
+/// `mesh` (the network frame: camera at the origin, Z up) scaled to agree with `metres`,
+/// a depth map of the same view (row-major, `width` columns, range along each pixel's
+/// ray; 0, negative or infinite = no depth). The camera must be level (Z up). Errors
+/// on a NaN depth, or where no column shows both the ceiling's edge and a wall of the
+/// mesh.
+pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result<TriangleMesh> {
+    let problem = |message: String| Error::Input {
+        name: "depth to fit the layout to".into(),
+        message,
+    };
+    if width == 0 || metres.is_empty() || metres.len() % width != 0 {
+        return Err(problem(format!(
+            "{} values do not make rows of {width}",
+            metres.len()
+        )));
+    }
+    let height = metres.len() / width;
+    if let Some(i) = metres.iter().position(|d| d.is_nan()) {
+        return Err(problem(format!(
+            "pixel ({}, {}) holds {}: depths are metres, 0 or infinity where there is none",
+            i % width,
+            i / width,
+            metres[i]
+        )));
+    }
+    let valid = |d: f32| d.is_finite() && d > 0.0;
+    let scene = Scene::from_mesh(mesh)?;
+    let latitude = |y: usize| pixel_ray(0, y, width, height).z.asin();
+
+    // Log of the wall scale per column, with a weight of 1 where it is known.
+    let rows: Vec<(usize, f32)> = (0..height).map(|y| (y, latitude(y))).collect();
+    let mut log_scale = vec![0.0; width];
+    let mut known = vec![0.0; width];
+    for x in 0..width {
+        // The column's points: (latitude, horizontal distance, height above the camera).
+        let points: Vec<(f32, f32, f32)> = rows
+            .iter()
+            .map(|&(y, lat)| (metres[y * width + x], lat))
+            .filter(|&(d, _)| valid(d))
+            .map(|(d, lat)| (lat, d * lat.cos(), d * lat.sin()))
+            .collect();
+        let mut heights: Vec<f32> = points
+            .iter()
+            .filter(|p| (CEILING_FROM_DEGREES..=CEILING_TO_DEGREES).contains(&p.0.to_degrees()))
+            .map(|p| p.2)
+            .collect();
+        if heights.is_empty() {
+            continue;
+        }
+        let mid = heights.len() / 2;
+        let ceiling = *heights.select_nth_unstable_by(mid, f32::total_cmp).1;
+        // Down from the zenith, the run of points near the ceiling's height: the
+        // ceiling and the top of the wall, up to the first point below (a lintel's
+        // lower edge, or the wall's). Past it a doorway may see far.
+        let wall = points
+            .iter()
+            .filter(|p| p.0 > 0.0 && p.0.to_degrees() < WALL_TOP_DEGREES)
+            .take_while(|p| p.2 >= (1.0 - CEILING_TOLERANCE) * ceiling)
+            .map(|p| p.1)
+            .fold(0.0, f32::max);
+        let ray = pixel_ray(x, 0, width, height) * Vec3::new(1.0, 1.0, 0.0);
+        let Some(mesh_wall) = scene.cast(Vec3::ZERO, ray.normalize()) else {
+            continue;
+        };
+        if ceiling <= 0.0 || wall <= 0.0 || mesh_wall <= 0.0 {
+            continue;
+        }
+        log_scale[x] = (wall / mesh_wall).ln();
+        known[x] = 1.0;
+    }
+    if known.iter().all(|&k| k == 0.0) {
+        return Err(problem(format!(
+            "no column of the {width}x{height} map shows where its ceiling meets a wall \
+             of the mesh"
+        )));
+    }
+    // A normalised blur: unknown columns take their neighbours' scale.
+    let sigma = SMOOTHING_DEGREES / 360.0 * width as f32;
+    let weighted: Vec<f32> = log_scale.iter().zip(&known).map(|(s, k)| s * k).collect();
+    let (weighted, known) = (
+        blur(&weighted, width, 1, sigma),
+        blur(&known, width, 1, sigma),
+    );
+    let wall_scale: Vec<f32> = weighted
+        .iter()
+        .zip(&known)
+        .map(|(s, k)| if *k > 1e-6 { (s / k).exp() } else { 1.0 })
+        .collect();
+
+    // Floor (below the camera) and ceiling (above) height ratios, from every pixel of
+    // a map up to 512 wide and a grid of that many of a larger one.
+    let stride = width.div_ceil(512);
+    let cap = |upward: bool| {
+        let mut ratios: Vec<f32> = (0..height)
+            .step_by(stride)
+            .filter(|&y| {
+                let lat = latitude(y);
+                lat.abs() >= (90.0 - CAP_DEGREES).to_radians() && (lat > 0.0) == upward
+            })
+            .flat_map(|y| (0..width).step_by(stride).map(move |x| (x, y)))
+            .filter_map(|(x, y)| {
+                let d = metres[y * width + x];
+                let ray = pixel_ray(x, y, width, height);
+                let hit = scene.cast(Vec3::ZERO, ray)?;
+                valid(d).then_some(d / hit)
+            })
+            .collect();
+        if ratios.is_empty() {
+            return 1.0;
+        }
+        let mid = ratios.len() / 2;
+        *ratios.select_nth_unstable_by(mid, f32::total_cmp).1
+    };
+    let (floor_scale, ceiling_scale) = (cap(false), cap(true));
+
+    let verts = mesh
+        .verts
+        .iter()
+        .map(|&[x, y, z]| {
+            // The vertex's longitude as a continuous column, interpolated with wrap.
+            let column = crate::geometry::pixel_at(Vec3::new(x, y, z), width, height)[0];
+            let left = column.floor();
+            let t = column - left;
+            let at = |c: f32| wall_scale[(c as isize).rem_euclid(width as isize) as usize];
+            let s = at(left) * (1.0 - t) + at(left + 1.0) * t;
+            let vertical = if z < 0.0 { floor_scale } else { ceiling_scale };
+            [x * s, y * s, z * vertical]
+        })
+        .collect();
+    Ok(TriangleMesh {
+        verts,
+        faces: mesh.faces.clone(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The depth map a box room gives from the camera, `width` x `width / 2`.
+    fn depth_of(room: &TriangleMesh, width: usize) -> Vec<f32> {
+        Scene::from_mesh(room).unwrap().ranges(width, width / 2)
+    }
+
+    fn extent(mesh: &TriangleMesh, axis: usize) -> [f32; 2] {
+        mesh.verts.iter().fold([f32::MAX, f32::MIN], |[lo, hi], v| {
+            [lo.min(v[axis]), hi.max(v[axis])]
+        })
+    }
+
+    /// A box twice the true size, fitted to the true room's depth, takes its size: the
+    /// walls from the columns, the floor and ceiling from the caps.
+    #[test]
+    fn a_mesh_takes_the_size_of_the_room_its_depth_shows() {
+        let room = TriangleMesh::cuboid([-1.5, -2.0, -1.6], [2.5, 1.0, 1.1]);
+        let guess = TriangleMesh::cuboid([-3.0, -4.0, -2.0], [5.0, 2.0, 1.5]);
+        let fitted = fit_to_depth(&guess, &depth_of(&room, 256), 256).unwrap();
+        for axis in 0..3 {
+            let [lo, hi] = extent(&fitted, axis);
+            let [want_lo, want_hi] = extent(&room, axis);
+            // Every ratio is exactly 1/2 (walls) or the heights' (caps): f32 rounding.
+            assert!(
+                (lo - want_lo).abs() < 1e-3 && (hi - want_hi).abs() < 1e-3,
+                "axis {axis}: fitted {lo}..{hi}, the room {want_lo}..{want_hi}"
+            );
+        }
+    }
+
+    /// Furniture in front of a wall does not pull it in, and a doorway seeing far
+    /// beyond another does not push it out: the walls are where the ceiling meets them.
+    #[test]
+    fn furniture_and_doorways_do_not_move_the_walls() {
+        let room = TriangleMesh::cuboid([-2.0, -2.0, -1.6], [2.0, 2.0, 1.0]);
+        let width = 256;
+        let mut depth = depth_of(&room, width);
+        for y in 0..width / 2 {
+            for x in 0..width {
+                let d = &mut depth[y * width + x];
+                let hit = pixel_ray(x, y, width, width / 2) * *d;
+                if hit.y < -1.999 && hit.x.abs() < 0.5 && hit.z < 0.4 {
+                    // A doorway 1 m wide and 2 m high in the wall ahead, the next room
+                    // 2.5 times as deep.
+                    *d *= 2.5;
+                } else if hit.x > 1.999 && hit.y.abs() < 1.0 && hit.z < -0.7 {
+                    // A cabinet 0.9 m high against the wall on the right, 40% nearer.
+                    *d *= 0.6;
+                }
+            }
+        }
+        let fitted = fit_to_depth(&room, &depth, width).unwrap();
+        let ([ahead, _], [_, right]) = (extent(&fitted, 1), extent(&fitted, 0));
+        assert!(
+            (ahead + 2.0).abs() < 1e-3 && (right - 2.0).abs() < 1e-3,
+            "the walls moved to y = {ahead}, x = {right}"
+        );
+    }
+
+    #[test]
+    fn bad_depth_is_an_error_naming_the_problem() {
+        let room = TriangleMesh::cuboid([-2.0, -2.0, -1.6], [2.0, 2.0, 1.0]);
+        let mut depth = depth_of(&room, 64);
+        let empty = vec![0.0; depth.len()];
+        let err = fit_to_depth(&room, &empty, 64).unwrap_err().to_string();
+        assert!(err.contains("no column"), "{err}");
+        depth[70] = f32::NAN;
+        let err = fit_to_depth(&room, &depth, 64).unwrap_err().to_string();
+        assert!(err.contains("pixel (6, 1)") && err.contains("NaN"), "{err}");
+        let err = fit_to_depth(&room, &depth[..100], 64)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("rows of 64"), "{err}");
+    }
+}
