@@ -23,9 +23,10 @@
 //!   the mesh's, over pixels within CAP_DEGREES of the nadir (zenith), scales the
 //!   vertices below (above) the camera vertically.
 //!
-//! The constants were chosen on held-out synthetic rooms (20 of `synth --seed
-//! 1000019`) with the shipped SliceNet's depth, not on the validation set; the figures
-//! are in weights/layout_synth_256x512.md.
+//! The rule and its constants were chosen on synthetic rooms (20 held out of `synth
+//! --seed 1000019`, and the example room) with the shipped SliceNet's depth, each
+//! candidate's validation score seen beside them; the figures are in
+//! weights/layout_synth_256x512.md.
 
 use glam::Vec3;
 
