@@ -10,15 +10,16 @@
 //! - **Walls.** In each image column the wall's horizontal distance is where the
 //!   ceiling meets it: the farthest horizontal distance `d cos(latitude)` in the run
 //!   of the column's pixels, down from the zenith, that lie near the ceiling's height
-//!   (within CEILING_TOLERANCE of the column's ceiling height, taken near the zenith),
-//!   up to the first that does not. Lower down a column sees past furniture and
+//!   (no lower than CEILING_TOLERANCE of the column's ceiling height below it, taken
+//!   near the zenith; higher ones are passed over), up to the first lower one. Lower down a column sees past furniture and
 //!   through doorways, windows and alcoves to what lies beyond the room (a high
 //!   percentile of a column's distances put two of the example room's walls about 2.5
 //!   times too far); the ceiling's edge is seldom hidden. The mesh's own wall distance
 //!   is where a horizontal ray from the camera meets it at that longitude. The log of
-//!   their ratio, smoothed along the longitude (SMOOTHING_DEGREES, wrapping; columns
-//!   without depth or without a hit count for nothing), scales every vertex
-//!   horizontally at its longitude.
+//!   their ratio, smoothed along the longitude (a Gaussian of SMOOTHING_DEGREES,
+//!   wrapping; columns without depth or without a hit count for nothing, and those
+//!   far from any that counts take the median), scales every vertex horizontally at
+//!   its longitude.
 //! - **Floor and ceiling.** The median ratio of the depth's height (`d sin(latitude)`) to
 //!   the mesh's, over pixels within CAP_DEGREES of the nadir (zenith), scales the
 //!   vertices below (above) the camera vertically.
@@ -102,14 +103,15 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
         // Down from the zenith, the run of points near the ceiling's height: the
         // ceiling and the top of the wall, up to the first point below (a lintel's
         // lower edge, or the wall's). Past it a doorway may see far.
+        // Points higher than the ceiling (a skylight, noise) are passed over.
         let wall = points
             .iter()
             .filter(|p| p.0 > 0.0 && p.0.to_degrees() < WALL_TOP_DEGREES)
+            .filter(|p| p.2 <= (1.0 + CEILING_TOLERANCE) * ceiling)
             .take_while(|p| p.2 >= (1.0 - CEILING_TOLERANCE) * ceiling)
             .map(|p| p.1)
             .fold(0.0, f32::max);
-        let ray = pixel_ray(x, 0, width, height) * Vec3::new(1.0, 1.0, 0.0);
-        let Some(mesh_wall) = scene.cast(Vec3::ZERO, ray.normalize()) else {
+        let Some(mesh_wall) = horizontal_distance(&scene, pixel_ray(x, 0, width, height)) else {
             continue;
         };
         if ceiling <= 0.0 || wall <= 0.0 || mesh_wall <= 0.0 {
@@ -124,17 +126,27 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
              of the mesh"
         )));
     }
-    // A normalised blur: unknown columns take their neighbours' scale.
+    // A normalised blur: unknown columns take their neighbours' scale, and those far
+    // from any known column (3 sigma) the median known scale, blended in smoothly.
+    let mut known_scales: Vec<f32> = log_scale
+        .iter()
+        .zip(&known)
+        .filter(|&(_, &k)| k > 0.0)
+        .map(|(&s, _)| s)
+        .collect();
+    let mid = known_scales.len() / 2;
+    let median = *known_scales.select_nth_unstable_by(mid, f32::total_cmp).1;
     let sigma = SMOOTHING_DEGREES / 360.0 * width as f32;
     let weighted: Vec<f32> = log_scale.iter().zip(&known).map(|(s, k)| s * k).collect();
     let (weighted, known) = (
         blur(&weighted, width, 1, sigma),
         blur(&known, width, 1, sigma),
     );
+    const MEDIAN_WEIGHT: f32 = 1e-2;
     let wall_scale: Vec<f32> = weighted
         .iter()
         .zip(&known)
-        .map(|(s, k)| if *k > 1e-6 { (s / k).exp() } else { 1.0 })
+        .map(|(s, k)| ((s + MEDIAN_WEIGHT * median) / (k + MEDIAN_WEIGHT)).exp())
         .collect();
 
     // Floor (below the camera) and ceiling (above) height ratios, from every pixel of
@@ -183,6 +195,20 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
     })
 }
 
+/// Horizontal distance from the camera to `scene` at the longitude of `ray`: the mean
+/// of two rays just above and below the horizon, of those that hit. (One along the
+/// horizon can slip between two triangles meeting on it, as an icosphere's do.)
+fn horizontal_distance(scene: &Scene, ray: Vec3) -> Option<f32> {
+    let horizontal = (ray * Vec3::new(1.0, 1.0, 0.0)).normalize();
+    let (sin, cos) = 0.01f32.sin_cos();
+    let hits: Vec<f32> = [sin, -sin]
+        .iter()
+        .filter_map(|&z| scene.cast(Vec3::ZERO, horizontal * cos + Vec3::Z * z))
+        .map(|t| t * cos)
+        .collect();
+    (!hits.is_empty()).then(|| hits.iter().sum::<f32>() / hits.len() as f32)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -216,6 +242,38 @@ mod tests {
         }
     }
 
+    /// A sphere fitted to an off-centre room's depth follows the walls at every
+    /// longitude: the columns, the seam and the vertices' longitudes line up.
+    #[test]
+    fn a_sphere_takes_the_walls_of_an_off_centre_room() {
+        let room = TriangleMesh::cuboid([-1.0, -3.0, -1.5], [2.5, 1.5, 1.2]);
+        let scene = Scene::from_mesh(&room).unwrap();
+        let mut sphere = crate::geometry::icosphere::ico_sphere(3);
+        sphere
+            .verts
+            .iter_mut()
+            .for_each(|v| *v = v.map(|c| 3.0 * c));
+        let fitted = fit_to_depth(&sphere, &depth_of(&room, 512), 512).unwrap();
+        let corners = [[-1.0f32, -3.0], [2.5, -3.0], [2.5, 1.5], [-1.0, 1.5]];
+        let mut worst = 0.0f32;
+        for v in fitted.verts.iter().filter(|v| v[2].abs() < 0.15) {
+            let dir = Vec3::new(v[0], v[1], 0.0).normalize();
+            // The smoothing rounds the corners; away from them the walls are flat.
+            let near_corner = corners.iter().any(|c| {
+                Vec3::new(c[0], c[1], 0.0).normalize().dot(dir) > 25f32.to_radians().cos()
+            });
+            if near_corner {
+                continue;
+            }
+            let wall = scene.cast(Vec3::ZERO, dir).unwrap();
+            worst = worst.max((Vec3::new(v[0], v[1], 0.0).length() / wall).ln().abs());
+        }
+        // The smoothing's own error where a near wall is seen obliquely: ln(sec) bends,
+        // by sigma^2 / 2 * sec^2, 4% at 45 degrees (measured worst: 4.5%). A longitude
+        // mirrored or shifted would put walls 1 m and 2.5 m away in each other's place.
+        assert!(worst < 0.06, "a wall is off by {:.1}%", 100.0 * worst);
+    }
+
     /// Furniture in front of a wall does not pull it in, and a doorway seeing far
     /// beyond another does not push it out: the walls are where the ceiling meets them.
     #[test]
@@ -231,18 +289,21 @@ mod tests {
                     // A doorway 1 m wide and 2 m high in the wall ahead, the next room
                     // 2.5 times as deep.
                     *d *= 2.5;
-                } else if hit.x > 1.999 && hit.y.abs() < 1.0 && hit.z < -0.7 {
-                    // A cabinet 0.9 m high against the wall on the right, 40% nearer.
+                } else if hit.x > 1.999 && hit.y.abs() < 1.0 && hit.z < 0.85 {
+                    // A wardrobe 2.45 m high against the wall on the right, 0.15 m
+                    // short of the ceiling: its front 40% nearer than the wall.
                     *d *= 0.6;
                 }
             }
         }
         let fitted = fit_to_depth(&room, &depth, width).unwrap();
-        let ([ahead, _], [_, right]) = (extent(&fitted, 1), extent(&fitted, 0));
-        assert!(
-            (ahead + 2.0).abs() < 1e-3 && (right - 2.0).abs() < 1e-3,
-            "the walls moved to y = {ahead}, x = {right}"
-        );
+        for axis in 0..3 {
+            let ([lo, hi], [want_lo, want_hi]) = (extent(&fitted, axis), extent(&room, axis));
+            assert!(
+                (lo - want_lo).abs() < 1e-3 && (hi - want_hi).abs() < 1e-3,
+                "axis {axis}: the walls moved to {lo}..{hi}"
+            );
+        }
     }
 
     #[test]

@@ -124,5 +124,14 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
         "{stderr}"
     );
     assert!(!dir.join("o1.exr").exists() && !dir.join("o2.exr").exists());
+    // An output may not replace the sparse map, even with --overwrite.
+    let kept = std::fs::read(&small).unwrap();
+    let out = run_with(&small, &small, &["--overwrite"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("would replace the sparse map"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(&small).unwrap(), kept);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -135,6 +135,42 @@ fn layout_fits_the_mesh_to_the_depth_it_is_given() {
     assert_ne!(want.verts, mesh.verts, "the fit moves the mesh");
     assert_eq!(read_verts(&obj), want.verts);
 
+    // A folder of maps with --out-dir, each named like its image: `scan.1.jpg` takes
+    // `scan.1.exr`, not the decoy `scan.exr` (a square map, which would be refused).
+    let (images, maps, out) = (dir.join("images"), dir.join("maps"), dir.join("out"));
+    for d in [&images, &maps] {
+        std::fs::create_dir_all(d).unwrap();
+    }
+    std::os::unix::fs::symlink(
+        asset("pano3dlayout_apartment1.jpg"),
+        images.join("scan.1.jpg"),
+    )
+    .unwrap();
+    std::fs::copy(&depth_file, maps.join("scan.1.exr")).unwrap();
+    let square = DepthMap {
+        width: 128,
+        height: 128,
+        metres: vec![2.0; 128 * 128],
+    };
+    square.write_exr(&maps.join("scan.exr")).unwrap();
+    let tiny = tiny_weights_of("deep3dlayout_tiny");
+    let p = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    succeeded(&pano_gpu(&[
+        "layout",
+        &p(&images),
+        "--weights",
+        &p(&tiny),
+        "--config",
+        "128x256:2",
+        "--depth",
+        &p(&maps),
+        "--out-dir",
+        &p(&out),
+        "-o",
+        ".obj",
+    ]));
+    assert_eq!(read_verts(&out.join("scan.1.obj")), want.verts);
+
     // Depth predicted by SliceNet weights (the shipped ones: a random network's depth
     // shows no ceiling to fit to).
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -161,15 +197,11 @@ fn layout_fits_the_mesh_to_the_depth_it_is_given() {
 
     // Refused, each with its reason, and nothing written.
     let refused = dir.join("refused.obj");
-    let square = DepthMap {
-        width: 128,
-        height: 128,
-        metres: vec![2.0; 128 * 128],
-    };
     let square_file = dir.join("square.exr");
     square.write_exr(&square_file).unwrap();
     let missing = dir.join("missing.exr");
     let layout_weights = root.join("weights/layout_synth_256x512.safetensors");
+    let depth_bytes = std::fs::read(&depth_file).unwrap();
     for (args, reason) in [
         (
             vec!["--depth", square_file.to_str().unwrap()],
@@ -179,6 +211,16 @@ fn layout_fits_the_mesh_to_the_depth_it_is_given() {
         (
             vec!["--depth", depth_file.to_str().unwrap(), "--roll", "5"],
             "needs a level camera",
+        ),
+        (
+            vec![
+                "--depth",
+                depth_file.to_str().unwrap(),
+                "-o",
+                depth_file.to_str().unwrap(),
+                "--overwrite",
+            ],
+            "would replace the depth map",
         ),
         (
             vec!["--depth-weights", layout_weights.to_str().unwrap()],
@@ -195,5 +237,10 @@ fn layout_fits_the_mesh_to_the_depth_it_is_given() {
         );
         assert!(!refused.exists(), "{args:?} wrote {}", refused.display());
     }
+    assert_eq!(
+        std::fs::read(&depth_file).unwrap(),
+        depth_bytes,
+        "the depth map is kept"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

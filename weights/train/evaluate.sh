@@ -120,7 +120,13 @@ test_dir=$3
 out=$4
 pano_gpu=${5:-target/release/pano-gpu}
 fit=()
-[ -n "${6:-}" ] && fit=(--depth-weights "$6")
+if [ -n "${6:-}" ]; then
+    if [ "$task" != layout ] || [ "$weights" = box ]; then
+        echo "evaluate.sh: FIT_DEPTH is for a layout network, not '$task $weights'" >&2
+        exit 2
+    fi
+    fit=(--depth-weights "$6")
+fi
 if compgen -G "$test_dir/*_layout.txt" > /dev/null; then
     # Structured3D: 16-bit depth in millimetres, corner annotations.
     case $task in

@@ -141,11 +141,16 @@ pub fn jobs(
 }
 
 /// The file in folder `dir` named like `input` (without extension), of one of `kinds`.
-pub fn named_like(dir: &Path, input: &Path, kinds: &[&str]) -> Result<PathBuf> {
+fn named_like(dir: &Path, input: &Path, kinds: &[&str]) -> Result<PathBuf> {
     let stem = input.file_stem().unwrap_or_default();
     kinds
         .iter()
-        .map(|k| dir.join(stem).with_extension(k))
+        .map(|k| {
+            // Not `with_extension`: `scan.1` would look for `scan.exr`.
+            let mut name = stem.to_os_string();
+            name.push(format!(".{k}"));
+            dir.join(name)
+        })
         .find(|p| p.is_file())
         .with_context(|| {
             format!(
@@ -155,6 +160,26 @@ pub fn named_like(dir: &Path, input: &Path, kinds: &[&str]) -> Result<PathBuf> {
                 dir.display()
             )
         })
+}
+
+/// The further map a job reads beside its image (a depth or sparse map: `what`), given
+/// as `path`: that file, or with a folder the one named like the job's input (.exr or
+/// .png). Refused where one of the job's outputs would replace it.
+pub fn map_for(job: &Job, path: &Path, what: &str) -> Result<PathBuf> {
+    let map = if path.is_dir() {
+        named_like(path, &job.input, &["exr", "png"])?
+    } else {
+        path.to_path_buf()
+    };
+    let canonical = map.canonicalize().ok();
+    if let Some(out) = job
+        .all_outputs()
+        .iter()
+        .find(|p| p.canonicalize().ok().is_some_and(|p| Some(p) == canonical))
+    {
+        bail!("{}: the output would replace the {what}", out.display());
+    }
+    Ok(map)
 }
 
 /// Runs every job (made by [`jobs`], which checked a single job's outputs): `decode`

@@ -80,11 +80,7 @@ pub fn run(args: Args) -> Result<()> {
             let rgb = read_panorama(&job.input, false)?;
             let sparse_tensor = match &sparse {
                 Some(path) => {
-                    let path = if path.is_dir() {
-                        batch::named_like(path, &job.input, &["exr", "png"])?
-                    } else {
-                        path.clone()
-                    };
+                    let path = batch::map_for(job, path, "sparse map")?;
                     read_sparse(&path, sparse_png, &rgb, size)?
                 }
                 None => pano_gpu::HostTensor::zeros(&[1, 1, size[0], size[1]]),

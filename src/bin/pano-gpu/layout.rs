@@ -144,11 +144,7 @@ pub fn run(args: Args) -> Result<()> {
             let rgb = read_panorama(&job.input, any_aspect)?;
             let given = match &depth {
                 Some(path) => {
-                    let path = if path.is_dir() {
-                        batch::named_like(path, &job.input, &["exr", "png"])?
-                    } else {
-                        path.clone()
-                    };
+                    let path = batch::map_for(job, path, "depth map")?;
                     Some(read_depth(&path, depth_png)?)
                 }
                 None => None,
@@ -169,7 +165,15 @@ pub fn run(args: Args) -> Result<()> {
         // The fit runs on the CPU, beside the next image's networks.
         |job, (rgb, mesh, depth)| {
             let mesh = match depth {
-                Some(d) => fit_to_depth(&mesh, &d.metres, d.width)?,
+                Some(d) => {
+                    let fitted = fit_to_depth(&mesh, &d.metres, d.width)?;
+                    if let Some(problem) = fitted.closedness_problem() {
+                        bail!(
+                            "the mesh fitted to the depth is not a closed surface: {problem}; nothing written"
+                        );
+                    }
+                    fitted
+                }
                 None => mesh,
             };
             write_layout(&mesh, &rgb, job, axes, unit)
