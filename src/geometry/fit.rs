@@ -224,6 +224,17 @@ mod tests {
         })
     }
 
+    /// The fitted mesh spans the room along every axis, to 1 mm.
+    fn assert_extents_match(fitted: &TriangleMesh, room: &TriangleMesh) {
+        for axis in 0..3 {
+            let ([lo, hi], [want_lo, want_hi]) = (extent(fitted, axis), extent(room, axis));
+            assert!(
+                (lo - want_lo).abs() < 1e-3 && (hi - want_hi).abs() < 1e-3,
+                "axis {axis}: fitted {lo}..{hi}, the room {want_lo}..{want_hi}"
+            );
+        }
+    }
+
     /// A box twice the true size, fitted to the true room's depth, takes its size: the
     /// walls from the columns, the floor and ceiling from the caps.
     #[test]
@@ -231,15 +242,8 @@ mod tests {
         let room = TriangleMesh::cuboid([-1.5, -2.0, -1.6], [2.5, 1.0, 1.1]);
         let guess = TriangleMesh::cuboid([-3.0, -4.0, -2.0], [5.0, 2.0, 1.5]);
         let fitted = fit_to_depth(&guess, &depth_of(&room, 256), 256).unwrap();
-        for axis in 0..3 {
-            let [lo, hi] = extent(&fitted, axis);
-            let [want_lo, want_hi] = extent(&room, axis);
-            // Every ratio is exactly 1/2 (walls) or the heights' (caps): f32 rounding.
-            assert!(
-                (lo - want_lo).abs() < 1e-3 && (hi - want_hi).abs() < 1e-3,
-                "axis {axis}: fitted {lo}..{hi}, the room {want_lo}..{want_hi}"
-            );
-        }
+        // Every ratio is exactly 1/2 (walls) or the heights' (caps): f32 rounding.
+        assert_extents_match(&fitted, &room);
     }
 
     /// A sphere fitted to an off-centre room's depth follows the walls at every
@@ -296,14 +300,7 @@ mod tests {
                 }
             }
         }
-        let fitted = fit_to_depth(&room, &depth, width).unwrap();
-        for axis in 0..3 {
-            let ([lo, hi], [want_lo, want_hi]) = (extent(&fitted, axis), extent(&room, axis));
-            assert!(
-                (lo - want_lo).abs() < 1e-3 && (hi - want_hi).abs() < 1e-3,
-                "axis {axis}: the walls moved to {lo}..{hi}"
-            );
-        }
+        assert_extents_match(&fit_to_depth(&room, &depth, width).unwrap(), &room);
     }
 
     #[test]
