@@ -11,10 +11,11 @@
 //!   ceiling meets it: the farthest horizontal distance `d cos(latitude)` in the run
 //!   of the column's pixels, down from the zenith, that lie near the ceiling's height
 //!   (no lower than CEILING_TOLERANCE of the column's ceiling height below it, taken
-//!   near the zenith; higher ones are passed over), up to the first lower one. Lower down a column sees past furniture and
-//!   through doorways, windows and alcoves to what lies beyond the room (a high
-//!   percentile of a column's distances put two of the example room's walls about 2.5
-//!   times too far); the ceiling's edge is seldom hidden. The mesh's own wall distance
+//!   near the zenith; higher ones are passed over), up to the first lower one. Lower
+//!   down a column sees past furniture and through doorways, windows and alcoves to
+//!   what lies beyond the room (a high percentile of a column's distances put two of
+//!   the example room's walls about 2.5 times too far); the ceiling's edge is seldom
+//!   hidden. The mesh's own wall distance
 //!   is where a horizontal ray from the camera meets it at that longitude. The log of
 //!   their ratio, smoothed along the longitude (a Gaussian of SMOOTHING_DEGREES,
 //!   wrapping; columns without depth or without a hit count for nothing, and those
@@ -95,11 +96,9 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
             .filter(|p| (CEILING_FROM_DEGREES..=CEILING_TO_DEGREES).contains(&p.0.to_degrees()))
             .map(|p| p.2)
             .collect();
-        if heights.is_empty() {
+        let Some(ceiling) = median(&mut heights).filter(|&c| c > 0.0) else {
             continue;
-        }
-        let mid = heights.len() / 2;
-        let ceiling = *heights.select_nth_unstable_by(mid, f32::total_cmp).1;
+        };
         // Down from the zenith, the run of points near the ceiling's height: the
         // ceiling and the top of the wall, up to the first point below (a lintel's
         // lower edge, or the wall's). Past it a doorway may see far.
@@ -114,7 +113,7 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
         let Some(mesh_wall) = horizontal_distance(&scene, pixel_ray(x, 0, width, height)) else {
             continue;
         };
-        if ceiling <= 0.0 || wall <= 0.0 || mesh_wall <= 0.0 {
+        if wall <= 0.0 || mesh_wall <= 0.0 {
             continue;
         }
         log_scale[x] = (wall / mesh_wall).ln();
@@ -134,8 +133,7 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
         .filter(|&(_, &k)| k > 0.0)
         .map(|(&s, _)| s)
         .collect();
-    let mid = known_scales.len() / 2;
-    let median = *known_scales.select_nth_unstable_by(mid, f32::total_cmp).1;
+    let median_scale = median(&mut known_scales).expect("a known column, checked above");
     let sigma = SMOOTHING_DEGREES / 360.0 * width as f32;
     let weighted: Vec<f32> = log_scale.iter().zip(&known).map(|(s, k)| s * k).collect();
     let (weighted, known) = (
@@ -146,7 +144,7 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
     let wall_scale: Vec<f32> = weighted
         .iter()
         .zip(&known)
-        .map(|(s, k)| ((s + MEDIAN_WEIGHT * median) / (k + MEDIAN_WEIGHT)).exp())
+        .map(|(s, k)| ((s + MEDIAN_WEIGHT * median_scale) / (k + MEDIAN_WEIGHT)).exp())
         .collect();
 
     // Floor (below the camera) and ceiling (above) height ratios, from every pixel of
@@ -160,18 +158,13 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
                 lat.abs() >= (90.0 - CAP_DEGREES).to_radians() && (lat > 0.0) == upward
             })
             .flat_map(|y| (0..width).step_by(stride).map(move |x| (x, y)))
+            .filter(|&(x, y)| valid(metres[y * width + x]))
             .filter_map(|(x, y)| {
-                let d = metres[y * width + x];
-                let ray = pixel_ray(x, y, width, height);
-                let hit = scene.cast(Vec3::ZERO, ray)?;
-                valid(d).then_some(d / hit)
+                let hit = scene.cast(Vec3::ZERO, pixel_ray(x, y, width, height))?;
+                Some(metres[y * width + x] / hit)
             })
             .collect();
-        if ratios.is_empty() {
-            return 1.0;
-        }
-        let mid = ratios.len() / 2;
-        *ratios.select_nth_unstable_by(mid, f32::total_cmp).1
+        median(&mut ratios).unwrap_or(1.0)
     };
     let (floor_scale, ceiling_scale) = (cap(false), cap(true));
 
@@ -193,6 +186,13 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
         verts,
         faces: mesh.faces.clone(),
     })
+}
+
+/// The median (the upper one of an even count) of `values`, reordering them; `None`
+/// for none.
+fn median(values: &mut [f32]) -> Option<f32> {
+    let mid = values.len() / 2;
+    (!values.is_empty()).then(|| *values.select_nth_unstable_by(mid, f32::total_cmp).1)
 }
 
 /// Horizontal distance from the camera to `scene` at the longitude of `ray`: the mean

@@ -15,14 +15,13 @@ use crate::device::gpu;
 use crate::run::{pano_gpu, scratch_dir, succeeded};
 use crate::{asset, tiny_weights_of};
 
-/// `pano-gpu layout` on the apartment panorama with the tiny dump's weights at
-/// 128x256, level 2, and `extra` arguments.
-fn layout(extra: &[&str]) -> std::process::Output {
-    let image = asset("pano3dlayout_apartment1.jpg");
+/// `pano-gpu layout` on `input` (a panorama or a folder) with the tiny dump's weights
+/// at 128x256, level 2, and `extra` arguments.
+fn layout_on(input: &std::path::Path, extra: &[&str]) -> std::process::Output {
     let weights = tiny_weights_of("deep3dlayout_tiny");
     let mut args = vec![
         "layout",
-        image.to_str().unwrap(),
+        input.to_str().unwrap(),
         "--weights",
         weights.to_str().unwrap(),
         "--config",
@@ -30,6 +29,11 @@ fn layout(extra: &[&str]) -> std::process::Output {
     ];
     args.extend_from_slice(extra);
     pano_gpu(&args)
+}
+
+/// [`layout_on`] the apartment panorama.
+fn layout(extra: &[&str]) -> std::process::Output {
+    layout_on(&asset("pano3dlayout_apartment1.jpg"), extra)
 }
 
 /// The mesh the library predicts for what [`layout`] runs.
@@ -147,28 +151,26 @@ fn layout_fits_the_mesh_to_the_depth_it_is_given() {
     )
     .unwrap();
     std::fs::copy(&depth_file, maps.join("scan.1.exr")).unwrap();
-    let square = DepthMap {
+    let square_file = dir.join("square.exr");
+    DepthMap {
         width: 128,
         height: 128,
         metres: vec![2.0; 128 * 128],
-    };
-    square.write_exr(&maps.join("scan.exr")).unwrap();
-    let tiny = tiny_weights_of("deep3dlayout_tiny");
-    let p = |p: &std::path::Path| p.to_str().unwrap().to_string();
-    succeeded(&pano_gpu(&[
-        "layout",
-        &p(&images),
-        "--weights",
-        &p(&tiny),
-        "--config",
-        "128x256:2",
-        "--depth",
-        &p(&maps),
-        "--out-dir",
-        &p(&out),
-        "-o",
-        ".obj",
-    ]));
+    }
+    .write_exr(&square_file)
+    .unwrap();
+    std::fs::copy(&square_file, maps.join("scan.exr")).unwrap();
+    succeeded(&layout_on(
+        &images,
+        &[
+            "--depth",
+            maps.to_str().unwrap(),
+            "--out-dir",
+            out.to_str().unwrap(),
+            "-o",
+            ".obj",
+        ],
+    ));
     assert_eq!(read_verts(&out.join("scan.1.obj")), want.verts);
 
     // Depth predicted by SliceNet weights (the shipped ones: a random network's depth
@@ -197,8 +199,6 @@ fn layout_fits_the_mesh_to_the_depth_it_is_given() {
 
     // Refused, each with its reason, and nothing written.
     let refused = dir.join("refused.obj");
-    let square_file = dir.join("square.exr");
-    square.write_exr(&square_file).unwrap();
     let missing = dir.join("missing.exr");
     let layout_weights = root.join("weights/layout_synth_256x512.safetensors");
     let depth_bytes = std::fs::read(&depth_file).unwrap();

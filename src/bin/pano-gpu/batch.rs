@@ -162,6 +162,17 @@ fn named_like(dir: &Path, input: &Path, kinds: &[&str]) -> Result<PathBuf> {
         })
 }
 
+/// Checks a further map's argument (`flag`, e.g. `--depth`): a file for one image, or
+/// with `--out-dir` a folder of maps named like the images.
+pub fn check_map_arg(flag: &str, path: &Path, out_dir: Option<&Path>) -> Result<()> {
+    anyhow::ensure!(
+        path.is_dir() == out_dir.is_some(),
+        "{}: {flag} is a map for one image, or a folder of maps with --out-dir",
+        path.display()
+    );
+    Ok(())
+}
+
 /// The further map a job reads beside its image (a depth or sparse map: `what`), given
 /// as `path`: that file, or with a folder the one named like the job's input (.exr or
 /// .png). Refused where one of the job's outputs would replace it.

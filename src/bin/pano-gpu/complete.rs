@@ -58,11 +58,7 @@ pub fn run(args: Args) -> Result<()> {
     let jobs = out.jobs(&images)?;
     let sparse_png = parse_unit(&sparse_unit)?;
     if let Some(path) = &sparse {
-        anyhow::ensure!(
-            path.is_dir() == out.out_dir.is_some(),
-            "{}: --sparse is a map for one image, or a folder of maps with --out-dir",
-            path.display()
-        );
+        batch::check_map_arg("--sparse", path, out.out_dir.as_deref())?;
     }
     let w = pano_gpu::Weights::load(&weights)?;
     let mut config = Dpc::config_of(&w)?;

@@ -91,11 +91,7 @@ pub fn run(args: Args) -> Result<()> {
     let unit = parse_unit(&unit)?;
     let depth_png = parse_unit(&depth_unit)?;
     if let Some(path) = &depth {
-        anyhow::ensure!(
-            path.is_dir() == out_dir.is_some(),
-            "{}: --depth is a map for one image, or a folder of maps with --out-dir",
-            path.display()
-        );
+        batch::check_map_arg("--depth", path, out_dir.as_deref())?;
     }
     if (depth.is_some() || depth_weights.is_some()) && !gravity.tilt().is_level() {
         bail!(
