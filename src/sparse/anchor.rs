@@ -2,13 +2,14 @@
 //!
 //! A network's depth is right in its shapes more often than in its distances: on the
 //! validation set session 17's DPC, given a 32-beam LiDAR, still drew the walls of
-//! three rooms in nine a third too far or more (more than twice, in one). The samples are measurements, so the output should agree with them, and
-//! their correction should spread to the surfaces they lie on and no further.
+//! three rooms in nine a third too far or more (more than twice, in one). The samples
+//! are measurements, so the output should agree with them, and their correction should
+//! spread to the surfaces they lie on and no further.
 //! `anchor` multiplies the prediction by `exp(r)`, with the log-depth correction `r`
 //! minimising, over the equirectangular grid,
 //!
 //! ```text
-//!   sum over samples p        (r_p - ln(s_p / d_p))^2
+//!   sum over samples p        huber(r_p - ln(s_p / d_p))
 //! + sum over neighbours p, q  w_pq (r_p - r_q)^2,   w_pq = exp(-|ln d_p - ln d_q| / e)
 //! + eps * sum over pixels p   r_p^2
 //! ```
@@ -16,11 +17,17 @@
 //! `d` the prediction, `s` the samples, 4-connected neighbours with the longitude
 //! wrapping. The weights stop the correction at depth edges of the prediction
 //! (e = EDGE_LOG_DEPTH_PER_RADIAN times a pixel's angle), and eps makes it fade to no
-//! correction about DECAY_DEGREES away from the nearest sample. The system is symmetric
-//! positive definite; it is solved by conjugate gradients with a Jacobi preconditioner.
-//! Both constants were chosen on held-out synthetic rooms (20 of `synth --seed
-//! 1000019`, 32-beam LiDAR), not on the validation set; the figures are in
-//! weights/dpc_synth_256x512.md.
+//! correction about DECAY_DEGREES away from the nearest sample. Huber's penalty is
+//! quadratic up to HUBER_LOG_DEPTH and linear beyond: a few samples that disagree with
+//! the correction around them by more than that (on a window frame the prediction
+//! blurred into the view outside, on a chair leg it missed) pull with a bounded force,
+//! so they cannot drag the wall or floor around them, while a patch of samples large
+//! enough to set the correction around it is followed. It is minimised by iteratively
+//! reweighted least squares: each round is a symmetric positive definite system,
+//! solved by conjugate gradients with a Jacobi preconditioner from the last round's
+//! solution. The first two constants were chosen on held-out synthetic rooms (20 of
+//! `synth --seed 1000019`, 32-beam LiDAR), not on the validation set; the figures, and
+//! how the third was chosen, are in weights/dpc_synth_256x512.md.
 
 use crate::error::{Error, Result};
 use crate::io::DepthMap;
@@ -31,6 +38,11 @@ use crate::io::DepthMap;
 pub const EDGE_LOG_DEPTH_PER_RADIAN: f64 = 0.8;
 /// How far from its samples a correction reaches (the decay length), degrees of view.
 pub const DECAY_DEGREES: f64 = 70.0;
+/// Where a sample's penalty turns from quadratic to linear: its disagreement with the
+/// correction around it, in log depth (0.1 = 10%).
+pub const HUBER_LOG_DEPTH: f64 = 0.1;
+/// Reweighting rounds after the first, least-squares solve.
+const REWEIGHTINGS: usize = 5;
 /// The solve stops at this residual, relative to the right-hand side's norm.
 const TOLERANCE: f64 = 1e-4;
 const MAX_ITERATIONS: usize = 3000;
@@ -94,7 +106,8 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
     let down: Vec<f64> = (0..n)
         .map(|i| if i + w < n { coupling(i, i + w) } else { 0.0 })
         .collect();
-    let rhs: Vec<f64> = (0..n)
+    // ln(s / d) at the samples, 0 elsewhere.
+    let target: Vec<f64> = (0..n)
         .map(|i| {
             if is_sample[i] > 0.0 {
                 f64::from(sparse.metres[i]).ln() - log_d[i]
@@ -103,27 +116,42 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
             }
         })
         .collect();
-    let apply = |r: &[f64], out: &mut [f64]| {
-        for i in 0..n {
-            let (l, mut v) = (left_of[i], (is_sample[i] + eps) * r[i]);
-            v += right[i] * (r[i] - r[right_of[i]]);
-            v += right[l] * (r[i] - r[l]);
-            if i + w < n {
-                v += down[i] * (r[i] - r[i + w]);
+    // One weighted least-squares solve: each sample p weighs `weight[p]`.
+    let solve = |weight: &[f64], start: Vec<f64>| {
+        let apply = |r: &[f64], out: &mut [f64]| {
+            for i in 0..n {
+                let (l, mut v) = (left_of[i], (weight[i] + eps) * r[i]);
+                v += right[i] * (r[i] - r[right_of[i]]);
+                v += right[l] * (r[i] - r[l]);
+                if i + w < n {
+                    v += down[i] * (r[i] - r[i + w]);
+                }
+                if i >= w {
+                    v += down[i - w] * (r[i] - r[i - w]);
+                }
+                out[i] = v;
             }
-            if i >= w {
-                v += down[i - w] * (r[i] - r[i - w]);
-            }
-            out[i] = v;
-        }
+        };
+        let diagonal: Vec<f64> = (0..n)
+            .map(|i| {
+                let above = if i >= w { down[i - w] } else { 0.0 };
+                weight[i] + eps + right[i] + right[left_of[i]] + down[i] + above
+            })
+            .collect();
+        let rhs: Vec<f64> = weight.iter().zip(&target).map(|(a, t)| a * t).collect();
+        conjugate_gradients(apply, &diagonal, &rhs, start)
     };
-    let diagonal: Vec<f64> = (0..n)
-        .map(|i| {
-            let above = if i >= w { down[i - w] } else { 0.0 };
-            is_sample[i] + eps + right[i] + right[left_of[i]] + down[i] + above
-        })
-        .collect();
-    let r = conjugate_gradients(apply, &diagonal, &rhs)?;
+    let mut r = solve(&is_sample, vec![0.0; n])?;
+    for _ in 0..REWEIGHTINGS {
+        // Huber's weight: 1 within the threshold, threshold / disagreement beyond.
+        let weight: Vec<f64> = (0..n)
+            .map(|i| {
+                let disagreement = (r[i] - target[i]).abs();
+                is_sample[i] * (HUBER_LOG_DEPTH / disagreement.max(HUBER_LOG_DEPTH))
+            })
+            .collect();
+        r = solve(&weight, r)?;
+    }
     let metres = log_d
         .iter()
         .zip(&r)
@@ -137,21 +165,23 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
 }
 
 /// Solves `A x = b` for a symmetric positive definite `A` given as `apply(x, out)`,
-/// preconditioned by its diagonal, from x = 0.
+/// preconditioned by its diagonal, from x = `start`.
 fn conjugate_gradients(
     apply: impl Fn(&[f64], &mut [f64]),
     diagonal: &[f64],
     b: &[f64],
+    start: Vec<f64>,
 ) -> Result<Vec<f64>> {
     let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
     let n = b.len();
     let stop = TOLERANCE * dot(b, b).sqrt();
-    let mut x = vec![0.0; n];
-    let mut residual = b.to_vec();
+    let mut x = start;
+    let mut a_dir = vec![0.0; n];
+    apply(&x, &mut a_dir);
+    let mut residual: Vec<f64> = b.iter().zip(&a_dir).map(|(b, ax)| b - ax).collect();
     let mut z: Vec<f64> = residual.iter().zip(diagonal).map(|(r, d)| r / d).collect();
     let mut direction = z.clone();
     let mut rz = dot(&residual, &z);
-    let mut a_dir = vec![0.0; n];
     for _ in 0..MAX_ITERATIONS {
         if dot(&residual, &residual).sqrt() <= stop {
             return Ok(x);
@@ -238,6 +268,32 @@ mod tests {
         assert!(above > 1.2 && above < 1.3, "object: {above}");
         assert!((at(9, 64) - 4.0).abs() < 0.01, "wall: {}", at(9, 64));
         assert!((at(246, 64) - 4.0).abs() < 0.01, "wall: {}", at(246, 64));
+    }
+
+    /// Eight samples on something the prediction does not show (a frame 1 m away, in a
+    /// LiDAR band on a wall drawn 10% too far) do not drag the wall below them: it
+    /// takes the band's correction as it does far from them (least squares alone
+    /// leaves it 20% too near).
+    #[test]
+    fn a_few_samples_that_disagree_do_not_drag_the_surface_around_them() {
+        let (w, h) = (256, 128);
+        let prediction = map(w, h, vec![4.4; w * h]);
+        let mut samples = vec![0.0; w * h];
+        for y in (56..72).step_by(2) {
+            samples[y * w..(y + 1) * w].fill(4.0);
+        }
+        for y in [68, 70] {
+            samples[y * w + 100..y * w + 104].fill(1.0);
+        }
+        let anchored = anchor(&prediction, &map(w, h, samples)).unwrap();
+        let at = |x: usize, y: usize| anchored.metres[y * w + x];
+        // Four rows (5.6 degrees) below the band, under the frame and far from it.
+        let (under, away) = (at(101, 76), at(10, 76));
+        assert!((away - 4.0).abs() < 0.1, "away from the frame: {away}");
+        assert!(
+            (under / away - 1.0).abs() < 0.05,
+            "under the frame {under}, away from it {away}"
+        );
     }
 
     /// Maps of two sizes and a prediction that is not finite are errors; a single
