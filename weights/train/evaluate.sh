@@ -12,12 +12,14 @@
 # STEM_layout.txt corners, camera 1.6 m high). WEIGHTS `box` scores the fixed box room,
 # 4 m x 4 m x 2.6 m, the camera centred 1.6 m above its floor: the baseline to beat.
 # FIT_DEPTH (layout only): SliceNet weights whose depth the mesh is fitted to
-# (`pano-gpu layout --depth-weights`).
+# (`pano-gpu layout --depth-weights`), or a folder of depth maps named like the
+# panoramas (`--depth`).
 # Writes OUT_DIR/input (links to the panoramas), OUT_DIR/pred/STEM.{exr,obj}, OUT_DIR/gt
 # (links to the truth, named like the predictions: `eval` pairs files by name) and
 # OUT_DIR/metrics.json (per file and the mean). `validation` scores every shipped
-# default (DPC with each sparse input, OUT_DIR/dpc/) and the box on the validation set
-# (OUT_DIR/<task>_<model>/) and prints the table. `dpc` scores a DPC network on TEST_DIR with each sparse input of SPARSE below
+# default (DPC with each sparse input, OUT_DIR/dpc/; the layout also fitted to
+# SliceNet's depth and to DPC's, anchored to the 32-beam LiDAR) and the box on the
+# validation set (OUT_DIR/<task>_<model>/) and prints the table. `dpc` scores a DPC network on TEST_DIR with each sparse input of SPARSE below
 # (simulated from the truth with `pano-gpu simulate`, seed 7; OUT_DIR/sparse/<input>/),
 # the network's own depth (OUT_DIR/<input>/metrics.json) and, given samples, the depth
 # anchored to them (`complete`'s default; OUT_DIR/<input>_anchored/), and the shipped
@@ -93,6 +95,7 @@ if [ "${1:-}" = validation ]; then
     layout=$repo/weights/layout_synth_256x512.safetensors
     for run in "depth box box" "layout deep3dlayout $layout" \
                "layout deep3dlayout_fitted $layout $repo/weights/slicenet_synth_256x512.safetensors" \
+               "layout deep3dlayout_fitted_lidar32 $layout $out/dpc/lidar32_anchored/pred" \
                "layout box box"; do
         set -- $run
         "$0" "$1" "$3" "$s3d" "$out/$1_$2" "$pano_gpu" ${4:-} > /dev/null
@@ -103,7 +106,9 @@ out, inputs = sys.argv[1], sys.argv[2:]
 rows = [("depth", "slicenet", "dpc/slicenet")] + [("depth", f"dpc, {i}", f"dpc/{i}") for i in inputs]
 rows += [("depth", f"dpc, {i}, anchored", f"dpc/{i}_anchored") for i in inputs if i != "none"]
 rows += [("depth", "box", "depth_box"), ("layout", "deep3dlayout", "layout_deep3dlayout"),
-         ("layout", "deep3dlayout, fitted to SliceNet's depth", "layout_deep3dlayout_fitted"), ("layout", "box", "layout_box")]
+         ("layout", "deep3dlayout, fitted to SliceNet's depth", "layout_deep3dlayout_fitted"),
+         ("layout", "deep3dlayout, fitted to DPC's depth, lidar32, anchored", "layout_deep3dlayout_fitted_lidar32"),
+         ("layout", "box", "layout_box")]
 print("| task | model | " + " | ".join(["MAE (m)", "AbsRel", "delta1", "3D IoU", "2D IoU"]) + " |")
 print("|---|---|---|---|---|---|---|")
 for task, model, folder in rows:
@@ -126,6 +131,7 @@ if [ -n "${6:-}" ]; then
         exit 2
     fi
     fit=(--depth-weights "$6")
+    [ -d "$6" ] && fit=(--depth "$6")
 fi
 if compgen -G "$test_dir/*_layout.txt" > /dev/null; then
     # Structured3D: 16-bit depth in millimetres, corner annotations.
