@@ -12,8 +12,8 @@
 # STEM_layout.txt corners, camera 1.6 m high). WEIGHTS `box` scores the fixed box room,
 # 4 m x 4 m x 2.6 m, the camera centred 1.6 m above its floor: the baseline to beat.
 # FIT_DEPTH (layout only): SliceNet weights whose depth the mesh is fitted to
-# (`pano-gpu layout --depth-weights`), or a folder of depth maps named like the
-# panoramas (`--depth`).
+# (`pano-gpu layout --depth-weights`), or a folder of EXR depth maps (metres) named
+# like the panoramas (`--depth`), such as `dpc`'s OUT_DIR/lidar32_anchored/pred.
 # Writes OUT_DIR/input (links to the panoramas), OUT_DIR/pred/STEM.{exr,obj}, OUT_DIR/gt
 # (links to the truth, named like the predictions: `eval` pairs files by name) and
 # OUT_DIR/metrics.json (per file and the mean). `validation` scores every shipped

@@ -28,8 +28,9 @@ pub struct Args {
     #[arg(long, default_value = "mm")]
     sparse_unit: String,
     /// Write the network's depth as it is. By default, with --sparse, the depth is
-    /// anchored to the samples: scaled to agree with them, the correction spreading
-    /// over the surfaces they lie on (pano_gpu::sparse::anchor).
+    /// anchored to the samples: scaled towards them (a few outliers among them count
+    /// less), the correction spreading over the surfaces they lie on
+    /// (pano_gpu::sparse::anchor).
     #[arg(long, requires = "sparse")]
     no_anchor: bool,
     /// DPC weights (safetensors, dpc.md's key names).
