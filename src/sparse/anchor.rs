@@ -143,11 +143,11 @@ pub fn anchor(prediction: &DepthMap, sparse: &DepthMap) -> Result<DepthMap> {
     };
     let mut r = solve(&is_sample, vec![0.0; n])?;
     for _ in 0..REWEIGHTINGS {
-        // Huber's weight: 1 within the threshold, threshold / disagreement beyond.
+        // Huber's weight: 1 within the threshold, threshold / misfit beyond.
         let weight: Vec<f64> = (0..n)
             .map(|i| {
-                let disagreement = (r[i] - target[i]).abs();
-                is_sample[i] * (HUBER_LOG_DEPTH / disagreement.max(HUBER_LOG_DEPTH))
+                let misfit = (r[i] - target[i]).abs();
+                is_sample[i] * (HUBER_LOG_DEPTH / misfit.max(HUBER_LOG_DEPTH))
             })
             .collect();
         r = solve(&weight, r)?;
