@@ -7,12 +7,14 @@ use pano_gpu::models::Network;
 use pano_gpu::models::slicenet::SliceNet;
 
 use crate::device::gpu;
-use crate::run::{pano_gpu, scratch_dir};
+use crate::run::pano_gpu;
+use crate::scratch::scratch_dir;
 use crate::{asset, tiny_weights};
 
 #[test]
 fn batches_run_folders_and_globs_skipping_bad_inputs() {
-    let dir = scratch_dir("batch");
+    let scratch = scratch_dir("batch");
+    let dir = scratch.path();
     let inputs = dir.join("in");
     std::fs::create_dir_all(&inputs).unwrap();
     for name in [
@@ -86,7 +88,6 @@ fn batches_run_folders_and_globs_skipping_bad_inputs() {
         dir.join("x.exr").to_str().unwrap(),
     ]);
     assert!(String::from_utf8_lossy(&run.stderr).contains("--out-dir"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A run killed while it writes leaves no half-written file under a requested name:
@@ -94,7 +95,8 @@ fn batches_run_folders_and_globs_skipping_bad_inputs() {
 /// through a temporary file and a rename, the name appears when the encoder starts).
 #[test]
 fn a_killed_run_leaves_no_half_written_file() {
-    let dir = scratch_dir("killed");
+    let scratch = scratch_dir("killed");
+    let dir = scratch.path();
     let mut child = Command::new(env!("CARGO_BIN_EXE_pano-gpu"))
         .args([
             "synth",
@@ -106,7 +108,7 @@ fn a_killed_run_leaves_no_half_written_file() {
             "5",
             "-o",
         ])
-        .arg(&dir)
+        .arg(dir)
         .stderr(std::process::Stdio::null())
         .spawn()
         .expect("the binary runs");
@@ -132,7 +134,7 @@ fn a_killed_run_leaves_no_half_written_file() {
     let image = image::open(&png).expect("the panorama is whole");
     assert_eq!((image.width(), image.height()), (2048, 1024));
     // Whatever else got its name is whole too; only hidden temporary files may remain.
-    for entry in std::fs::read_dir(&dir).unwrap() {
+    for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         let name = path.file_name().unwrap().to_string_lossy().to_string();
         if name.starts_with('.') {
@@ -146,5 +148,4 @@ fn a_killed_run_leaves_no_half_written_file() {
             serde_json::from_str::<serde_json::Value>(&text).expect("whole JSON");
         }
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -3,7 +3,8 @@
 
 use std::process::Command;
 
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 
 /// A healthy run prints no "error:" line: GL/EGL, whose probe complains about
 /// XDG_RUNTIME_DIR on headless machines, is opened only with `WGPU_BACKEND=gl`.
@@ -68,7 +69,8 @@ fn tiers_are_named_and_their_shaders_written() {
         "{stderr}"
     );
 
-    let dir = scratch_dir("shaders");
+    let scratch = scratch_dir("shaders");
+    let dir = scratch.path();
     for (tier, own, other) in [
         ("gpu", "conv2d_tiled", "conv2d"),
         ("cpu", "conv2d", "conv2d_tiled"),
@@ -102,5 +104,4 @@ fn tiers_are_named_and_their_shaders_written() {
         let again = pano_gpu(&["shaders", "--tier", tier, "-o", out_dir.to_str().unwrap()]);
         assert!(!again.status.success(), "{tier}: existing files are kept");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -7,12 +7,14 @@ use pano_gpu::models::Network;
 use pano_gpu::models::dpc::Dpc;
 
 use crate::device::gpu;
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 use crate::{asset, tiny_weights_of};
 
 #[test]
 fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
-    let dir = scratch_dir("complete");
+    let scratch = scratch_dir("complete");
+    let dir = scratch.path();
     let image = asset("pano3dlayout_apartment1.jpg");
     let weights = tiny_weights_of("dpc_tiny");
     let rgb = RgbImage::read(&image).unwrap();
@@ -133,5 +135,4 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
         "{stderr}"
     );
     assert_eq!(std::fs::read(&small).unwrap(), kept);
-    let _ = std::fs::remove_dir_all(&dir);
 }

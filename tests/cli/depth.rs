@@ -8,12 +8,14 @@ use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Error, Weights};
 
 use crate::device::gpu;
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 use crate::{asset, tiny_weights};
 
 #[test]
 fn depth_writes_what_the_library_computes() {
-    let dir = scratch_dir("depth");
+    let scratch = scratch_dir("depth");
+    let dir = scratch.path();
     let image = asset("matterport_UwV83HsGsw3_rgb16.png");
     let (exr, png, ply) = (dir.join("d.exr"), dir.join("d.png"), dir.join("d.ply"));
     let out = pano_gpu(&[
@@ -89,12 +91,12 @@ fn depth_writes_what_the_library_computes() {
     let got = DepthMap::read_exr(&tilted).unwrap();
     assert_eq!(got.metres, want_tilted.data);
     assert_ne!(got.metres, want.data, "the tilt changes the result");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn depth_refuses_bad_input_and_keeps_existing_files() {
-    let dir = scratch_dir("refuse");
+    let scratch = scratch_dir("refuse");
+    let dir = scratch.path();
     let weights = tiny_weights();
     let weights = weights.to_str().unwrap();
     let jpeg = asset("pano3dlayout_apartment1.jpg");
@@ -170,5 +172,4 @@ fn depth_refuses_bad_input_and_keeps_existing_files() {
             .contains("these weights are for another input size"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -3,7 +3,8 @@
 
 use pano_gpu::io::{DepthMap, PngDepth};
 
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 
 /// A metric of the first file in `eval --json`'s report.
 fn json_number(json: &str, key: &str) -> f64 {
@@ -16,7 +17,8 @@ fn json_number(json: &str, key: &str) -> f64 {
 
 #[test]
 fn eval_depth_reads_dataset_pngs_and_folders() {
-    let dir = scratch_dir("eval-depth");
+    let scratch = scratch_dir("eval-depth");
+    let dir = scratch.path();
     let (pred_dir, gt_dir) = (dir.join("pred"), dir.join("gt"));
     std::fs::create_dir_all(&pred_dir).unwrap();
     std::fs::create_dir_all(&gt_dir).unwrap();
@@ -131,12 +133,12 @@ fn eval_depth_reads_dataset_pngs_and_folders() {
         !masked.status.success() && err.contains("no valid ground-truth pixel"),
         "{err}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn eval_layout_against_a_mesh_and_a_corner_annotation() {
-    let dir = scratch_dir("eval-layout");
+    let scratch = scratch_dir("eval-layout");
+    let dir = scratch.path();
     // A 5 m x 4 m room, the camera 1.6 m above its floor, ceiling 1.2 m above the camera.
     let room = pano_gpu::geometry::mesh::TriangleMesh::cuboid([-2.0, -1.5, -1.6], [3.0, 2.5, 1.2]);
     let pred = dir.join("room.obj");
@@ -168,14 +170,14 @@ fn eval_layout_against_a_mesh_and_a_corner_annotation() {
         assert!(json_number(&json, "iou3d") > 0.97, "{json}");
         assert!(json_number(&json, "fscore_0.1") > 0.95, "{json}");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A prediction at half the ground truth's size is resized to it with its metres
 /// kept (a resize once clamped every depth to 1 m).
 #[test]
 fn eval_resizes_predictions_keeping_metric_depth() {
-    let dir = scratch_dir("eval-resize");
+    let scratch = scratch_dir("eval-resize");
+    let dir = scratch.path();
     let map = |w: usize, h: usize| DepthMap {
         width: w,
         height: h,
@@ -199,14 +201,14 @@ fn eval_resizes_predictions_keeping_metric_depth() {
     let json = String::from_utf8_lossy(&out.stdout);
     assert!(json_number(&json, "mae") < 0.01, "{json}");
     assert_eq!(json_number(&json, "delta1"), 1.0, "{json}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `--box WxDxH` scores the fixed box room instead of predictions: exactly right on a
 /// box room of that size, wrong on another, and clear errors for sizes it cannot take.
 #[test]
 fn eval_scores_the_fixed_box_baseline() {
-    let dir = scratch_dir("eval-box");
+    let scratch = scratch_dir("eval-box");
+    let dir = scratch.path();
     // A 4 m x 4 m x 2.6 m room, the camera centred 1.6 m above its floor: its range map
     // and its mesh as ground truth.
     let room = pano_gpu::geometry::mesh::TriangleMesh::cuboid([-2.0, -2.0, -1.6], [2.0, 2.0, 1.0]);
@@ -283,7 +285,6 @@ fn eval_scores_the_fixed_box_baseline() {
         gt_depth.to_str().unwrap(),
     ]);
     assert!(!both.status.success(), "--box and --pred together");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Reports are JSON and CSV whatever the file names: quotes, backslashes, commas and
@@ -292,7 +293,8 @@ fn eval_scores_the_fixed_box_baseline() {
 #[cfg(unix)]
 #[test]
 fn eval_reports_escape_file_names() {
-    let dir = scratch_dir("eval-names");
+    let scratch = scratch_dir("eval-names");
+    let dir = scratch.path();
     let (pred_dir, gt_dir) = (dir.join("pred"), dir.join("gt"));
     std::fs::create_dir_all(&pred_dir).unwrap();
     std::fs::create_dir_all(&gt_dir).unwrap();
@@ -332,5 +334,4 @@ fn eval_reports_escape_file_names() {
     let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
     assert_eq!(&rows[0][0], name, "{csv}");
     assert_eq!(&rows[0][1], "0", "{csv}");
-    let _ = std::fs::remove_dir_all(&dir);
 }

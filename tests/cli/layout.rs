@@ -12,7 +12,8 @@ use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::slicenet::SliceNet;
 
 use crate::device::gpu;
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 use crate::{asset, tiny_weights_of};
 
 /// `pano-gpu layout` on `input` (a panorama or a folder) with the tiny dump's weights
@@ -59,7 +60,8 @@ fn obj_verts(text: &str) -> Vec<[f32; 3]> {
 
 #[test]
 fn layout_writes_the_mesh_the_library_predicts() {
-    let dir = scratch_dir("layout");
+    let scratch = scratch_dir("layout");
+    let dir = scratch.path();
     let image = asset("pano3dlayout_apartment1.jpg");
     let (obj, ply) = (dir.join("room.obj"), dir.join("room.ply"));
     let out = layout(&["-o", obj.to_str().unwrap(), "-o", ply.to_str().unwrap()]);
@@ -107,14 +109,14 @@ fn layout_writes_the_mesh_the_library_predicts() {
     assert_eq!(seen.metres, expected);
     // (The random tiny weights' mesh need not surround the camera: no coverage test.)
     assert!(seen.metres.iter().any(|&d| d > 0.0));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `--depth` and `--depth-weights` write the library's mesh fitted to that depth; bad
 /// depth input is refused with the problem named.
 #[test]
 fn layout_fits_the_mesh_to_the_depth_it_is_given() {
-    let dir = scratch_dir("layout_fit");
+    let scratch = scratch_dir("layout_fit");
+    let dir = scratch.path();
     let mesh = library_mesh();
     let rgb = RgbImage::read(&asset("pano3dlayout_apartment1.jpg")).unwrap();
     let read_verts = |path: &std::path::Path| obj_verts(&std::fs::read_to_string(path).unwrap());
@@ -242,5 +244,4 @@ fn layout_fits_the_mesh_to_the_depth_it_is_given() {
         depth_bytes,
         "the depth map is kept"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -14,6 +14,8 @@ mod compare;
 mod device;
 #[path = "../support/run.rs"]
 mod run;
+#[path = "../support/scratch.rs"]
+mod scratch;
 
 mod batch;
 mod bench;
@@ -46,14 +48,16 @@ pub(crate) fn tiny_weights() -> PathBuf {
     tiny_weights_of("slicenet_tiny")
 }
 
-/// A dump's state dict as the safetensors file a user would pass with `--weights`,
-/// written once per test process (tests asking at once wait for the first).
+/// A dump's state dict as the safetensors file a user would pass with `--weights`, in
+/// Cargo's scratch folder for tests (target/tmp, so no run leaves files in the system's
+/// temporary folder), written once per test process (tests asking at once wait for the
+/// first) and so never older than the dump.
 fn weights_file(dump: &compare::Dump) -> PathBuf {
-    static WRITING: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _one_at_a_time = WRITING.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = std::env::temp_dir().join(format!("pano-gpu-test-weights-{}", std::process::id()));
+    static WRITTEN: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let mut written = WRITTEN.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("pano-gpu-test-weights");
     let path = dir.join(format!("{}.safetensors", dump.name));
-    if !path.exists() {
+    if !written.contains(&dump.name) {
         std::fs::create_dir_all(&dir).unwrap();
         let state = dump.state_dict();
         let views = state.iter().map(|(k, t)| {
@@ -70,6 +74,7 @@ fn weights_file(dump: &compare::Dump) -> PathBuf {
         });
         let bytes = safetensors::serialize(views, None).unwrap();
         pano_gpu::io::write_file(&path, &bytes).unwrap();
+        written.push(dump.name.clone());
     }
     path
 }

@@ -3,11 +3,13 @@
 use pano_gpu::io::{DepthMap, PngDepth};
 
 use crate::asset;
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 
 #[test]
 fn simulate_samples_a_real_depth_map() {
-    let dir = scratch_dir("simulate");
+    let scratch = scratch_dir("simulate");
+    let dir = scratch.path();
     let depth = asset("matterport_001ad2ad_depth.png");
     let out = dir.join("lidar.exr");
     let run = pano_gpu(&[
@@ -36,12 +38,12 @@ fn simulate_samples_a_real_depth_map() {
     );
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("% of pixels with a sample"), "{stdout}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
-    let dir = scratch_dir("simulate-mesh");
+    let scratch = scratch_dir("simulate-mesh");
+    let dir = scratch.path();
     let room = dir.join("room.obj");
     pano_gpu::geometry::mesh::TriangleMesh::cuboid([-3.0, -4.0, -1.6], [5.0, 2.0, 1.2])
         .write(&room, pano_gpu::geometry::Axes::Network)
@@ -118,5 +120,4 @@ fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
         "{stderr}"
     );
     assert!(!dir.join("bad.exr").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }

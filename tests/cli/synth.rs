@@ -2,12 +2,14 @@
 
 use pano_gpu::io::DepthMap;
 
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 
 #[test]
 fn synth_writes_the_scenes_the_library_generates_and_keeps_existing_ones() {
     use pano_gpu::synth;
-    let dir = scratch_dir("synth");
+    let scratch = scratch_dir("synth");
+    let dir = scratch.path();
     let run = |extra: &[&str]| {
         let mut args = vec![
             "synth", "--count", "2", "--res", "32x64", "--seed", "9", "-o",
@@ -21,7 +23,7 @@ fn synth_writes_the_scenes_the_library_generates_and_keeps_existing_ones() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("scenes/s"));
     for i in 0..2 {
         let stem = format!("room_{i:06}");
-        let [png, exr, obj, json] = synth::paths(&dir, &stem);
+        let [png, exr, obj, json] = synth::paths(dir, &stem);
         let expected = synth::generate(synth::scene_seed(9, i), [32, 64]).unwrap();
         let image = image::open(&png).unwrap().to_rgb8();
         assert_eq!((image.width(), image.height()), (64, 32));

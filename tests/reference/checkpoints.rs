@@ -18,7 +18,8 @@ use pano_gpu::{HostTensor, Weights};
 use sha2::Digest;
 
 use crate::compare::Dump;
-use crate::run::{pano_gpu, scratch_dir, succeeded};
+use crate::run::{pano_gpu, succeeded};
+use crate::scratch::scratch_dir;
 
 fn checkpoint_path(file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -41,7 +42,8 @@ fn sha256_hex(path: &Path) -> String {
 /// Converts the checkpoint `file` of the dump `case` with the CLI and checks the
 /// result against the dump.
 fn converts_bit_identically(file: &str, case: &str, model: Model, input_size: &str) -> Weights {
-    let dir = scratch_dir(&format!("convert-{case}"));
+    let scratch = scratch_dir(&format!("convert-{case}"));
+    let dir = scratch.path();
     let out = dir.join(format!("{case}.safetensors"));
     let source = checkpoint_path(file);
     let run = pano_gpu(&[
@@ -154,7 +156,8 @@ fn zip_format_dataparallel_checkpoint_converts_bit_identically() {
     assert_eq!(w.metadata("kwargs"), None);
 
     // --half stores every tensor rounded to f16; the loader widens it back.
-    let dir = scratch_dir("convert-half");
+    let scratch = scratch_dir("convert-half");
+    let dir = scratch.path();
     let half = dir.join("half.safetensors");
     let source = checkpoint_path("dpc_tiny_dataparallel");
     succeeded(&pano_gpu(&[
@@ -252,7 +255,8 @@ fn identify_names_what_does_not_fit() {
 
 #[test]
 fn convert_refuses_bad_files_and_keeps_existing_outputs() {
-    let dir = scratch_dir("convert-refusals");
+    let scratch = scratch_dir("convert-refusals");
+    let dir = scratch.path();
     let out = dir.join("out.safetensors");
     std::fs::write(&out, b"keep me").unwrap();
     let source = checkpoint_path("dpc_tiny_dataparallel");
@@ -285,7 +289,7 @@ fn convert_refuses_bad_files_and_keeps_existing_outputs() {
         assert!(!run.status.success());
         let stderr = String::from_utf8_lossy(&run.stderr);
         assert!(stderr.contains(expected), "{stderr}");
-        let written: Vec<_> = std::fs::read_dir(&dir)
+        let written: Vec<_> = std::fs::read_dir(dir)
             .unwrap()
             .map(|e| e.unwrap().file_name())
             .filter(|n| n.to_string_lossy().contains("fresh"))
@@ -354,7 +358,8 @@ fn plain_state_dicts_with_integer_buffers_load() {
         )
     });
     let file = safetensors::serialize(views, None).unwrap();
-    let dir = scratch_dir("plain-state-dict");
+    let scratch = scratch_dir("plain-state-dict");
+    let dir = scratch.path();
     let path = dir.join("slicenet_plain.safetensors");
     std::fs::write(&path, &file).unwrap();
 
@@ -397,5 +402,4 @@ fn plain_state_dicts_with_integer_buffers_load() {
     let reference = Weights::from_tensors("dump", state);
     let from_dump = compile(&reference).unwrap().predict(rgb).unwrap();
     assert_eq!(from_file.data, from_dump.data);
-    let _ = std::fs::remove_dir_all(&dir);
 }

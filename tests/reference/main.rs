@@ -7,6 +7,8 @@
 mod device;
 #[path = "../support/run.rs"]
 mod run;
+#[path = "../support/scratch.rs"]
+mod scratch;
 
 mod checkpoints;
 mod compare;
