@@ -49,9 +49,9 @@ pub(crate) fn tiny_weights() -> PathBuf {
 }
 
 /// A dump's state dict as the safetensors file a user would pass with `--weights`, in
-/// Cargo's scratch folder for tests (target/tmp, so no run leaves files in the system's
-/// temporary folder), written once per test process (tests asking at once wait for the
-/// first) and so never older than the dump.
+/// Cargo's scratch folder for tests (target/tmp, so the weights are not left in the
+/// system's temporary folder), written once per test process (tests asking at once wait
+/// for the first) and so never older than the dump.
 fn weights_file(dump: &compare::Dump) -> PathBuf {
     static WRITTEN: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
     let mut written = WRITTEN.lock().unwrap_or_else(|e| e.into_inner());
