@@ -130,8 +130,7 @@ if [ -n "${6:-}" ]; then
         echo "evaluate.sh: FIT_DEPTH is for a layout network, not '$task $weights'" >&2
         exit 2
     fi
-    fit=(--depth-weights "$6")
-    [ -d "$6" ] && fit=(--depth "$6")
+    if [ -d "$6" ]; then fit=(--depth "$6"); else fit=(--depth-weights "$6"); fi
 fi
 if compgen -G "$test_dir/*_layout.txt" > /dev/null; then
     # Structured3D: 16-bit depth in millimetres, corner annotations.
