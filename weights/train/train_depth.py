@@ -30,12 +30,22 @@ made with another seed (README.md).
 
 Sparse input (DPC only), drawn anew for every training sample (dpc.md, "Sparse depth
 patterns"):
-    50%  LiDAR: one head at the camera, level, 360 deg, vertical aperture 30 deg centred
-         on the horizon, beams uniform in {0, 16, 32, 64} (so 12.5% of all samples have
-         0 beams: no sparse input, pure prediction; 16 / 32 / 64 beams 12.5% each).
-         Beam b of N sits at elevation (b / (N - 1) - 0.5) * 30 deg and gives one sample
-         per column at the row whose centre latitude pi/2 - (r + 0.5) * pi / H is
-         nearest; gaussian range noise sigma 1 cm.
+    50%  LiDAR: one head at the camera, 360 deg, beams uniform in {0, 16, 32, 64} (so
+         12.5% of all samples have 0 beams: no sparse input, pure prediction; 16 / 32 /
+         64 beams 12.5% each), simulated as `pano-gpu simulate --lidar` does at the
+         camera centre (src/sparse/mod.rs, `lidar`): beam b of N at elevation
+         (b / (N - 1) - 0.5) * vfov, a shot every `step` degrees of azimuth; each shot
+         reads the depth of the pixel its ray falls in, the return gets isotropic 3D
+         gaussian noise and is projected back into the panorama, the nearest return
+         staying where several share a pixel. So a beam between two pixel rows spills
+         into both and returns at depth edges land on their neighbours, as with a real
+         sensor. Per sample: vfov uniform in [30, 40] deg (dpc.md), step in [0.1, 0.4]
+         deg, noise sigma in [0, 2] cm, the head pitched and rolled up to 1 deg
+         (`--check-lidar PANO_GPU` checks this simulation against pano-gpu's).
+         (Until 2026-12-17 each beam was one exact pixel row with range-only noise, and
+         the network trained so kept a quarter of its gain on `simulate`'s maps: on 10
+         held-out rooms MAE 0.189 m without samples, 0.149 m with 32 exact rows,
+         0.179 m with `simulate`'s 32 beams.)
     25%  Bernoulli: each valid pixel kept with probability p, log-uniform in [1%, 25%].
     25%  Feature points: depth at OpenCV SIFT keypoints of the grey image
          (nfeatures 8000, edgeThreshold 5; contrastThreshold the first of 0.04, 0.02,
@@ -104,7 +114,9 @@ import math
 import os
 import queue
 import signal
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -132,8 +144,10 @@ DEFAULTS = {
 # --- the recipe's constants (the docstring states them) ------------------------------
 PATTERN_SHARES = {"lidar": 0.50, "bernoulli": 0.25, "features": 0.25}
 LIDAR_BEAMS = (0, 16, 32, 64)
-LIDAR_VFOV_DEG = 30.0
-LIDAR_NOISE_M = 0.01
+LIDAR_VFOV_DEG = (30.0, 40.0)
+LIDAR_STEP_DEG = (0.1, 0.4)
+LIDAR_NOISE_M = (0.0, 0.02)
+LIDAR_TILT_DEG = 1.0
 BERNOULLI_P = (0.01, 0.25)
 SIFT_CONTRAST = (0.04, 0.02, 0.01, 0.005)
 SIFT_EDGE = 5
@@ -286,14 +300,77 @@ class Dataset:
         return rgb, depth, self.kp[i]
 
 
-def lidar_rows(beams, h):
-    """Rows a level head's beams fall on: row r's centre latitude is pi/2 - (r + 0.5) pi/H."""
+def lidar(depth, beams, vfov_deg, step_deg, noise_m, pitch_deg, roll_deg, rng):
+    """A LiDAR head at the camera centre, as `pano-gpu simulate` makes it (src/sparse/mod.rs,
+    `lidar`, in pano-gpu's camera frame, src/geometry: z up, pixel centres at integers):
+    the sparse map, H x W metres, 0 where no return landed."""
+    h, w = depth.shape
     if beams == 0:
-        return np.zeros(0, np.int64)
+        return np.zeros((h, w), np.float32)
     t = np.arange(beams) / (beams - 1) if beams > 1 else np.array([0.5])
-    elevation = (t - 0.5) * math.radians(LIDAR_VFOV_DEG)
-    rows = np.rint((math.pi / 2 - elevation) / (math.pi / h) - 0.5).astype(np.int64)
-    return np.unique(np.clip(rows, 0, h - 1))
+    elevation = (t - 0.5) * math.radians(vfov_deg)
+    azimuth = np.arange(round(360.0 / step_deg)) * math.radians(step_deg)
+    el, az = np.meshgrid(elevation, azimuth, indexing="ij")
+    local = np.stack([np.cos(el) * np.sin(az), -np.cos(el) * np.cos(az), np.sin(el)], -1).reshape(-1, 3)
+    p, r = math.radians(pitch_deg), math.radians(roll_deg)
+    rot_x = np.array([[1, 0, 0], [0, math.cos(p), -math.sin(p)], [0, math.sin(p), math.cos(p)]])
+    rot_y = np.array([[math.cos(r), 0, math.sin(r)], [0, 1, 0], [-math.sin(r), 0, math.cos(r)]])
+    x, y = pixel_of(local @ (rot_x @ rot_y).T, h, w)
+    d = depth[y, x]
+    hit = d > 0
+    x, y, d = x[hit], y[hit], d[hit]
+    point = pixel_ray(x, y, h, w) * d[:, None] + rng.normal(0, noise_m, (d.size, 3))
+    ranges = np.linalg.norm(point, axis=1)
+    kept = ranges >= 1e-3
+    x, y = pixel_of(point[kept], h, w)
+    nearest = np.full(h * w, np.inf)
+    np.minimum.at(nearest, y * w + x, ranges[kept])
+    return np.where(np.isfinite(nearest), nearest, 0).astype(np.float32).reshape(h, w)
+
+
+def pixel_of(d, h, w):
+    """The pixel (x, y) each direction d (N, 3) falls in (pano-gpu's `ray_pixel`)."""
+    lon = np.arctan2(d[:, 0], -d[:, 1])
+    lat = np.arcsin(np.clip(d[:, 2] / np.linalg.norm(d, axis=1), -1, 1))
+    x = (lon / (2 * math.pi) + 0.5) * w - 0.5
+    y = (0.5 - lat / math.pi) * h - 0.5
+    return (np.clip(np.floor(x + 0.5), 0, w - 1).astype(np.int64),
+            np.clip(np.floor(y + 0.5), 0, h - 1).astype(np.int64))
+
+
+def pixel_ray(x, y, h, w):
+    """The unit rays (N, 3) through the centres of pixels (x, y) (pano-gpu's `pixel_ray`)."""
+    lon = ((x + 0.5) / w * 2 - 1) * math.pi
+    lat = (1 - (y + 0.5) / h * 2) * (math.pi / 2)
+    return np.stack([np.cos(lat) * np.sin(lon), -np.cos(lat) * np.cos(lon), np.sin(lat)], -1)
+
+
+def check_lidar(pano_gpu):
+    """Asserts that lidar() makes `pano-gpu simulate --lidar`'s map (binary `pano_gpu`)
+    from a box room's depth, for a tilted noiseless head: the same pixels, the same
+    ranges. Measured on 2026-12-17: identical pixels, ranges within 5e-7 m."""
+    h, w = 256, 512
+    x, y = np.meshgrid(np.arange(w), np.arange(h))
+    ray = pixel_ray(x.ravel(), y.ravel(), h, w)
+    lo, hi = np.array([-2.0, -1.5, -1.4]), np.array([3.0, 2.5, 1.3])  # the walls about the camera
+    with np.errstate(divide="ignore"):
+        depth = np.min(np.where(ray > 0, hi / ray, lo / ray), axis=1).reshape(h, w).astype(np.float32)
+    head = {"beams": 32, "vfov": 35.0, "step": 0.2, "pitch": 1.5, "roll": -0.7}
+    with tempfile.TemporaryDirectory() as tmp:
+        room, out = os.path.join(tmp, "box.exr"), os.path.join(tmp, "lidar.exr")
+        OpenEXR.File({"type": OpenEXR.scanlineimage}, {"Y": depth}).write(room)
+        spec = ",".join(f"{k}={v}" for k, v in head.items()) + ",noise=0"
+        subprocess.run([pano_gpu, "simulate", room, "--lidar", spec, "-o", out], check=True,
+                       stdout=subprocess.DEVNULL)
+        theirs = read_depth(out)
+    ours = lidar(depth, head["beams"], head["vfov"], head["step"], 0.0, head["pitch"], head["roll"],
+                 np.random.default_rng(0))
+    differ = int(((ours > 0) != (theirs > 0)).sum())
+    both = (ours > 0) & (theirs > 0)
+    worst = float(np.abs(ours[both] - theirs[both]).max())
+    assert differ == 0 and worst < 1e-4, f"{differ} pixels differ, ranges by up to {worst} m"
+    log(f"check-lidar: lidar() gives `{pano_gpu} simulate --lidar {spec}`'s {both.sum()} samples "
+        f"(ranges within {worst:.1e} m)")
 
 
 def draw_sample(rgb, depth, kp, rng, with_sparse):
@@ -322,11 +399,9 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
         beams = int(rng.choice(LIDAR_BEAMS))
         if beams == 0:
             kind = "none"
-        rows = lidar_rows(beams, h)
-        if rows.size:
-            d = depth[rows]
-            noisy = np.maximum(d + rng.normal(0, LIDAR_NOISE_M, d.shape).astype(np.float32), 1e-3)
-            sparse[rows] = np.where(d > 0, noisy, 0)
+        tilt = rng.uniform(-LIDAR_TILT_DEG, LIDAR_TILT_DEG, 2)
+        sparse = lidar(depth, beams, rng.uniform(*LIDAR_VFOV_DEG), rng.uniform(*LIDAR_STEP_DEG),
+                       rng.uniform(*LIDAR_NOISE_M), tilt[0], tilt[1], rng)
     elif kind == "bernoulli":
         p = math.exp(rng.uniform(math.log(BERNOULLI_P[0]), math.log(BERNOULLI_P[1])))
         keep = valid & (rng.random((h, w)) < p)
@@ -505,7 +580,7 @@ def resolve_config(args):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", choices=MODELS, default=None, help="slicenet (default) or dpc")
-    ap.add_argument("--data", nargs="+", required=True, help="synth folder(s)")
+    ap.add_argument("--data", nargs="+", help="synth folder(s)")
     ap.add_argument("--size", default=None, help="HxW (default 256x512, or the resumed checkpoint's)")
     ap.add_argument("--backbone", default=None, help="SliceNet: torchvision ResNet name (default resnet18)")
     ap.add_argument("--hidden", type=int, default=None, help="SliceNet: LSTM width (default 128; published 512)")
@@ -532,7 +607,14 @@ def main(argv=None):
     ap.add_argument("--max-memory-gb", type=float, default=4.0,
                     help="hold the data in memory up to this many GiB (0.92 MB per 256x512 sample), "
                          "else read from disk at each use")
+    ap.add_argument("--check-lidar", metavar="PANO_GPU", default=None,
+                    help="check the LiDAR simulation against this pano-gpu binary's `simulate`; no training")
     args = ap.parse_args(argv)
+    if args.check_lidar:
+        check_lidar(args.check_lidar)
+        return
+    if not args.data:
+        ap.error("--data: give the synth folder(s) to train on (or --check-lidar)")
     if args.init and args.resume:
         ap.error("--init starts new training from weights; --resume continues a checkpoint: one of them")
 
