@@ -37,15 +37,17 @@ patterns"):
          (b / (N - 1) - 0.5) * vfov, a shot every `step` degrees of azimuth; each shot
          reads the depth of the pixel its ray falls in, the return gets isotropic 3D
          gaussian noise and is projected back into the panorama, the nearest return
-         staying where several share a pixel. So a beam between two pixel rows spills
-         into both and returns at depth edges land on their neighbours, as with a real
-         sensor. Per sample: vfov uniform in [30, 40] deg (dpc.md), step in [0.1, 0.4]
-         deg, noise sigma in [0, 2] cm, the head pitched and rolled up to 1 deg
-         (`--check-lidar PANO_GPU` checks this simulation against pano-gpu's).
-         (Until 2026-12-17 each beam was one exact pixel row with range-only noise, and
-         the network trained so kept a quarter of its gain on `simulate`'s maps: on 10
-         held-out rooms MAE 0.189 m without samples, 0.149 m with 32 exact rows,
-         0.179 m with `simulate`'s 32 beams.)
+         staying where several share a pixel. So the noise moves returns into the
+         neighbouring rows (1 cm at 2 m is 0.3 deg; a row at 256x512 is 0.7 deg) and,
+         at depth edges, onto the other surface's pixels; a tilt makes each beam a
+         curve across the rows. Per sample: vfov uniform in [30, 40] deg (dpc.md),
+         step in [0.1, 0.4] deg, noise sigma per axis in [0, 2] cm, pitch and roll each
+         in [-1, 1] deg (`--check-lidar PANO_GPU` checks this simulation against
+         pano-gpu's). (Until 2026-12-17 each beam was one exact pixel row with range
+         noise only, and the network trained so kept a quarter of its gain on exact
+         rows with `simulate`'s maps: on 10 held-out rooms, part 6's weights, MAE
+         0.189 m without samples, 0.149 m with 32 exact rows, 0.179 m with `simulate
+         --lidar beams=32,vfov=30,step=0.2,noise=0.01`.)
     25%  Bernoulli: each valid pixel kept with probability p, log-uniform in [1%, 25%].
     25%  Feature points: depth at OpenCV SIFT keypoints of the grey image
          (nfeatures 8000, edgeThreshold 5; contrastThreshold the first of 0.04, 0.02,
@@ -317,7 +319,7 @@ def lidar(depth, beams, vfov_deg, step_deg, noise_m, pitch_deg, roll_deg, rng):
     rot_y = np.array([[math.cos(r), 0, math.sin(r)], [0, 1, 0], [-math.sin(r), 0, math.cos(r)]])
     x, y = pixel_of(local @ (rot_x @ rot_y).T, h, w)
     d = depth[y, x]
-    hit = d > 0
+    hit = np.isfinite(d) & (d > 0)
     x, y, d = x[hit], y[hit], d[hit]
     point = pixel_ray(x, y, h, w) * d[:, None] + rng.normal(0, noise_m, (d.size, 3))
     ranges = np.linalg.norm(point, axis=1)
@@ -353,8 +355,8 @@ def check_lidar(pano_gpu):
     x, y = np.meshgrid(np.arange(w), np.arange(h))
     ray = pixel_ray(x.ravel(), y.ravel(), h, w)
     lo, hi = np.array([-2.0, -1.5, -1.4]), np.array([3.0, 2.5, 1.3])  # the walls about the camera
-    with np.errstate(divide="ignore"):
-        depth = np.min(np.where(ray > 0, hi / ray, lo / ray), axis=1).reshape(h, w).astype(np.float32)
+    with np.errstate(divide="ignore"):  # a ray along a wall never meets it: inf
+        depth = np.min(np.where(ray >= 0, hi, lo) / ray, axis=1).reshape(h, w).astype(np.float32)
     head = {"beams": 32, "vfov": 35.0, "step": 0.2, "pitch": 1.5, "roll": -0.7}
     with tempfile.TemporaryDirectory() as tmp:
         room, out = os.path.join(tmp, "box.exr"), os.path.join(tmp, "lidar.exr")
@@ -367,6 +369,7 @@ def check_lidar(pano_gpu):
                  np.random.default_rng(0))
     differ = int(((ours > 0) != (theirs > 0)).sum())
     both = (ours > 0) & (theirs > 0)
+    assert both.any(), "no LiDAR sample in both maps"
     worst = float(np.abs(ours[both] - theirs[both]).max())
     assert differ == 0 and worst < 1e-4, f"{differ} pixels differ, ranges by up to {worst} m"
     log(f"check-lidar: lidar() gives `{pano_gpu} simulate --lidar {spec}`'s {both.sum()} samples "
