@@ -94,13 +94,13 @@ fn the_default_dpc_completes_the_example_room_from_a_lidar() {
         .unwrap();
     let (mae, delta1) = depth_scores(&completed.data, &scene.depth.metres);
     let (mae_alone, delta1_alone) = depth_scores(&predicted.data, &scene.depth.metres);
-    // Measured 0.139 m and 0.960 with the LiDAR, 0.185 m and 0.938 without
+    // Measured 0.116 m and 0.964 with the LiDAR, 0.149 m and 0.941 without
     // (weights/dpc_synth_256x512.md); SliceNet 0.155 m and 0.966.
     assert!(
         mae < 0.2 && delta1 > 0.92 && mae < mae_alone,
         "MAE {mae} m, delta1 {delta1} with the LiDAR; {mae_alone} m, {delta1_alone} without"
     );
-    // `complete`'s default: anchored to the beams. Measured 0.110 m and 0.975.
+    // `complete`'s default: anchored to the beams. Measured 0.081 m and 0.975.
     let anchored = anchor(
         &DepthMap::from_tensor(&completed),
         &DepthMap::from_tensor(&sparse),
