@@ -391,12 +391,6 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
         rgb = photometric(rgb, rng)
     if not with_sparse:
         return rgb, depth[None], None, 0
-    ky, kx = kp // w, kp % w
-    if flip:
-        kx = w - 1 - kx
-    kx = (kx + shift) % w
-    valid = depth > 0
-    sparse = np.zeros((h, w), np.float32)
     kind = rng.choice(list(PATTERN_SHARES), p=list(PATTERN_SHARES.values()))
     if kind == "lidar":
         beams = int(rng.choice(LIDAR_BEAMS))
@@ -405,12 +399,19 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
         tilt = rng.uniform(-LIDAR_TILT_DEG, LIDAR_TILT_DEG, 2)
         sparse = lidar(depth, beams, rng.uniform(*LIDAR_VFOV_DEG), rng.uniform(*LIDAR_STEP_DEG),
                        rng.uniform(*LIDAR_NOISE_M), tilt[0], tilt[1], rng)
-    elif kind == "bernoulli":
+        return rgb, depth[None], sparse[None], KINDS.index(kind)
+    sparse = np.zeros((h, w), np.float32)
+    if kind == "bernoulli":
         p = math.exp(rng.uniform(math.log(BERNOULLI_P[0]), math.log(BERNOULLI_P[1])))
-        keep = valid & (rng.random((h, w)) < p)
+        keep = (depth > 0) & (rng.random((h, w)) < p)
         sparse[keep] = depth[keep]
     else:
-        sparse[ky, kx] = depth[ky, kx]  # keypoints were kept on valid depth only
+        # The keypoints follow the flip and the turn; they were kept on valid depth only.
+        ky, kx = kp // w, kp % w
+        if flip:
+            kx = w - 1 - kx
+        kx = (kx + shift) % w
+        sparse[ky, kx] = depth[ky, kx]
     return rgb, depth[None], sparse[None], KINDS.index(kind)
 
 
