@@ -416,22 +416,27 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
 
 
 class Batches:
-    """Draws batches on a background thread (numpy and OpenCV release the GIL): rgb uint8
-    (B,H,W,3), depth (B,1,H,W), sparse (B,1,H,W) or None, kinds (B,) int64."""
+    """Draws batches on background threads (numpy and OpenCV release the GIL): rgb uint8
+    (B,H,W,3), depth (B,1,H,W), sparse (B,1,H,W) or None, kinds (B,) int64. One worker
+    draws from `rng` itself; several (a GPU outruns one) each draw whole batches from
+    their own generator, spawned from `rng`, so the stream is still a function of the
+    seed but the order in which workers' batches arrive is not."""
 
-    def __init__(self, data, batch, rng, with_sparse, pin, prefetch=3):
-        self.data, self.batch, self.rng = data, batch, rng
+    def __init__(self, data, batch, rng, with_sparse, pin, workers=1, prefetch=3):
+        self.data, self.batch = data, batch
         self.with_sparse, self.pin = with_sparse, pin
-        self.q = queue.Queue(prefetch)
+        self.q = queue.Queue(max(prefetch, workers + 1))
         self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
+        rngs = [rng] if workers == 1 else rng.spawn(workers)
+        self.threads = [threading.Thread(target=self._run, args=(r,), daemon=True) for r in rngs]
+        for t in self.threads:
+            t.start()
 
-    def _run(self):
+    def _run(self, rng):
         try:
             while not self.stop.is_set():
-                idx = self.rng.integers(len(self.data), size=self.batch)
-                items = [draw_sample(*self.data.get(int(i)), self.rng, self.with_sparse) for i in idx]
+                idx = rng.integers(len(self.data), size=self.batch)
+                items = [draw_sample(*self.data.get(int(i)), rng, self.with_sparse) for i in idx]
                 out = [torch.from_numpy(np.stack([it[0] for it in items])),
                        torch.from_numpy(np.stack([it[1] for it in items])),
                        torch.from_numpy(np.stack([it[2] for it in items])) if self.with_sparse else None,
@@ -604,6 +609,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=os.cpu_count(), help="torch CPU threads (and data loading)")
     ap.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="threads drawing batches (augmentation, sparse patterns); more for a GPU")
     ap.add_argument("--amp", action="store_true", help="bfloat16 autocast (CUDA)")
     ap.add_argument("--log-every", type=int, default=10)
     ap.add_argument("--save-minutes", type=float, default=10.0)
@@ -621,6 +628,8 @@ def main(argv=None):
         ap.error("--data: give the synth folder(s) to train on (or --check-lidar)")
     if args.init and args.resume:
         ap.error("--init starts new training from weights; --resume continues a checkpoint: one of them")
+    if args.workers < 1:
+        ap.error(f"--workers {args.workers}: at least 1")
 
     torch.set_num_threads(max(1, args.threads))
     cv2.setNumThreads(1)
@@ -665,7 +674,7 @@ def main(argv=None):
     model.to(device).train()
     opt = make_optimizer(model, args.lr)
     step, elapsed_before = restore(opt, rng, resumed, sidecar, args.resume)
-    log(f"device {device}, {torch.get_num_threads()} threads, batch {args.batch}, lr {args.lr}, "
+    log(f"device {device}, {torch.get_num_threads()} threads, {args.workers} data workers, batch {args.batch}, lr {args.lr}, "
         f"budget {args.minutes} min" + (f", at most {args.max_steps} steps" if args.max_steps else "")
         + f"; writing {out}")
 
@@ -677,7 +686,7 @@ def main(argv=None):
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    batches = Batches(data, args.batch, rng, with_sparse, pin=device.type == "cuda")
+    batches = Batches(data, args.batch, rng, with_sparse, pin=device.type == "cuda", workers=args.workers)
     budget = args.minutes * 60
     t_start = time.time()
     last_save = t_start
