@@ -419,15 +419,16 @@ class Batches:
     """Draws batches on background threads (numpy and OpenCV release the GIL): rgb uint8
     (B,H,W,3), depth (B,1,H,W), sparse (B,1,H,W) or None, kinds (B,) int64. One worker
     draws from `rng` itself; several (a GPU outruns one) each draw whole batches from
-    their own generator, spawned from `rng`, so the stream is still a function of the
-    seed but the order in which workers' batches arrive is not."""
+    their own generator, seeded from `rng` (which that advances, so a resumed run draws
+    new samples), so the stream is a function of the seed but the order in which the
+    workers' batches arrive is not."""
 
     def __init__(self, data, batch, rng, with_sparse, pin, workers=1, prefetch=3):
         self.data, self.batch = data, batch
         self.with_sparse, self.pin = with_sparse, pin
         self.q = queue.Queue(max(prefetch, workers + 1))
         self.stop = threading.Event()
-        rngs = [rng] if workers == 1 else rng.spawn(workers)
+        rngs = [rng] if workers == 1 else [np.random.default_rng(int(x)) for x in rng.integers(2 ** 63, size=workers)]
         self.threads = [threading.Thread(target=self._run, args=(r,), daemon=True) for r in rngs]
         for t in self.threads:
             t.start()
