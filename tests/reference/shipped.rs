@@ -127,10 +127,10 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&mesh, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (iou3d, fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.732 and 0.930 on this room (weights/layout_synth_256x512.md); the
-    // fixed box (`eval layout --box 4x4x2.6`) scores 0.540 and 0.733.
+    // Measured 0.836 and 0.993 on this room (weights/layout_synth_256x512.md, part 3);
+    // the fixed box (`eval layout --box 4x4x2.6`) scores 0.540 and 0.733.
     assert!(
-        iou3d > 0.62 && fscore > 0.82,
+        iou3d > 0.78 && fscore > 0.95,
         "3D IoU {iou3d}, F-score@0.5 {fscore}"
     );
 
@@ -145,9 +145,9 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&fitted, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (fitted_iou3d, fitted_fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.842 and 0.995 (Chamfer 0.043 m² against the network's 0.134).
+    // Measured 0.858 and 0.999 (Chamfer 0.035 m² against the network's 0.046).
     assert!(
-        fitted_iou3d > 0.78 && fitted_fscore > 0.95 && fitted_iou3d > iou3d,
+        fitted_iou3d > 0.80 && fitted_fscore > 0.97 && fitted_iou3d > iou3d,
         "fitted: 3D IoU {fitted_iou3d}, F-score@0.5 {fitted_fscore}"
     );
 }
