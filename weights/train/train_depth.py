@@ -418,10 +418,9 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
 class Batches:
     """Draws batches on background threads (numpy and OpenCV release the GIL): rgb uint8
     (B,H,W,3), depth (B,1,H,W), sparse (B,1,H,W) or None, kinds (B,) int64. One worker
-    draws from `rng` itself; several (a GPU outruns one) each draw whole batches from
-    their own generator, seeded from `rng` (which that advances, so a resumed run draws
-    new samples), so the stream is a function of the seed but the order in which the
-    workers' batches arrive is not."""
+    draws from `rng` itself. Several (a GPU outruns one) each draw whole batches from a
+    generator seeded from `rng`, which advances it (a resumed run draws new samples);
+    the order in which their batches arrive is not reproducible."""
 
     def __init__(self, data, batch, rng, with_sparse, pin, workers=1, prefetch=3):
         self.data, self.batch = data, batch
@@ -675,8 +674,8 @@ def main(argv=None):
     model.to(device).train()
     opt = make_optimizer(model, args.lr)
     step, elapsed_before = restore(opt, rng, resumed, sidecar, args.resume)
-    log(f"device {device}, {torch.get_num_threads()} threads, {args.workers} data workers, batch {args.batch}, lr {args.lr}, "
-        f"budget {args.minutes} min" + (f", at most {args.max_steps} steps" if args.max_steps else "")
+    log(f"device {device}, {torch.get_num_threads()} threads, {args.workers} data workers, batch {args.batch}, "
+        f"lr {args.lr}, budget {args.minutes} min" + (f", at most {args.max_steps} steps" if args.max_steps else "")
         + f"; writing {out}")
 
     stop = {"signal": None}
