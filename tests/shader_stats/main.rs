@@ -1,8 +1,8 @@
 //! Every gpu-tier shader on a real GPU compiler without a GPU: Mesa's RADV driver on its
 //! null device (`RADV_FORCE_FAMILY`, no AMD hardware) compiles each pipeline variant
 //! with AMD's production compiler and reports its registers
-//! (`VK_KHR_pipeline_executable_properties`). The gpu tier must spill nothing and use
-//! at most 128 VGPRs on RDNA2 (navi21) and GCN5 (vega10); the table of both tiers is
+//! (`VK_KHR_pipeline_executable_properties`). The gpu tier must spill no register
+//! (vector or scalar) and use at most 128 VGPRs on RDNA2 (navi21) and GCN5 (vega10); the table of both tiers is
 //! printed (the cpu tier's for information: it is shaped for llvmpipe).
 //!
 //! RADV reads `RADV_FORCE_FAMILY` when its instance is made, so each family is compiled
@@ -53,32 +53,36 @@ fn gpu_tier_shaders_fit_amds_register_file() {
             "{family}: {stdout}\n{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        println!("{family}:");
+        let target = stdout.lines().find_map(|l| l.strip_prefix("target "));
+        println!("{family} ({}):", target.unwrap_or("no target reported"));
         println!(
-            "{:<32} {:>5} {:>6} {:>7} {:>6} {:>5}",
-            "module (tiers)", "VGPRs", "spills", "scratch", "LDS", "waves"
+            "{:<32} {:>5} {:>6} {:>5} {:>6} {:>7} {:>6} {:>5}",
+            "module (tiers)", "VGPRs", "spills", "SGPRs", "spills", "scratch", "LDS", "waves"
         );
         let mut seen = 0;
         for line in stdout.lines().filter_map(|l| l.strip_prefix("stats ")) {
             let (name, json) = line.split_once(' ').unwrap();
             let (tiers, stats): (String, Stats) = serde_json::from_str(json).unwrap();
             assert!(
-                ["VGPRs", "Spilled VGPRs"]
+                ["VGPRs", "Spilled VGPRs", "SGPRs", "Spilled SGPRs"]
                     .iter()
                     .all(|k| stats.contains_key(*k)),
                 "{family} {name}: the driver reported no register statistics: {stats:?}"
             );
             let get = |k: &str| stats.get(k).copied().unwrap_or(0);
             println!(
-                "{:<32} {:>5} {:>6} {:>7} {:>6} {:>5}",
+                "{:<32} {:>5} {:>6} {:>5} {:>6} {:>7} {:>6} {:>5}",
                 format!("{name} ({tiers})"),
                 get("VGPRs"),
                 get("Spilled VGPRs"),
+                get("SGPRs"),
+                get("Spilled SGPRs"),
                 get("Scratch size"),
                 get("LDS size"),
                 get("Subgroups per SIMD")
             );
-            if tiers.contains("gpu") && (get("Spilled VGPRs") > 0 || get("VGPRs") > MAX_VGPRS) {
+            let spills = get("Spilled VGPRs") + get("Spilled SGPRs");
+            if tiers.contains("gpu") && (spills > 0 || get("VGPRs") > MAX_VGPRS) {
                 failures.push(format!("{family} {name}: {stats:?}"));
             }
             seen += 1;
@@ -96,7 +100,7 @@ fn gpu_tier_shaders_fit_amds_register_file() {
     }
     assert!(
         failures.is_empty(),
-        "gpu-tier modules over budget (0 spills, <= {MAX_VGPRS} VGPRs): {failures:#?}"
+        "gpu-tier modules over budget (no spilled VGPR or SGPR, <= {MAX_VGPRS} VGPRs): {failures:#?}"
     );
 }
 
@@ -134,6 +138,14 @@ fn compile_all(family: &str) {
         }
     }
     let radv = Radv::open(family);
+    let t = &radv.target;
+    println!(
+        "target SPIR-V {}.{}, robustBufferAccess2 {}, workgroup memory zeroed by the driver {}",
+        t.spirv_version.0,
+        t.spirv_version.1,
+        t.robust_buffer_access2,
+        t.zero_initialize_workgroup_memory
+    );
     for (name, (tiers, source)) in &modules {
         let stats = radv.compile(name, source);
         let line = serde_json::to_string(&(tiers.join("+"), stats)).unwrap();
@@ -141,9 +153,12 @@ fn compile_all(family: &str) {
     }
 }
 
-/// SPIR-V 1.3 of a WGSL module as wgpu makes it, and its bindings (group, binding,
+/// The SPIR-V of a WGSL module as wgpu 30's Vulkan backend writes it for this device
+/// (`wgpu-hal`'s `Adapter::open`: its SPIR-V version for the device's Vulkan version,
+/// indices restricted, buffer accesses left to `robustBufferAccess2` where the device has
+/// it, workgroup memory zeroed by the driver), and its bindings (group, binding,
 /// uniform).
-fn spirv(name: &str, source: &str) -> (Vec<u32>, Vec<(u32, u32, bool)>) {
+fn spirv(name: &str, source: &str, target: &Target) -> (Vec<u32>, Vec<(u32, u32, bool)>) {
     let module = naga::front::wgsl::parse_str(source).unwrap_or_else(|e| panic!("{name}: {e}"));
     let info = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
@@ -153,8 +168,24 @@ fn spirv(name: &str, source: &str) -> (Vec<u32>, Vec<(u32, u32, bool)>) {
     .subgroup_operations(naga::valid::SubgroupOperationSet::all())
     .validate(&module)
     .unwrap_or_else(|e| panic!("{name}: {e:?}"));
+    let buffer = if target.robust_buffer_access2 {
+        naga::proc::BoundsCheckPolicy::Unchecked
+    } else {
+        naga::proc::BoundsCheckPolicy::Restrict
+    };
     let options = naga::back::spv::Options {
-        lang_version: (1, 3),
+        lang_version: target.spirv_version,
+        bounds_check_policies: naga::proc::BoundsCheckPolicies {
+            index: naga::proc::BoundsCheckPolicy::Restrict,
+            buffer,
+            image_load: buffer,
+            binding_array: naga::proc::BoundsCheckPolicy::Unchecked,
+        },
+        zero_initialize_workgroup_memory: if target.zero_initialize_workgroup_memory {
+            naga::back::spv::ZeroInitializeWorkgroupMemoryMode::Native
+        } else {
+            naga::back::spv::ZeroInitializeWorkgroupMemoryMode::Polyfill
+        },
         ..Default::default()
     };
     let pipeline = naga::back::spv::PipelineOptions {
@@ -180,6 +211,15 @@ struct Radv {
     instance: ash::Instance,
     device: ash::Device,
     executables: ash::khr::pipeline_executable_properties::Device,
+    target: Target,
+}
+
+/// What of the device decides how wgpu writes SPIR-V for it (`spirv`), enabled on the
+/// device as wgpu enables it.
+struct Target {
+    spirv_version: (u8, u8),
+    robust_buffer_access2: bool,
+    zero_initialize_workgroup_memory: bool,
 }
 
 impl Radv {
@@ -187,38 +227,80 @@ impl Radv {
         // SAFETY: plain Vulkan calls on objects made here, in order, on one thread.
         unsafe {
             let entry = ash::Entry::load().expect("the Vulkan loader (libvulkan1)");
-            let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_2);
+            let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_3);
             let instance = entry
                 .create_instance(
                     &vk::InstanceCreateInfo::default().application_info(&app),
                     None,
                 )
                 .expect("a Vulkan instance");
-            let physical = instance
+            let (physical, api) = instance
                 .enumerate_physical_devices()
                 .unwrap()
                 .into_iter()
-                .find(|&p| {
-                    let props = instance.get_physical_device_properties(p);
+                .map(|p| (p, instance.get_physical_device_properties(p)))
+                .find(|(_, props)| {
                     let name = CStr::from_ptr(props.device_name.as_ptr()).to_string_lossy();
                     name.to_lowercase().contains(family)
                 })
+                .map(|(p, props)| (p, props.api_version))
                 .unwrap_or_else(|| panic!("no RADV null device for {family}"));
+            let has_extension = |wanted: &CStr| {
+                instance
+                    .enumerate_device_extension_properties(physical)
+                    .unwrap()
+                    .iter()
+                    .any(|e| CStr::from_ptr(e.extension_name.as_ptr()) == wanted)
+            };
+            // wgpu's SPIR-V version for the device's Vulkan version.
+            let spirv_version = match (vk::api_version_major(api), vk::api_version_minor(api)) {
+                (1, 0) => (1, 0),
+                (1, 1) => (1, 3),
+                (1, 2) => (1, 5),
+                _ => (1, 6),
+            };
+            let mut robustness2 = vk::PhysicalDeviceRobustness2FeaturesEXT::default();
+            let mut vulkan13 = vk::PhysicalDeviceVulkan13Features::default();
+            let mut supported = vk::PhysicalDeviceFeatures2::default()
+                .push_next(&mut robustness2)
+                .push_next(&mut vulkan13);
+            instance.get_physical_device_features2(physical, &mut supported);
+            let target = Target {
+                spirv_version,
+                robust_buffer_access2: has_extension(ash::ext::robustness2::NAME)
+                    && robustness2.robust_buffer_access2 == vk::TRUE,
+                zero_initialize_workgroup_memory: spirv_version >= (1, 6)
+                    && vulkan13.shader_zero_initialize_workgroup_memory == vk::TRUE,
+            };
             let queue = [vk::DeviceQueueCreateInfo::default()
                 .queue_family_index(0)
                 .queue_priorities(&[1.0])];
-            let extensions = [ash::khr::pipeline_executable_properties::NAME.as_ptr()];
-            let mut features = vk::PhysicalDevicePipelineExecutablePropertiesFeaturesKHR::default()
-                .pipeline_executable_info(true);
+            let mut extensions = vec![ash::khr::pipeline_executable_properties::NAME.as_ptr()];
+            if target.robust_buffer_access2 {
+                extensions.push(ash::ext::robustness2::NAME.as_ptr());
+            }
+            let mut executable_info =
+                vk::PhysicalDevicePipelineExecutablePropertiesFeaturesKHR::default()
+                    .pipeline_executable_info(true);
+            let mut robust = vk::PhysicalDeviceRobustness2FeaturesEXT::default()
+                .robust_buffer_access2(target.robust_buffer_access2);
+            let mut zeroed = vk::PhysicalDeviceVulkan13Features::default()
+                .shader_zero_initialize_workgroup_memory(target.zero_initialize_workgroup_memory);
+            let core = vk::PhysicalDeviceFeatures::default()
+                .robust_buffer_access(target.robust_buffer_access2);
+            let mut info = vk::DeviceCreateInfo::default()
+                .queue_create_infos(&queue)
+                .enabled_extension_names(&extensions)
+                .enabled_features(&core)
+                .push_next(&mut executable_info);
+            if target.robust_buffer_access2 {
+                info = info.push_next(&mut robust);
+            }
+            if target.zero_initialize_workgroup_memory {
+                info = info.push_next(&mut zeroed);
+            }
             let device = instance
-                .create_device(
-                    physical,
-                    &vk::DeviceCreateInfo::default()
-                        .queue_create_infos(&queue)
-                        .enabled_extension_names(&extensions)
-                        .push_next(&mut features),
-                    None,
-                )
+                .create_device(physical, &info, None)
                 .expect("a device on the null winsys");
             let executables =
                 ash::khr::pipeline_executable_properties::Device::new(&instance, &device);
@@ -227,13 +309,14 @@ impl Radv {
                 instance,
                 device,
                 executables,
+                target,
             }
         }
     }
 
     /// The compiled module's statistics.
     fn compile(&self, name: &str, source: &str) -> Stats {
-        let (words, bindings) = spirv(name, source);
+        let (words, bindings) = spirv(name, source, &self.target);
         // SAFETY: as in `open`; every object made here is destroyed here.
         unsafe {
             let d = &self.device;
