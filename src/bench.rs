@@ -50,9 +50,10 @@ struct ConvShape {
     w: usize,
     k: usize,
     stride: usize,
+    groups: usize,
 }
 
-const CONV_SHAPES: [ConvShape; 3] = [
+const CONV_SHAPES: [ConvShape; 4] = [
     ConvShape {
         name: "conv2d 3x3 256->256 at 64x128",
         cin: 256,
@@ -61,6 +62,7 @@ const CONV_SHAPES: [ConvShape; 3] = [
         w: 128,
         k: 3,
         stride: 1,
+        groups: 1,
     },
     ConvShape {
         name: "conv2d 1x1 1024->256 at 32x64",
@@ -70,6 +72,7 @@ const CONV_SHAPES: [ConvShape; 3] = [
         w: 64,
         k: 1,
         stride: 1,
+        groups: 1,
     },
     ConvShape {
         name: "conv2d 7x7 s2 3->64 from 512x1024",
@@ -79,6 +82,18 @@ const CONV_SHAPES: [ConvShape; 3] = [
         w: 1024,
         k: 7,
         stride: 2,
+        groups: 1,
+    },
+    // DPC's layer-1 gates at 1024x2048 (memory-bound: 2 FLOP per tap).
+    ConvShape {
+        name: "depthwise 3x3 64 channels at 256x512",
+        cin: 64,
+        cout: 64,
+        h: 256,
+        w: 512,
+        k: 3,
+        stride: 1,
+        groups: 64,
     },
 ];
 
@@ -89,13 +104,14 @@ pub fn kernels(gpu: &Gpu, runs: usize, mut progress: impl FnMut(&str)) -> Result
         progress(s.name);
         let mut g = Graph::new();
         let x = g.input("x", &[1, s.cin, s.h, s.w])?;
-        let weight = seeded_values(1, s.cout * s.cin * s.k * s.k);
+        let weight = seeded_values(1, s.cout * s.cin / s.groups * s.k * s.k);
         let bias = seeded_values(2, s.cout);
         let conv = Conv2d {
             weight: &weight,
-            weight_shape: [s.cout, s.cin, s.k, s.k],
+            weight_shape: [s.cout, s.cin / s.groups, s.k, s.k],
             bias: Some(&bias),
             stride: [s.stride; 2],
+            groups: s.groups,
             padding: [s.k / 2; 2],
             pad_mode: [PadMode::Zeros, PadMode::Circular],
             activation: Activation::Relu,

@@ -24,11 +24,12 @@ pub(crate) const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl"
 pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl");
 
 /// Every shader the kernels dispatch: the one table of them.
-pub const SHADERS: [&Shader; 15] = [
+pub const SHADERS: [&Shader; 16] = [
     &conv2d::CONV2D,
     &conv2d::CONV2D_TILED,
     &conv2d::CONV2D_SPLIT_SUM,
     &conv2d::DEPTHWISE_CONV2D,
+    &conv2d::DEPTHWISE_CONV2D_TILED,
     &pool::MAXPOOL2D,
     &resize::RESIZE,
     &elementwise::ELEMENTWISE,

@@ -485,6 +485,78 @@ fn depthwise_conv_spherical_padding() {
     );
 }
 
+/// The gpu tier's depthwise tiles (64 columns x 8, 4 or 2 rows staged in workgroup
+/// memory): several tiles each way with ragged last ones, stride (2, 1), a 7x7
+/// stride-2 kernel (4-row tiles), one too wide for any tile (the shared kernel on the
+/// gpu tier too), and tiles over bound windows of channel planes.
+#[test]
+fn depthwise_conv_in_gpu_tier_tiles() {
+    check_conv(
+        "depthwise 3x3, 150 x 21 (3 x 3 tiles), reflect H, circular W, gated",
+        ConvCase {
+            shape: [1, 3, 21, 150],
+            cout: 3,
+            groups: 3,
+            mode: [PadMode::Reflect, PadMode::Circular],
+            activation: Activation::Sigmoid,
+            gate: true,
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 3x3 stride (2, 1), 70 wide, zeros, residual, ELU",
+        ConvCase {
+            shape: [2, 4, 19, 70],
+            cout: 4,
+            groups: 4,
+            stride: [2, 1],
+            activation: Activation::Elu { alpha: 1.0 },
+            residual: true,
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 7x7 stride 2, 140 x 30, reflect H, circular W, per-channel PReLU",
+        ConvCase {
+            shape: [1, 4, 30, 140],
+            cout: 4,
+            kernel: [7, 7],
+            stride: [2, 2],
+            padding: [3, 3],
+            mode: [PadMode::Reflect, PadMode::Circular],
+            groups: 4,
+            activation: Activation::Prelu(random(6, 4)),
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 13x13 stride 2 (no tile fits), 40 x 30, zeros",
+        ConvCase {
+            shape: [1, 2, 30, 40],
+            cout: 2,
+            kernel: [13, 13],
+            stride: [2, 2],
+            padding: [6, 6],
+            groups: 2,
+            ..Default::default()
+        },
+    );
+    let capped = tiers().map(|d| d.with_max_binding(64 << 10));
+    check_conv_on(
+        "depthwise 3x3 over windows of planes, 12 channels of 40 x 100, circular W",
+        ConvCase {
+            shape: [1, 12, 40, 100],
+            cout: 12,
+            groups: 12,
+            mode: [PadMode::Zeros, PadMode::Circular],
+            activation: Activation::Relu,
+            residual: true,
+            ..Default::default()
+        },
+        &[[&capped[0], &capped[1]]],
+    );
+}
+
 #[test]
 fn batch_norm_is_folded_exactly() {
     let (cin, cout) = (4, 6);

@@ -1,7 +1,8 @@
 //! `nn.Conv2d` with its fused epilogue (bias, folded batch norm, activation, residual
 //! or gate; nearest row upsampling folded in): `shaders/conv2d.wgsl` (the cpu tier) or
 //! `conv2d_tiled.wgsl` (the gpu tier) for dense and grouped convolutions,
-//! `depthwise_conv2d.wgsl` for groups == channels. The same
+//! `depthwise_conv2d.wgsl` (the cpu tier) or `depthwise_conv2d_tiled.wgsl` (the gpu
+//! tier) for groups == channels. The same
 //! kernel runs linear layers and matrix products as 1x1 convolutions over rows
 //! (`kernels::matmul`).
 
@@ -68,6 +69,9 @@ pub(crate) static CONV2D_SPLIT_SUM: Shader = Shader {
     },
 };
 
+/// The cpu tier's depthwise convolution; also the gpu tier's where the input of even a
+/// 2-row tile would not fit its workgroup memory (square kernels from 13 at stride 2,
+/// from 23 at stride 1).
 pub(crate) static DEPTHWISE_CONV2D: Shader = Shader {
     name: "depthwise_conv2d",
     tiers: &Tier::ALL,
@@ -75,6 +79,18 @@ pub(crate) static DEPTHWISE_CONV2D: Shader = Shader {
         wgsl(
             &[VEC4_LOADS],
             include_str!("../../../shaders/depthwise_conv2d.wgsl"),
+        )
+    },
+};
+
+/// The gpu tier's depthwise convolution: input tiles staged in workgroup memory.
+pub(crate) static DEPTHWISE_CONV2D_TILED: Shader = Shader {
+    name: "depthwise_conv2d_tiled",
+    tiers: &[Tier::Gpu],
+    source: |_| {
+        wgsl(
+            &[],
+            include_str!("../../../shaders/depthwise_conv2d_tiled.wgsl"),
         )
     },
 };

@@ -4,7 +4,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{CONV2D, CONV2D_SPLIT_SUM, CONV2D_TILED, DEPTHWISE_CONV2D};
+use super::{CONV2D, CONV2D_SPLIT_SUM, CONV2D_TILED, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_TILED};
 use crate::error::Result;
 use crate::gpu::Tier;
 use crate::graph::passes::{
@@ -84,6 +84,34 @@ pub(crate) struct DepthwiseConv2dParams {
     res_base: u32,
     flags: u32,
 }
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub(crate) struct DepthwiseTiledParams {
+    win: WindowParams,
+    in_base: u32,
+    in_h: u32,
+    in_w: u32,
+    in_plane: u32,
+    out_base: u32,
+    out_h: u32,
+    out_w: u32,
+    out_plane: u32,
+    tile_rows: u32,
+    tile_h: u32,
+    tile_w: u32,
+    ch_base: u32,
+    alpha_base: u32,
+    act: u32,
+    elu_alpha: f32,
+    res_base: u32,
+    flags: u32,
+}
+
+/// Output columns of a gpu-tier depthwise tile, and the input elements its workgroup
+/// memory holds (depthwise_conv2d_tiled.wgsl).
+const DW_TILE_COLS: usize = 64;
+const DW_TILE_ELEMS: usize = 2048;
 
 /// Geometry of one convolution over a batch of NCHW tensors.
 #[derive(Clone, Copy, Debug)]
@@ -723,6 +751,18 @@ pub(crate) fn plan(
     Ok(passes)
 }
 
+/// The gpu tier's depthwise tile for `g`: output rows per workgroup (8, 4 or 2, the
+/// most whose input footprint fits workgroup memory) and the footprint's rows and
+/// columns; `None` where even 2 rows do not fit.
+fn depthwise_tile(g: &ConvGeometry) -> Option<[usize; 3]> {
+    let ([kh, kw], [sh, sw]) = (g.window.kernel, g.window.stride);
+    let tile_w = (DW_TILE_COLS - 1) * sw + kw;
+    [8, 4, 2]
+        .into_iter()
+        .map(|rows| [rows, (rows - 1) * sh + kh, tile_w])
+        .find(|&[_, h, w]| h * w <= DW_TILE_ELEMS)
+}
+
 /// Plans a depthwise convolution: weights `(C, 1, kH, kW)` as given by PyTorch.
 pub(crate) fn plan_depthwise(
     limits: &Limits,
@@ -735,6 +775,7 @@ pub(crate) fn plan_depthwise(
     let slopes = !act.slopes(g.cout, node)?.is_empty();
     let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
     let weights = whole(bufs.weights, g.cout * g.window.taps());
+    let tile = depthwise_tile(g).filter(|_| limits.tier == Tier::Gpu);
     let windows = plane_windows(
         limits,
         node,
@@ -748,6 +789,43 @@ pub(crate) fn plan_depthwise(
     let mut passes = Vec::new();
     for win in windows {
         let (res_bind, res_base) = win.like_output.unwrap_or((DUMMY, 0));
+        let bindings = vec![win.input, weights, channel, res_bind, win.output];
+        if let Some([tile_rows, tile_h, tile_w]) = tile {
+            let params = DepthwiseTiledParams {
+                win: g.window.params(),
+                in_base: win.in_base,
+                in_h: g.h as u32,
+                in_w: g.w as u32,
+                in_plane: (g.h * g.w) as u32,
+                out_base: win.out_base,
+                out_h: g.out_h as u32,
+                out_w: g.out_w as u32,
+                out_plane: out_plane as u32,
+                tile_rows: tile_rows as u32,
+                tile_h: tile_h as u32,
+                tile_w: tile_w as u32,
+                ch_base: win.first as u32,
+                alpha_base: if slopes { g.cout as u32 } else { 0 },
+                act: act.code(),
+                elu_alpha: act.elu_alpha(),
+                res_base,
+                flags: Combine::flag(bufs.combine),
+            };
+            let tiles = [g.out_w.div_ceil(DW_TILE_COLS), g.out_h.div_ceil(tile_rows)];
+            if tiles.iter().any(|&t| t > 65535) {
+                return Err(crate::error::Error::shape(
+                    node,
+                    format!("{tiles:?} depthwise tiles exceed one dispatch"),
+                ));
+            }
+            passes.push(dispatch(
+                &DEPTHWISE_CONV2D_TILED,
+                &params,
+                bindings,
+                [tiles[0] as u32, tiles[1] as u32, win.channels as u32],
+            ));
+            continue;
+        }
         for &cols in &sweeps {
             let [wx, wy] = cols.workgroups(g.out_h, node)?;
             let params = DepthwiseConv2dParams {
@@ -771,7 +849,7 @@ pub(crate) fn plan_depthwise(
             passes.push(dispatch(
                 &DEPTHWISE_CONV2D,
                 &params,
-                vec![win.input, weights, channel, res_bind, win.output],
+                bindings.clone(),
                 [wx, wy, win.channels as u32],
             ));
         }
@@ -793,6 +871,31 @@ mod tests {
         let want = w[(33 * cin + 2) * taps + 1];
         assert_eq!(b[((cin + 2) * taps + 1) * CO_GROUP + 1], want);
         assert_eq!(b.iter().filter(|&&v| v != 0.0).count(), w.len());
+    }
+
+    #[test]
+    fn depthwise_tiles_fit_workgroup_memory() {
+        let geometry = |k: usize, stride: [usize; 2]| ConvGeometry {
+            groups: 8,
+            cin: 8,
+            cout: 8,
+            window: Window2d {
+                kernel: [k, k],
+                stride,
+                pad: [k / 2; 2],
+                mode: [crate::kernels::PadMode::Zeros; 2],
+            },
+            ..ConvGeometry::rows(1, 8, 64, 8)
+        };
+        // 3x3: 8 rows of 64 read 10 x 66 inputs; at stride (2, 1), 17 x 66.
+        assert_eq!(depthwise_tile(&geometry(3, [1, 1])), Some([8, 10, 66]));
+        assert_eq!(depthwise_tile(&geometry(3, [2, 1])), Some([8, 17, 66]));
+        // 7x7 stride 2: 8 rows would read 21 x 133 > 2048, 4 rows read 13 x 133.
+        assert_eq!(depthwise_tile(&geometry(7, [2, 2])), Some([4, 13, 133]));
+        assert_eq!(depthwise_tile(&geometry(12, [2, 2])), Some([2, 14, 138]));
+        assert_eq!(depthwise_tile(&geometry(13, [2, 2])), None);
+        assert_eq!(depthwise_tile(&geometry(22, [1, 1])), Some([2, 23, 85]));
+        assert_eq!(depthwise_tile(&geometry(23, [1, 1])), None);
     }
 
     #[test]
