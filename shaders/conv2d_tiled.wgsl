@@ -8,8 +8,10 @@
 // [ci][tap][32], `group_weights`: 16 lanes read a row's 16 vec4s, two runs of 128
 // contiguous bytes, one per group) and 8 x 64 input values gathered through the padding
 // (zeros, circular, reflect) by index arithmetic, each lane 4 neighbouring pixels and
-// neighbouring lanes the next 4. Each thread keeps 8 channels x 4 pixels in registers;
-// the 16 lanes of a channel octet store 64 consecutive pixels. Params, bindings and the epilogue: conv2d_params.wgsl.
+// neighbouring lanes the next 4 (one vec4 load for 1x1 kernels, `INPUT_QUADS`). Each
+// thread keeps 8 channels x 4 pixels in registers; the 16 lanes of a channel octet
+// store 64 consecutive pixels (the rows layout: `store_rows`). Params, bindings and
+// the epilogue: conv2d_params.wgsl.
 //
 // A split reduction (plan.rs, `Split`; layers with too few tiles to fill a GPU) runs
 // its parts side by side: workgroup z is part * channel-group pairs + pair, each part
@@ -39,7 +41,7 @@ struct Stage {
 // offset) are `iy0`, `ix0`; zeros past the part's reduction (`k_end`), the pass's
 // channels (`w_live`) and its pixels (`live`).
 fn stage(k: u32, k_end: u32, w_at: u32, w_live: bool, iy0: vec4<i32>, ix0: vec4<i32>,
-         live: vec4<bool>) -> Stage {
+         live: vec4<bool>, q0: u32) -> Stage {
     var s = Stage(vec4<f32>(0.0), vec4<f32>(0.0));
     if (k >= k_end) {
         return s;
@@ -53,6 +55,10 @@ fn stage(k: u32, k_end: u32, w_at: u32, w_live: bool, iy0: vec4<i32>, ix0: vec4<
         s.weights = w[w_at + (ci * p.win.k_h * p.win.k_w + ky * p.win.k_w + kx) * 8u];
     }
     let plane = p.in_base + ci * p.in_plane;
+    if ((p.flags & INPUT_QUADS) != 0u && all(live)) {
+        s.inputs = src[(plane + q0) / 4u];
+        return s;
+    }
     for (var j = 0u; j < 4u; j++) {
         if (live[j]) {
             let iy = pad_index(iy0[j] + i32(ky), i32(p.in_h), p.win.mode_h);
@@ -91,14 +97,14 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     let octet = t / 16u;
     let px_quad = t % 16u;
     var acc = array<vec4<f32>, 8>();
-    var next = stage(k_begin + stage_k, k_end, w_at, w_live, iy0, ix0, live);
+    var next = stage(k_begin + stage_k, k_end, w_at, w_live, iy0, ix0, live, q.x);
     var buf = 0u;
     for (var k0 = k_begin; k0 < k_end; k0 += TILE_K) {
         let row = buf + stage_k * 16u;
         weights_tile[row + lane] = next.weights;
         input_tile[row + lane] = next.inputs;
         workgroupBarrier();
-        next = stage(k0 + TILE_K + stage_k, k_end, w_at, w_live, iy0, ix0, live);
+        next = stage(k0 + TILE_K + stage_k, k_end, w_at, w_live, iy0, ix0, live, q.x);
         for (var k = 0u; k < TILE_K; k++) {
             let at = buf + k * 16u;
             let a0 = weights_tile[at + 2u * octet];
@@ -114,6 +120,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             acc[7] = fma(b, vec4<f32>(a1.w), acc[7]);
         }
         buf = 128u - buf;
+    }
+    if (p.out_sq != 1u) {
+        store_rows(acc, tile, pixels, pair, octet, px_quad, t);
+        return;
     }
     for (var j = 0u; j < 8u; j++) {
         let co = pair * 64u + 8u * octet + j;
@@ -131,4 +141,56 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             }
         }
     }
+}
+
+// A tile of the rows layout (`out_sq` = channels: linear layers, matrix products),
+// where a thread's pixels lie a row of channels apart: stored through workgroup memory
+// (both tiles, free after the reduction) half by half, 32 channels x 64 pixels at a
+// time as [pixel][channel quad], so that 8 neighbouring lanes store one pixel's 32
+// channels, 128 contiguous bytes, where each lane would store 32 scattered values.
+fn store_rows(acc: array<vec4<f32>, 8>, tile: u32, pixels: u32, pair: u32, octet: u32,
+              px_quad: u32, t: u32) {
+    for (var half = 0u; half < 2u; half++) {
+        workgroupBarrier();
+        if (octet / 4u == half) {
+            for (var i = 0u; i < 4u; i++) {
+                let slot = (4u * px_quad + i) * 8u + (octet % 4u) * 2u;
+                put_quad(slot, vec4<f32>(acc[0][i], acc[1][i], acc[2][i], acc[3][i]));
+                put_quad(slot + 1u, vec4<f32>(acc[4][i], acc[5][i], acc[6][i], acc[7][i]));
+            }
+        }
+        workgroupBarrier();
+        for (var r = 0u; r < 4u; r++) {
+            let e = t + 128u * r;
+            let q = tile + e / 8u;
+            if (q >= pixels) {
+                continue;
+            }
+            let v = get_quad(e);
+            for (var j = 0u; j < 4u; j++) {
+                let co = pair * 64u + half * 32u + (e % 8u) * 4u + j;
+                if (co >= p.co_first && co < p.cout) {
+                    let c = p.ch_base + co;
+                    let alpha = select(p.elu_alpha, channel[p.alpha_base + c], p.act == ACT_PRELU);
+                    store_one(co, c, alpha, v[j], q);
+                }
+            }
+        }
+    }
+}
+
+// Quad `i` of the 512 of both workgroup tiles.
+fn put_quad(i: u32, v: vec4<f32>) {
+    if (i < 256u) {
+        weights_tile[i] = v;
+    } else {
+        input_tile[i - 256u] = v;
+    }
+}
+
+fn get_quad(i: u32) -> vec4<f32> {
+    if (i < 256u) {
+        return weights_tile[i];
+    }
+    return input_tile[i - 256u];
 }

@@ -386,6 +386,20 @@ fn conv_1x1_batch_2_residual_relu() {
             ..Default::default()
         },
     );
+    // Planes of a multiple of 4 pixels: the gpu tier loads a lane's 4 pixels as one
+    // vec4 (two tiles, the second half full; batch 1's planes at element 1248).
+    check_conv(
+        "conv 1x1, batch 2, 8 x 12, gated sigmoid",
+        ConvCase {
+            shape: [2, 13, 8, 12],
+            cout: 40,
+            kernel: [1, 1],
+            padding: [0, 0],
+            activation: Activation::Sigmoid,
+            gate: true,
+            ..Default::default()
+        },
+    );
 }
 
 #[test]
@@ -611,8 +625,16 @@ fn batch_norm_is_folded_exactly() {
 
 #[test]
 fn linear_over_rows() {
-    let (rows, k, n) = (15, 37, 70);
-    let x = HostTensor::new(&[3, 5, k], random(21, rows * k));
+    // 15 rows: every input read one pixel at a time; 100: in vec4s on the gpu tier,
+    // a tile and a partial one. 70 outputs: two channel-group pairs, one partial.
+    for (batch, rows_each) in [(3, 5), (2, 50)] {
+        linear_case(batch, rows_each);
+    }
+}
+
+fn linear_case(batch: usize, rows_each: usize) {
+    let (rows, k, n) = (batch * rows_each, 37, 70);
+    let x = HostTensor::new(&[batch, rows_each, k], random(21, rows * k));
     let w = random(22, n * k);
     let b = random(23, n);
     let want: Vec<f32> = (0..rows * n)
@@ -629,8 +651,8 @@ fn linear_over_rows() {
             g.linear("y", ids[0], &w, Some(&b), Activation::Relu)
                 .unwrap()
         });
-        assert_eq!(got.shape, vec![3, 5, n]);
-        let name = format!("linear + ReLU ({} tier)", device.tier().name());
+        assert_eq!(got.shape, vec![batch, rows_each, n]);
+        let name = format!("linear + ReLU, {rows} rows ({} tier)", device.tier().name());
         assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
     }
 }

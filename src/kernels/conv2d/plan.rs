@@ -34,6 +34,8 @@ const ACCUMULATE: u32 = 1;
 const EPILOGUE: u32 = 2;
 const RESIDUAL: u32 = 4;
 const GATE: u32 = 8;
+/// conv2d_tiled.wgsl: a lane's 4 pixels are one aligned vec4 of the input (1x1 kernels).
+const INPUT_QUADS: u32 = 16;
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -561,7 +563,7 @@ impl Split {
             out_sc: (g.out_h * g.out_w) as u32,
             out_sq: 1,
             res_base: 0,
-            flags: 0,
+            flags: params.flags & INPUT_QUADS,
             ..common
         };
         let sum = Conv2dParams {
@@ -657,6 +659,15 @@ pub(crate) fn plan(
             (vec![all], &CONV2D_TILED)
         }
     };
+    // A 1x1 kernel at stride 1 without padding reads input element `plane + q` for
+    // output pixel q: the gpu tier loads a lane's 4 pixels as one vec4 where planes
+    // and the window's base are multiples of 4 elements.
+    let quads = limits.tier == Tier::Gpu
+        && g.window.kernel == [1, 1]
+        && g.window.stride == [1, 1]
+        && g.window.pad == [0, 0]
+        && !g.upsample_rows
+        && in_plane % 4 == 0;
     let ci_windows: Vec<u64> = (0..cin_g as u64).step_by(ci_step as usize).collect();
     let split = Split::of(limits, g);
     let mut passes = Vec::new();
@@ -698,6 +709,9 @@ pub(crate) fn plan(
                 let w_len = (blk.groups as u64 - 1) * group_weights + nci * per_ci_weights;
                 let (w_bind, w_base) = limits.window(bufs.weights, w_start, w_len);
                 let mut flags = if i > 0 { ACCUMULATE } else { 0 };
+                if quads && in_base % 4 == 0 {
+                    flags |= INPUT_QUADS;
+                }
                 if i + 1 == ci_windows.len() {
                     flags |= EPILOGUE;
                     flags |= Combine::flag(bufs.combine);
