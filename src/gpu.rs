@@ -94,7 +94,8 @@ impl Tier {
 }
 
 /// What the gpu tier's kernels may use: threads per workgroup and workgroup memory
-/// (conv2d_tiled uses 128 and 8 KiB, lstm_step_tiled 128 and 2 KiB).
+/// (conv2d_tiled and depthwise_conv2d_tiled use 128 and 8 KiB, lstm_step_tiled 128 and
+/// 2 KiB).
 const GPU_TIER_THREADS: u32 = 128;
 const GPU_TIER_WORKGROUP_BYTES: u32 = 8192;
 
@@ -248,14 +249,20 @@ impl Gpu {
             pipelines: Mutex::new(HashMap::new()),
             health,
         };
-        match std::env::var("PANO_GPU_TIER") {
-            Ok(name) => {
-                let tier = Tier::parse(&name)
-                    .ok_or_else(|| Error::Gpu(format!("PANO_GPU_TIER={name:?}: use cpu or gpu")))?;
-                gpu.with_tier(tier)
+        if let Ok(name) = std::env::var("PANO_GPU_TIER") {
+            let tier = Tier::parse(&name)
+                .ok_or_else(|| Error::Gpu(format!("PANO_GPU_TIER={name:?}: use cpu or gpu")))?;
+            return gpu.with_tier(tier);
+        }
+        match gpu.tier.missing(&gpu.limits()) {
+            Some(missing) => {
+                log::warn!(
+                    "{}: {missing}; running the cpu tier's kernels",
+                    gpu.health.adapter
+                );
+                gpu.with_tier(Tier::Cpu)
             }
-            Err(_) if gpu.tier.missing(&gpu.limits()).is_some() => gpu.with_tier(Tier::Cpu),
-            Err(_) => Ok(gpu),
+            None => Ok(gpu),
         }
     }
 
@@ -440,5 +447,40 @@ impl Shader {
             compilation_options: Default::default(),
             cache: None,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_adapters_get_the_cpu_tier_and_gpus_the_gpu_tier() {
+        use wgpu::DeviceType::*;
+        for (device_type, tier) in [
+            (Cpu, Tier::Cpu),
+            (DiscreteGpu, Tier::Gpu),
+            (IntegratedGpu, Tier::Gpu),
+            (VirtualGpu, Tier::Gpu),
+            (Other, Tier::Gpu),
+        ] {
+            let info = wgpu::AdapterInfo::new(device_type, wgpu::Backend::Vulkan);
+            assert_eq!(Tier::for_adapter(&info), tier, "{device_type:?}");
+        }
+    }
+
+    #[test]
+    fn the_gpu_tier_names_the_limit_a_device_lacks() {
+        let small = wgpu::Limits {
+            max_compute_workgroup_storage_size: 4096,
+            ..wgpu::Limits::default()
+        };
+        let why = Tier::Gpu.missing(&small).expect("4 KiB is too little");
+        assert!(
+            why.contains("max_compute_workgroup_storage_size is 4096"),
+            "{why}"
+        );
+        assert_eq!(Tier::Gpu.missing(&wgpu::Limits::default()), None);
+        assert_eq!(Tier::Cpu.missing(&small), None);
     }
 }

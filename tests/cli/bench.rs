@@ -35,6 +35,8 @@ fn bench_json_reports_a_size_a_model_cannot_take() {
     let json = String::from_utf8(out.stdout).unwrap();
     let report: serde_json::Value =
         serde_json::from_str(&json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+    // lavapipe is a CPU adapter: the cpu tier, named in the report.
+    assert_eq!(report["tier"], "cpu", "{json}");
     let row = &report["models"][0];
     assert_eq!(row["model"], "DPC", "{json}");
     assert_eq!(row["res"], "64x96", "{json}");
