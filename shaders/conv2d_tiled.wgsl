@@ -147,16 +147,22 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
 // where a thread's pixels lie a row of channels apart: stored through workgroup memory
 // (both tiles, free after the reduction) half by half, 32 channels x 64 pixels at a
 // time as [pixel][channel quad], so that 8 neighbouring lanes store one pixel's 32
-// channels, 128 contiguous bytes, where each lane would store 32 scattered values.
+// channels, 128 contiguous bytes over their 4 stores, where each lane would store 32
+// scattered values. Pixel x's quads are kept in the order quad ^ (x / 4 % 8), so that
+// the 16 lanes of an octet, 4 pixels apart, write 8 different quads of their rows
+// rather than 16 writes 512 bytes apart, on one bank.
 fn store_rows(acc: array<vec4<f32>, 8>, tile: u32, pixels: u32, pair: u32, octet: u32,
               px_quad: u32, t: u32) {
     for (var half = 0u; half < 2u; half++) {
         workgroupBarrier();
         if (octet / 4u == half) {
             for (var i = 0u; i < 4u; i++) {
-                let slot = (4u * px_quad + i) * 8u + (octet % 4u) * 2u;
-                put_quad(slot, vec4<f32>(acc[0][i], acc[1][i], acc[2][i], acc[3][i]));
-                put_quad(slot + 1u, vec4<f32>(acc[4][i], acc[5][i], acc[6][i], acc[7][i]));
+                let row = (4u * px_quad + i) * 8u;
+                let quad = (octet % 4u) * 2u;
+                put_quad(row + (quad ^ (px_quad % 8u)),
+                         vec4<f32>(acc[0][i], acc[1][i], acc[2][i], acc[3][i]));
+                put_quad(row + ((quad + 1u) ^ (px_quad % 8u)),
+                         vec4<f32>(acc[4][i], acc[5][i], acc[6][i], acc[7][i]));
             }
         }
         workgroupBarrier();
@@ -167,8 +173,9 @@ fn store_rows(acc: array<vec4<f32>, 8>, tile: u32, pixels: u32, pair: u32, octet
                 continue;
             }
             let v = get_quad(e);
+            let quad = (e % 8u) ^ (e / 32u % 8u);
             for (var j = 0u; j < 4u; j++) {
-                let co = pair * 64u + half * 32u + (e % 8u) * 4u + j;
+                let co = pair * 64u + half * 32u + quad * 4u + j;
                 if (co >= p.co_first && co < p.cout) {
                     let c = p.ch_base + co;
                     let alpha = select(p.elu_alpha, channel[p.alpha_base + c], p.act == ACT_PRELU);

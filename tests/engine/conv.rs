@@ -129,9 +129,9 @@ fn conv_split_reduction_on_the_gpu_tier() {
             },
         ),
         (
-            "1x1 600 -> 40, sigmoid times a gate: parts of 304 and 296",
+            "1x1 600 -> 40 at 4x7 (vec4 inputs), sigmoid times a gate: parts of 304 and 296",
             ConvCase {
-                shape: [1, 600, 3, 7],
+                shape: [1, 600, 4, 7],
                 cout: 40,
                 kernel: [1, 1],
                 padding: [0, 0],
@@ -239,6 +239,18 @@ fn conv_in_binding_windows_on_both_tiers() {
             mode: [PadMode::Zeros, PadMode::Circular],
             activation: Activation::Relu,
             residual: true,
+            ..Default::default()
+        },
+        &devices,
+    );
+    check_conv_on(
+        "1x1 over windows (vec4 inputs), 40 -> 70 channels",
+        ConvCase {
+            shape: [1, 40, 24, 40],
+            cout: 70,
+            kernel: [1, 1],
+            padding: [0, 0],
+            activation: Activation::Relu,
             ..Default::default()
         },
         &devices,
@@ -387,7 +399,7 @@ fn conv_1x1_batch_2_residual_relu() {
         },
     );
     // Planes of a multiple of 4 pixels: the gpu tier loads a lane's 4 pixels as one
-    // vec4 (two tiles, the second half full; batch 1's planes at element 1248).
+    // vec4 (96 pixels: a tile of 64 and one of 32).
     check_conv(
         "conv 1x1, batch 2, 8 x 12, gated sigmoid",
         ConvCase {

@@ -215,7 +215,8 @@ struct Radv {
 }
 
 /// What of the device decides how wgpu writes SPIR-V for it (`spirv`), enabled on the
-/// device as wgpu enables it.
+/// device as wgpu enables it. Driver-zeroed workgroup memory is taken from Vulkan 1.3
+/// (RADV's version), not from the 1.2 extension that wgpu also accepts.
 struct Target {
     spirv_version: (u8, u8),
     robust_buffer_access2: bool,
@@ -265,10 +266,12 @@ impl Radv {
                 .push_next(&mut robustness2)
                 .push_next(&mut vulkan13);
             instance.get_physical_device_features2(physical, &mut supported);
+            let robust_buffer_access = supported.features.robust_buffer_access == vk::TRUE;
             let target = Target {
                 spirv_version,
                 robust_buffer_access2: has_extension(ash::ext::robustness2::NAME)
-                    && robustness2.robust_buffer_access2 == vk::TRUE,
+                    && robustness2.robust_buffer_access2 == vk::TRUE
+                    && robust_buffer_access,
                 zero_initialize_workgroup_memory: spirv_version >= (1, 6)
                     && vulkan13.shader_zero_initialize_workgroup_memory == vk::TRUE,
             };
@@ -286,8 +289,13 @@ impl Radv {
                 .robust_buffer_access2(target.robust_buffer_access2);
             let mut zeroed = vk::PhysicalDeviceVulkan13Features::default()
                 .shader_zero_initialize_workgroup_memory(target.zero_initialize_workgroup_memory);
-            let core = vk::PhysicalDeviceFeatures::default()
-                .robust_buffer_access(target.robust_buffer_access2);
+            // wgpu enables robustBufferAccess wherever the device has it.
+            let core = vk::PhysicalDeviceFeatures::default().robust_buffer_access(
+                instance
+                    .get_physical_device_features(physical)
+                    .robust_buffer_access
+                    == vk::TRUE,
+            );
             let mut info = vk::DeviceCreateInfo::default()
                 .queue_create_infos(&queue)
                 .enabled_extension_names(&extensions)

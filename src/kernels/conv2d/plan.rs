@@ -789,7 +789,13 @@ pub(crate) fn plan_depthwise(
     let slopes = !act.slopes(g.cout, node)?.is_empty();
     let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
     let weights = whole(bufs.weights, g.cout * g.window.taps());
-    let tile = depthwise_tile(g).filter(|_| limits.tier == Tier::Gpu);
+    // Tiles are workgroups x (columns) and y (rows): at most 65535 each, else the
+    // shared kernel, which spreads its lanes over both.
+    let tile = depthwise_tile(g).filter(|&[rows, ..]| {
+        limits.tier == Tier::Gpu
+            && g.out_w.div_ceil(DW_TILE_COLS) <= 65535
+            && g.out_h.div_ceil(rows) <= 65535
+    });
     let windows = plane_windows(
         limits,
         node,
@@ -826,12 +832,6 @@ pub(crate) fn plan_depthwise(
                 flags: Combine::flag(bufs.combine),
             };
             let tiles = [g.out_w.div_ceil(DW_TILE_COLS), g.out_h.div_ceil(tile_rows)];
-            if tiles.iter().any(|&t| t > 65535) {
-                return Err(crate::error::Error::shape(
-                    node,
-                    format!("{tiles:?} depthwise tiles exceed one dispatch"),
-                ));
-            }
             passes.push(dispatch(
                 &DEPTHWISE_CONV2D_TILED,
                 &params,
@@ -910,6 +910,84 @@ mod tests {
         assert_eq!(depthwise_tile(&geometry(13, [2, 2])), None);
         assert_eq!(depthwise_tile(&geometry(22, [1, 1])), Some([2, 23, 85]));
         assert_eq!(depthwise_tile(&geometry(23, [1, 1])), None);
+    }
+
+    /// Each pass's shader name and, for convolutions, its flags.
+    fn planned(passes: &[Pass]) -> Vec<(&'static str, u32)> {
+        passes
+            .iter()
+            .filter_map(|p| match p {
+                Pass::Dispatch { shader, params, .. } => {
+                    let flags = if shader.name.starts_with("conv2d") {
+                        bytemuck::pod_read_unaligned::<Conv2dParams>(params).flags
+                    } else {
+                        0
+                    };
+                    Some((shader.name, flags))
+                }
+                Pass::Copy { .. } => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_gpu_tier_plans_its_own_kernels() {
+        let bufs = ConvBuffers {
+            input: Buf::Tensor(0),
+            weights: Buf::Const(0),
+            weights_batch: 0,
+            channel: Buf::Const(1),
+            combine: None,
+            output: Buf::Tensor(1),
+            scratch: Buf::Scratch,
+        };
+        let limits = |tier| Limits {
+            max_binding: 128 << 20,
+            alignment: 256,
+            tier,
+        };
+        let act = Activation::Identity;
+        let window = |k: usize| Window2d {
+            kernel: [k, k],
+            stride: [1, 1],
+            pad: [k / 2; 2],
+            mode: [crate::kernels::PadMode::Zeros; 2],
+        };
+        let depthwise = ConvGeometry {
+            groups: 8,
+            h: 16,
+            w: 32,
+            out_h: 16,
+            out_w: 32,
+            window: window(3),
+            out_layout: OutLayout::Planar,
+            ..ConvGeometry::rows(1, 8, 1, 8)
+        };
+        let plan_dw =
+            |tier| planned(&plan_depthwise(&limits(tier), "dw", &depthwise, &bufs, &act).unwrap());
+        assert_eq!(plan_dw(Tier::Gpu), [("depthwise_conv2d_tiled", 0)]);
+        assert!(plan_dw(Tier::Cpu).iter().all(|p| p.0 == "depthwise_conv2d"));
+        // A 1x1 kernel over 64 rows (planes of 64 elements) reads vec4s on the gpu
+        // tier; over 63 rows, or with a 3x3 kernel, pixel by pixel.
+        let flags =
+            |tier, g: &ConvGeometry| planned(&plan(&limits(tier), "c", g, &bufs, &act).unwrap());
+        let linear = ConvGeometry::rows(1, 16, 64, 16);
+        assert_eq!(
+            flags(Tier::Gpu, &linear),
+            [("conv2d_tiled", EPILOGUE | INPUT_QUADS)]
+        );
+        assert!(
+            flags(Tier::Cpu, &linear)
+                .iter()
+                .all(|p| p.1 & INPUT_QUADS == 0)
+        );
+        let odd = ConvGeometry::rows(1, 16, 63, 16);
+        assert_eq!(flags(Tier::Gpu, &odd), [("conv2d_tiled", EPILOGUE)]);
+        let conv3 = ConvGeometry {
+            groups: 1,
+            ..depthwise
+        };
+        assert_eq!(flags(Tier::Gpu, &conv3), [("conv2d_tiled", EPILOGUE)]);
     }
 
     #[test]
