@@ -38,8 +38,8 @@ const ACCUMULATE: u32 = 1u;   // add what dst holds (input-channel windows after
 const EPILOGUE: u32 = 2u;     // bias, residual, activation (last pass only)
 const RESIDUAL: u32 = 4u;     // add `residual` before the activation (ResNet blocks)
 const GATE: u32 = 8u;         // multiply by `residual` after the activation (gated convs)
-const INPUT_QUADS: u32 = 16u; // gpu tier: 4 output pixels from 4 pixel q (q % 4 == 0)
-                              // read one aligned vec4 at input element plane + q (1x1)
+const INPUT_QUADS: u32 = 16u; // gpu tier, 1x1 kernels: a lane's pixels q .. q + 3
+                              // (q % 4 == 0) are the aligned vec4 at plane + q
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;

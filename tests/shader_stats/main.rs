@@ -2,8 +2,9 @@
 //! null device (`RADV_FORCE_FAMILY`, no AMD hardware) compiles each pipeline variant
 //! with AMD's production compiler and reports its registers
 //! (`VK_KHR_pipeline_executable_properties`). The gpu tier must spill no register
-//! (vector or scalar) and use at most 128 VGPRs on RDNA2 (navi21) and GCN5 (vega10); the table of both tiers is
-//! printed (the cpu tier's for information: it is shaped for llvmpipe).
+//! (vector or scalar) and use at most 128 VGPRs on RDNA2 (navi21) and GCN5 (vega10);
+//! the table of both tiers is printed (the cpu tier's for information: it is shaped
+//! for llvmpipe).
 //!
 //! RADV reads `RADV_FORCE_FAMILY` when its instance is made, so each family is compiled
 //! in a child process of this binary (`PANO_SHADER_STATS_FAMILY`), which prints one
@@ -290,12 +291,8 @@ impl Radv {
             let mut zeroed = vk::PhysicalDeviceVulkan13Features::default()
                 .shader_zero_initialize_workgroup_memory(target.zero_initialize_workgroup_memory);
             // wgpu enables robustBufferAccess wherever the device has it.
-            let core = vk::PhysicalDeviceFeatures::default().robust_buffer_access(
-                instance
-                    .get_physical_device_features(physical)
-                    .robust_buffer_access
-                    == vk::TRUE,
-            );
+            let core =
+                vk::PhysicalDeviceFeatures::default().robust_buffer_access(robust_buffer_access);
             let mut info = vk::DeviceCreateInfo::default()
                 .queue_create_infos(&queue)
                 .enabled_extension_names(&extensions)
