@@ -40,6 +40,53 @@ pub struct Validity {
     pub mask: Option<Vec<bool>>,
 }
 
+/// Where a pixel's ground truth lies against the room's layout (its walls, floor and
+/// ceiling alone), for scoring the two apart: a network can get the room right and the
+/// things in it wrong.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Region {
+    /// Within [`REGION_TOLERANCE`] of the layout's range: the walls, floor and ceiling.
+    Room,
+    /// Nearer than that: furniture and whatever else stands in front of them (a ceiling
+    /// lowered below the layout's included).
+    Objects,
+}
+
+/// The relative distance from the layout's range within which a pixel is the room's.
+pub const REGION_TOLERANCE: f32 = 0.03;
+
+impl Region {
+    pub fn parse(name: &str) -> Option<Self> {
+        match name {
+            "room" => Some(Region::Room),
+            "objects" => Some(Region::Objects),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Region::Room => "room",
+            Region::Objects => "objects",
+        }
+    }
+
+    /// Which pixels of `gt` lie in this region of the room whose range along each
+    /// pixel's ray is `layout` (the ground truth's size; 0 where the ray leaves the
+    /// layout). Pixels beyond the layout (through doorways and windows) lie in neither.
+    pub fn mask(self, gt: &DepthMap, layout: &[f32]) -> Vec<bool> {
+        gt.metres
+            .iter()
+            .zip(layout)
+            .map(|(&g, &l)| {
+                let near = l > 0.0 && g < (1.0 - REGION_TOLERANCE) * l;
+                let on = l > 0.0 && (g - l).abs() <= REGION_TOLERANCE * l;
+                g.is_finite() && g > 0.0 && if self == Region::Room { on } else { near }
+            })
+            .collect()
+    }
+}
+
 /// The depth a prediction that is not positive is taken for in ratio and log metrics
 /// (metres).
 const MIN_PREDICTION: f64 = 1e-3;
@@ -270,6 +317,34 @@ fn ssim(pred: &DepthMap, gt: &DepthMap, valid: &[bool]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn regions_split_the_room_from_what_stands_in_it() {
+        // The layout 4 m away everywhere; the ground truth the wall (4.05 m), a thing at
+        // 2 m, a doorway's view at 6 m, no depth, and a pixel whose ray leaves the layout.
+        let layout = [4.0, 4.0, 4.0, 4.0, 0.0];
+        let gt = DepthMap {
+            width: 5,
+            height: 1,
+            metres: vec![4.05, 2.0, 6.0, 0.0, 3.0],
+        };
+        assert_eq!(
+            Region::Room.mask(&gt, &layout),
+            [true, false, false, false, false]
+        );
+        assert_eq!(
+            Region::Objects.mask(&gt, &layout),
+            [false, true, false, false, false]
+        );
+        // The boundary: 3% nearer is the room's, a little more the objects'.
+        let edge = DepthMap {
+            width: 2,
+            height: 1,
+            metres: vec![3.881, 3.879],
+        };
+        assert_eq!(Region::Room.mask(&edge, &layout[..2]), [true, false]);
+        assert_eq!(Region::Objects.mask(&edge, &layout[..2]), [false, true]);
+    }
 
     fn map(width: usize, height: usize, f: impl Fn(usize, usize) -> f32) -> DepthMap {
         DepthMap {

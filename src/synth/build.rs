@@ -10,7 +10,7 @@ use crate::geometry::mesh::{CUBOID_QUADS, TriangleMesh};
 use crate::geometry::polygon;
 use crate::synth::room::{
     CEILING, Cavity, FLOOR, ItemKind, LAMP, NEIGHBOUR_CEILING, NEIGHBOUR_FLOOR, NEIGHBOUR_WALL,
-    OUTDOORS, OpeningKind, Room, WALL,
+    OUTDOORS, OpeningKind, Room, WALL, WORKTOP,
 };
 
 /// A mesh under construction, a material per face.
@@ -281,6 +281,48 @@ pub fn scene(room: &Room) -> Result<Builder> {
         match item.kind {
             ItemKind::Cabinet | ItemKind::Curtain => {
                 b.cuboid(c.extend(s.z / 2.0), s / 2.0, item.yaw, m)
+            }
+            ItemKind::WallCabinet | ItemKind::Bulkhead => {
+                let high = s.z - item.bottom;
+                b.cuboid(
+                    c.extend(item.bottom + high / 2.0),
+                    Vec3::new(s.x / 2.0, s.y / 2.0, high / 2.0),
+                    item.yaw,
+                    m,
+                )
+            }
+            // A base cabinet set back under a worktop that overhangs its front.
+            ItemKind::Counter => {
+                let slab = 0.04;
+                let base = Vec3::new(s.x / 2.0, s.y / 2.0 - 0.03, (s.z - slab) / 2.0);
+                b.cuboid(at(0.0, -0.03).extend(base.z), base, item.yaw, m);
+                b.cuboid(
+                    c.extend(s.z - slab / 2.0),
+                    Vec3::new(s.x / 2.0, s.y / 2.0, slab / 2.0),
+                    item.yaw,
+                    WORKTOP,
+                );
+            }
+            ItemKind::Chair => {
+                let (seat, slab) = (0.45f32.min(s.z / 2.0), 0.05);
+                b.cuboid(
+                    c.extend(seat - slab / 2.0),
+                    Vec3::new(s.x / 2.0, s.y / 2.0, slab / 2.0),
+                    item.yaw,
+                    m,
+                );
+                let back = at(0.0, -s.y / 2.0 + 0.02);
+                b.cuboid(
+                    back.extend((seat + s.z) / 2.0),
+                    Vec3::new(s.x / 2.0, 0.02, (s.z - seat) / 2.0),
+                    item.yaw,
+                    m,
+                );
+                let leg = Vec3::new(0.02, 0.02, (seat - slab) / 2.0);
+                for (i, j) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+                    let p = at(i * (s.x / 2.0 - 0.03), j * (s.y / 2.0 - 0.03));
+                    b.cuboid(p.extend(leg.z), leg, item.yaw, m);
+                }
             }
             ItemKind::Column => b.cylinder(c.extend(0.0), s.x / 2.0, s.z, m),
             ItemKind::Table => {

@@ -82,7 +82,7 @@ fn describe(room: &Room, seed: u64, camera: &Camera) -> Value {
         "ambient": room.ambient,
         "items": room.items.iter().map(|i| json!({
             "kind": i.kind.name(), "centre": [i.centre.x, i.centre.y],
-            "size": [i.size.x, i.size.y, i.size.z], "yaw": i.yaw,
+            "size": [i.size.x, i.size.y, i.size.z], "bottom": i.bottom, "yaw": i.yaw,
             "material": room.materials[i.material].pattern.name(),
         })).collect::<Vec<_>>(),
         "lights": room.lights.iter().map(|l| json!({
@@ -293,6 +293,12 @@ mod tests {
             ("beds", kinds.get("bed").copied().unwrap_or(0)),
             ("plants", kinds.get("plant").copied().unwrap_or(0)),
             ("curtains", kinds.get("curtain").copied().unwrap_or(0)),
+            ("chairs", kinds.get("chair").copied().unwrap_or(0)),
+            ("counters", kinds.get("counter").copied().unwrap_or(0)),
+            (
+                "wall cabinets",
+                kinds.get("wall cabinet").copied().unwrap_or(0),
+            ),
         ] {
             assert!(n >= 3, "only {n} {what} in 80 scenes");
         }
@@ -372,7 +378,15 @@ mod tests {
 
     #[test]
     fn glossy_floors_mirror_the_light_sources_and_nothing_else_changes() {
-        let mut room = room_where(12, |r| r.materials[room::FLOOR].gloss == 0.0);
+        // A bare room with a window: furniture can hide the mirror images from the
+        // camera, and a lamp's is too small to be sure of at this size.
+        let mut room = room_where(12, |r| {
+            r.materials[room::FLOOR].gloss == 0.0
+                && r.items.is_empty()
+                && r.openings
+                    .iter()
+                    .any(|o| o.kind == room::OpeningKind::Window)
+        });
         room.bounces = 0; // the reflection alone: the bounces spread its light
         let [matt, glossy] =
             radiance_before_and_after(&room, |r| r.materials[room::FLOOR].gloss = 0.3);

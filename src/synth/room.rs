@@ -135,6 +135,15 @@ pub enum ItemKind {
     Plant,
     /// A curtain panel hanging to the floor beside a window.
     Curtain,
+    /// A seat on four legs with a back (local -y).
+    Chair,
+    /// A kitchen counter against a wall: a base cabinet under a worktop.
+    Counter,
+    /// Cabinets on a wall over a counter.
+    WallCabinet,
+    /// A lowered band of ceiling along a wall (a soffit hiding ducts), up into the
+    /// ceiling: not part of the room's layout, as in Structured3D's annotations.
+    Bulkhead,
 }
 
 impl ItemKind {
@@ -148,17 +157,22 @@ impl ItemKind {
             ItemKind::Bed => "bed",
             ItemKind::Plant => "plant",
             ItemKind::Curtain => "curtain",
+            ItemKind::Chair => "chair",
+            ItemKind::Counter => "counter",
+            ItemKind::WallCabinet => "wall cabinet",
+            ItemKind::Bulkhead => "bulkhead",
         }
     }
 }
 
-/// A piece of furniture standing on the floor: footprint `size.x` by `size.y` centred
-/// at `centre`, turned by `yaw`, `size.z` high.
+/// A piece of furniture: footprint `size.x` by `size.y` centred at `centre`, turned by
+/// `yaw`, from `bottom` (0 for what stands on the floor) up to `size.z`.
 #[derive(Clone, Debug)]
 pub struct Item {
     pub kind: ItemKind,
     pub centre: Vec2,
     pub size: Vec3,
+    pub bottom: f32,
     pub yaw: f32,
     pub material: usize,
 }
@@ -230,6 +244,8 @@ pub const NEIGHBOUR_CEILING: usize = 6;
 pub const OUTDOORS: usize = 7;
 /// Baseboards and door frames.
 pub const TRIM: usize = 8;
+/// Kitchen worktops: stone or laminate, one for the room.
+pub const WORKTOP: usize = 9;
 
 /// Floor areas (m², log-uniform) of rectangular rooms, from a small bathroom to a
 /// large living room, and of the bounding rectangle of Manhattan ones.
@@ -436,6 +452,26 @@ fn fits(poly: &[Vec2], shape: &[Vec2], margin: f32) -> bool {
     along_edges && poly.iter().all(|&v| !inside(shape, v))
 }
 
+/// Whether two convex outlines come within `margin` of each other (separating axes).
+fn overlap(a: &[Vec2], b: &[Vec2], margin: f32) -> bool {
+    let axes = |p: &[Vec2]| {
+        (0..p.len())
+            .map(|i| (p[(i + 1) % p.len()] - p[i]).perp().normalize_or_zero())
+            .collect::<Vec<_>>()
+    };
+    let span = |p: &[Vec2], axis: Vec2| {
+        p.iter()
+            .map(|v| v.dot(axis))
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), x| {
+                (lo.min(x), hi.max(x))
+            })
+    };
+    axes(a).into_iter().chain(axes(b)).all(|axis| {
+        let ((a0, a1), (b0, b1)) = (span(a, axis), span(b, axis));
+        a0 < b1 + margin && b0 < a1 + margin
+    })
+}
+
 fn random_point(rng: &mut StdRng, poly: &[Vec2], clearance: f32) -> Option<Vec2> {
     let lo = poly.iter().copied().reduce(Vec2::min)?;
     let hi = poly.iter().copied().reduce(Vec2::max)?;
@@ -542,6 +578,12 @@ fn sky(rng: &mut StdRng) -> Sky {
     }
 }
 
+/// A chair's footprint and the height of its back.
+fn chair_size(rng: &mut StdRng) -> Vec3 {
+    let w = rng.random_range(0.4..0.55);
+    Vec3::new(w, w, rng.random_range(0.8..1.0))
+}
+
 fn item_material(rng: &mut StdRng) -> Material {
     let base = palette_colour(rng, 0.15..0.9, 0.7);
     match rng.random_range(0..3) {
@@ -628,6 +670,7 @@ impl Room {
         } else {
             palette_colour(rng, 0.2..0.6, 0.4)
         };
+        let worktop = palette_colour(rng, 0.2..0.9, 0.15);
         room.baseboard = if rng.random_bool(0.75) {
             rng.random_range(0.06..0.14)
         } else {
@@ -643,6 +686,7 @@ impl Room {
             Material::new(Pattern::Plain, ceiling_colour, ceiling_colour, 1.0),
             Material::emissive(Vec3::ONE),
             Material::new(Pattern::Plain, trim, trim, 1.0),
+            Material::new(Pattern::Plaster, worktop, worktop * 0.8, 0.05),
         ];
         room.camera = room.camera_position(rng).extend(0.0);
         let headroom = room.ceiling.at(room.camera.truncate()) - 0.3;
@@ -653,6 +697,7 @@ impl Room {
         room.add_decals(rng);
         room.add_curtains(rng);
         room.add_items(rng);
+        room.add_bulkheads(rng);
         room.add_rugs(rng);
         room.add_lights(rng);
         room.add_sun(rng);
@@ -932,142 +977,382 @@ impl Room {
         ]
     }
 
+    /// Furniture after what the room is for (`Use`), then a few pieces of any kind: a
+    /// Structured3D furnished view has some 65% of its pixels on things in front of the
+    /// walls, where the 0-8 pieces placed anywhere before gave 4% (README, `pano-gpu
+    /// synth`). Tables get chairs, sofas a low table, beds night tables, counters wall
+    /// cabinets.
     fn add_items(&mut self, rng: &mut StdRng) {
-        let n = self.footprint.len();
-        let count = rng.random_range(0..9);
-        let camera = self.camera.truncate();
+        use ItemKind::*;
+        let (program, extra): (&[(ItemKind, u32, u32)], u32) = match rng.random_range(0..20) {
+            // Bare.
+            0..=3 => (&[], 2),
+            // Living.
+            4..=8 => (
+                &[
+                    (Sofa, 1, 2),
+                    (Cabinet, 1, 2),
+                    (Shelf, 0, 2),
+                    (Plant, 1, 3),
+                    (Chair, 0, 2),
+                ],
+                4,
+            ),
+            // Bedroom.
+            9..=12 => (
+                &[(Bed, 1, 1), (Cabinet, 1, 3), (Table, 0, 1), (Plant, 0, 1)],
+                3,
+            ),
+            // Kitchen.
+            13..=15 => (
+                &[
+                    (Counter, 2, 4),
+                    (Cabinet, 0, 2),
+                    (Table, 0, 1),
+                    (Plant, 0, 1),
+                ],
+                2,
+            ),
+            // Dining, study.
+            _ => (
+                &[(Table, 1, 3), (Shelf, 1, 3), (Cabinet, 0, 2), (Plant, 0, 2)],
+                4,
+            ),
+        };
+        let any = [
+            Cabinet, Table, Column, Shelf, Sofa, Plant, Plant, Chair, Counter,
+        ];
+        let mut wanted = Vec::new();
+        for &(kind, lo, hi) in program {
+            let n = rng.random_range(lo..=hi) as usize;
+            wanted.extend(std::iter::repeat_n(kind, n));
+        }
+        for _ in 0..rng.random_range(0..=extra) {
+            wanted.push(any[rng.random_range(0..any.len())]);
+        }
         let top = self.lowest_ceiling() - 0.1;
-        for _ in 0..count * 8 {
-            if self.items.len() == count {
-                break;
-            }
-            let kind = [
-                ItemKind::Cabinet,
-                ItemKind::Table,
-                ItemKind::Column,
-                ItemKind::Shelf,
-                ItemKind::Sofa,
-                ItemKind::Bed,
-                ItemKind::Plant,
-                ItemKind::Plant,
-            ][rng.random_range(0..8)];
-            let size = match kind {
-                ItemKind::Cabinet => Vec3::new(
-                    rng.random_range(0.4..2.0),
-                    rng.random_range(0.3..0.8),
-                    rng.random_range(0.4..2.2),
-                ),
-                ItemKind::Table => Vec3::new(
-                    rng.random_range(0.7..1.8),
-                    rng.random_range(0.6..1.1),
-                    rng.random_range(0.68..0.8),
-                ),
-                ItemKind::Column => {
-                    let r = rng.random_range(0.12..0.4);
-                    let full = rng.random_bool(0.3);
-                    Vec3::new(
-                        2.0 * r,
-                        2.0 * r,
-                        if full {
-                            top
-                        } else {
-                            rng.random_range(0.3..1.2)
-                        },
-                    )
+        for kind in wanted {
+            for _ in 0..8 {
+                if self.add_item(rng, kind, top) {
+                    break;
                 }
-                ItemKind::Shelf => Vec3::new(
-                    rng.random_range(0.6..1.6),
-                    rng.random_range(0.28..0.45),
-                    rng.random_range(1.0..2.1),
-                ),
-                ItemKind::Sofa => Vec3::new(
-                    rng.random_range(1.4..2.4),
-                    rng.random_range(0.8..1.0),
-                    rng.random_range(0.7..0.9),
-                ),
-                // Width along the wall, length from it, the headboard's height.
-                ItemKind::Bed => Vec3::new(
-                    rng.random_range(0.9..1.9),
-                    rng.random_range(1.9..2.1),
-                    rng.random_range(0.8..1.2),
-                ),
-                ItemKind::Plant => {
-                    let bush = rng.random_range(0.35..0.9);
-                    Vec3::new(bush, bush, rng.random_range(0.5..1.8))
-                }
-                ItemKind::Curtain => unreachable!("curtains hang beside windows (add_curtains)"),
-            };
-            let size = Vec3::new(size.x, size.y, size.z.min(top));
-            let against_wall = matches!(
-                kind,
-                ItemKind::Cabinet | ItemKind::Shelf | ItemKind::Sofa | ItemKind::Bed
-            ) || rng.random_bool(0.3);
-            let (centre, yaw) = if against_wall {
-                let wall = rng.random_range(0..n);
-                let (a, b) = (self.footprint[wall], self.footprint[(wall + 1) % n]);
-                let length = a.distance(b);
-                if length <= size.x + 0.1 {
-                    continue;
-                }
-                let d = (b - a) / length;
-                let inward = Vec2::new(-d.y, d.x);
-                let u = rng.random_range(size.x / 2.0 + 0.05..length - size.x / 2.0 - 0.05);
-                let (lo, hi) = (u - size.x / 2.0, u + size.x / 2.0);
-                let blocks_door = self
-                    .openings
-                    .iter()
-                    .map(|o| (o.wall, o.u0, o.u1))
-                    .chain(
-                        self.decals
-                            .iter()
-                            .filter(|d| d.kind == DecalKind::Door)
-                            .map(|d| (d.wall, d.u0, d.u1)),
-                    )
-                    .any(|(w, u0, u1)| w == wall && hi > u0 - 0.1 && lo < u1 + 0.1);
-                if blocks_door {
-                    continue;
-                }
-                (a + d * u + inward * (size.y / 2.0 + 0.02), d.y.atan2(d.x))
-            } else {
-                let Some(p) = random_point(rng, &self.footprint, 0.3) else {
-                    continue;
-                };
-                (p, rng.random_range(0.0..std::f32::consts::PI))
-            };
-            let material = self.materials.len();
-            let item = Item {
-                kind,
-                centre,
-                size,
-                yaw,
-                material,
-            };
-            let corners = item.corners();
-            let radius = size.truncate().length() / 2.0;
-            let clear_of_camera =
-                edge_distance(&corners, camera) > 0.5 && !inside(&corners, camera);
-            let clear_of_others = self.items.iter().all(|o| {
-                o.centre.distance(centre) > 0.8 * (radius + o.size.truncate().length() / 2.0)
-            });
-            if clear_of_camera && clear_of_others && fits(&self.footprint, &corners, 0.0) {
-                if kind == ItemKind::Plant {
-                    // The pot, then the leaves (material + 1).
-                    let pot = palette_colour(rng, 0.3..0.9, 0.5);
-                    self.materials
-                        .push(Material::new(Pattern::Plain, pot, pot, 1.0));
-                    let green = Vec3::new(0.12, 0.3, 0.08) * rng.random_range(0.6..1.4);
-                    self.materials.push(Material::new(
-                        Pattern::Foliage,
-                        green * 0.5,
-                        green * Vec3::new(1.4, 1.3, 1.0),
-                        rng.random_range(0.05..0.15),
-                    ));
-                } else {
-                    self.materials.push(item_material(rng));
-                }
-                self.items.push(item);
             }
         }
+    }
+
+    /// One try at placing a `kind` of a random size, with its companions; whether it
+    /// was placed.
+    fn add_item(&mut self, rng: &mut StdRng, kind: ItemKind, top: f32) -> bool {
+        let size = match kind {
+            ItemKind::Cabinet => Vec3::new(
+                rng.random_range(0.4..2.0),
+                rng.random_range(0.3..0.8),
+                rng.random_range(0.4..2.2),
+            ),
+            ItemKind::Table => Vec3::new(
+                rng.random_range(0.7..1.8),
+                rng.random_range(0.6..1.1),
+                rng.random_range(0.68..0.8),
+            ),
+            ItemKind::Column => {
+                let r = rng.random_range(0.12..0.4);
+                let full = rng.random_bool(0.3);
+                Vec3::new(
+                    2.0 * r,
+                    2.0 * r,
+                    if full {
+                        top
+                    } else {
+                        rng.random_range(0.3..1.2)
+                    },
+                )
+            }
+            ItemKind::Shelf => Vec3::new(
+                rng.random_range(0.6..1.6),
+                rng.random_range(0.28..0.45),
+                rng.random_range(1.0..2.1),
+            ),
+            ItemKind::Sofa => Vec3::new(
+                rng.random_range(1.4..2.4),
+                rng.random_range(0.8..1.0),
+                rng.random_range(0.7..0.9),
+            ),
+            // Width along the wall, length from it, the headboard's height.
+            ItemKind::Bed => Vec3::new(
+                rng.random_range(0.9..1.9),
+                rng.random_range(1.9..2.1),
+                rng.random_range(0.8..1.2),
+            ),
+            ItemKind::Plant => {
+                let bush = rng.random_range(0.35..0.9);
+                Vec3::new(bush, bush, rng.random_range(0.5..1.8))
+            }
+            ItemKind::Chair => chair_size(rng),
+            ItemKind::Counter => Vec3::new(
+                rng.random_range(1.2..3.5),
+                rng.random_range(0.55..0.65),
+                rng.random_range(0.86..0.94),
+            ),
+            ItemKind::Curtain | ItemKind::WallCabinet | ItemKind::Bulkhead => {
+                unreachable!("placed beside windows, over counters and under the ceiling")
+            }
+        };
+        let size = Vec3::new(size.x, size.y, size.z.min(top));
+        let against_wall = matches!(
+            kind,
+            ItemKind::Cabinet
+                | ItemKind::Shelf
+                | ItemKind::Sofa
+                | ItemKind::Bed
+                | ItemKind::Counter
+        ) || rng.random_bool(0.3);
+        let spot = if against_wall {
+            self.against_wall(rng, size)
+        } else {
+            random_point(rng, &self.footprint, 0.3)
+                .map(|p| (p, rng.random_range(0.0..std::f32::consts::PI)))
+        };
+        let Some((centre, yaw)) = spot else {
+            return false;
+        };
+        let item = Item {
+            kind,
+            centre,
+            size,
+            bottom: 0.0,
+            yaw,
+            material: self.materials.len(),
+        };
+        let Some(index) = self.place(rng, item, None) else {
+            return false;
+        };
+        match kind {
+            ItemKind::Table if rng.random_bool(0.7) => self.add_chairs(rng, index, against_wall),
+            ItemKind::Sofa if rng.random_bool(0.6) => self.add_low_table(rng, index),
+            ItemKind::Bed => self.add_night_tables(rng, index),
+            ItemKind::Counter if top > 2.2 && rng.random_bool(0.6) => {
+                self.add_wall_cabinet(rng, index, top)
+            }
+            _ => {}
+        }
+        true
+    }
+
+    /// Where an item of `size` stands against a wall clear of its doorways and doors:
+    /// its centre, and the wall's direction as its yaw (its back, local -y, to the wall).
+    fn against_wall(&self, rng: &mut StdRng, size: Vec3) -> Option<(Vec2, f32)> {
+        let n = self.footprint.len();
+        let wall = rng.random_range(0..n);
+        let (a, b) = (self.footprint[wall], self.footprint[(wall + 1) % n]);
+        let length = a.distance(b);
+        if length <= size.x + 0.1 {
+            return None;
+        }
+        let d = (b - a) / length;
+        let inward = Vec2::new(-d.y, d.x);
+        let u = rng.random_range(size.x / 2.0 + 0.05..length - size.x / 2.0 - 0.05);
+        let (lo, hi) = (u - size.x / 2.0, u + size.x / 2.0);
+        let blocks_door = self
+            .openings
+            .iter()
+            .map(|o| (o.wall, o.u0, o.u1))
+            .chain(
+                self.decals
+                    .iter()
+                    .filter(|d| d.kind == DecalKind::Door)
+                    .map(|d| (d.wall, d.u0, d.u1)),
+            )
+            .any(|(w, u0, u1)| w == wall && hi > u0 - 0.1 && lo < u1 + 0.1);
+        (!blocks_door).then(|| (a + d * u + inward * (size.y / 2.0 + 0.02), d.y.atan2(d.x)))
+    }
+
+    /// Adds `item` if it stands inside the room, clear of the camera and of every other
+    /// item but `companion` (the table a chair stands at: those may touch), with a new
+    /// material unless `item.material` names an existing one. Its index, if placed.
+    fn place(&mut self, rng: &mut StdRng, item: Item, companion: Option<usize>) -> Option<usize> {
+        let corners = item.corners();
+        let camera = self.camera.truncate();
+        let clear_of_camera = item.bottom > self.camera.z + 0.3
+            || (edge_distance(&corners, camera) > 0.4 && !inside(&corners, camera));
+        let clear_of_others = self.items.iter().enumerate().all(|(i, o)| {
+            Some(i) == companion
+                || item.bottom >= o.size.z
+                || o.bottom >= item.size.z
+                || !overlap(&corners, &o.corners(), 0.05)
+        });
+        if !(clear_of_camera && clear_of_others && fits(&self.footprint, &corners, 0.0)) {
+            return None;
+        }
+        if item.material == self.materials.len() {
+            if item.kind == ItemKind::Plant {
+                // The pot, then the leaves (material + 1).
+                let pot = palette_colour(rng, 0.3..0.9, 0.5);
+                self.materials
+                    .push(Material::new(Pattern::Plain, pot, pot, 1.0));
+                let green = Vec3::new(0.12, 0.3, 0.08) * rng.random_range(0.6..1.4);
+                self.materials.push(Material::new(
+                    Pattern::Foliage,
+                    green * 0.5,
+                    green * Vec3::new(1.4, 1.3, 1.0),
+                    rng.random_range(0.05..0.15),
+                ));
+            } else {
+                self.materials.push(item_material(rng));
+            }
+        }
+        self.items.push(item);
+        Some(self.items.len() - 1)
+    }
+
+    /// Matching chairs along the long sides of table `table` (the side away from the
+    /// wall for one `against_wall`), facing it.
+    fn add_chairs(&mut self, rng: &mut StdRng, table: usize, against_wall: bool) {
+        let t = self.items[table].clone();
+        let size = chair_size(rng);
+        let per_side = ((t.size.x / 0.6).floor() as usize).clamp(1, 3);
+        // One material for the set: the first chair placed adds it (`place`).
+        let material = self.materials.len();
+        let sides: &[f32] = if against_wall { &[1.0] } else { &[-1.0, 1.0] };
+        for &side in sides {
+            for k in 0..per_side {
+                if rng.random_bool(0.2) {
+                    continue;
+                }
+                let u = ((k as f32 + 0.5) / per_side as f32 - 0.5) * t.size.x;
+                let v = side * (t.size.y / 2.0 + size.y * 0.3);
+                let centre = t.centre + Vec2::from_angle(t.yaw).rotate(Vec2::new(u, v));
+                // Local +y, away from the back, towards the table.
+                let yaw = if side < 0.0 {
+                    t.yaw
+                } else {
+                    t.yaw + std::f32::consts::PI
+                };
+                let chair = Item {
+                    kind: ItemKind::Chair,
+                    centre,
+                    size,
+                    bottom: 0.0,
+                    yaw,
+                    material,
+                };
+                self.place(rng, chair, Some(table));
+            }
+        }
+    }
+
+    /// A low table in front of sofa `sofa`.
+    fn add_low_table(&mut self, rng: &mut StdRng, sofa: usize) {
+        let s = self.items[sofa].clone();
+        let size = Vec3::new(
+            rng.random_range(0.6..1.2f32).min(s.size.x),
+            rng.random_range(0.4..0.7),
+            rng.random_range(0.35..0.5),
+        );
+        let v = s.size.y / 2.0 + rng.random_range(0.3..0.5) + size.y / 2.0;
+        let table = Item {
+            kind: ItemKind::Table,
+            centre: s.centre + Vec2::from_angle(s.yaw).rotate(Vec2::new(0.0, v)),
+            size,
+            bottom: 0.0,
+            yaw: s.yaw,
+            material: self.materials.len(),
+        };
+        self.place(rng, table, Some(sofa));
+    }
+
+    /// Bulkheads along one to three walls of a third of the rooms with a flat ceiling
+    /// and no cavities: 0.15-0.45 m deep, 0.25-0.9 m out from the wall, along all of
+    /// it or part, over its openings and 0.3 m over the camera at least.
+    fn add_bulkheads(&mut self, rng: &mut StdRng) {
+        if self.ceiling.slope != Vec2::ZERO || !self.cavities.is_empty() || !rng.random_bool(0.35) {
+            return;
+        }
+        let n = self.footprint.len();
+        let height = self.ceiling.height;
+        let lowest = (self.camera.z + 0.3).max(2.1);
+        for _ in 0..rng.random_range(1..4) {
+            let wall = rng.random_range(0..n);
+            let (a, b) = (self.footprint[wall], self.footprint[(wall + 1) % n]);
+            let length = a.distance(b);
+            let d = (b - a) / length;
+            let openings_top = self
+                .openings
+                .iter()
+                .filter(|o| o.wall == wall)
+                .map(|o| o.top)
+                .fold(0.0, f32::max);
+            let drop = rng
+                .random_range(0.15..0.45f32)
+                .min(height - lowest)
+                .min(height - openings_top - 0.05);
+            let width = rng.random_range(0.25..0.9);
+            let (u0, u1) = if rng.random_bool(0.6) {
+                (0.0, length)
+            } else {
+                let part = rng.random_range(0.3..0.8) * length;
+                let u0 = rng.random_range(0.0..length - part);
+                (u0, u0 + part)
+            };
+            if drop < 0.1 {
+                continue;
+            }
+            // Shrunk by 5 mm so that it stays inside the walls it meets.
+            let item = Item {
+                kind: ItemKind::Bulkhead,
+                centre: a + d * ((u0 + u1) / 2.0) + Vec2::new(-d.y, d.x) * (width / 2.0 + 0.005),
+                size: Vec3::new(u1 - u0 - 0.01, width, height + 0.01),
+                bottom: height - drop,
+                yaw: d.y.atan2(d.x),
+                material: CEILING,
+            };
+            self.place(rng, item, None);
+        }
+    }
+
+    /// A night table on either side of bed `bed`, against the wall, on most beds.
+    fn add_night_tables(&mut self, rng: &mut StdRng, bed: usize) {
+        let b = self.items[bed].clone();
+        let size = Vec3::new(
+            rng.random_range(0.35..0.55),
+            rng.random_range(0.3..0.45),
+            rng.random_range(0.45..0.65),
+        );
+        // One material for the pair: the first placed adds it (`place`).
+        let material = self.materials.len();
+        for side in [-1.0f32, 1.0] {
+            if rng.random_bool(0.3) {
+                continue;
+            }
+            let u = side * (b.size.x / 2.0 + 0.05 + size.x / 2.0);
+            let v = -(b.size.y - size.y) / 2.0;
+            let table = Item {
+                kind: ItemKind::Cabinet,
+                centre: b.centre + Vec2::from_angle(b.yaw).rotate(Vec2::new(u, v)),
+                size,
+                bottom: 0.0,
+                yaw: b.yaw,
+                material,
+            };
+            self.place(rng, table, Some(bed));
+        }
+    }
+
+    /// Wall cabinets over counter `counter`, 0.35 m deep, 0.45 m above its worktop at
+    /// least, their tops at `top` at most.
+    fn add_wall_cabinet(&mut self, rng: &mut StdRng, counter: usize, top: f32) {
+        let c = self.items[counter].clone();
+        let depth = 0.35;
+        let back = Vec2::from_angle(c.yaw).rotate(Vec2::new(0.0, -(c.size.y - depth) / 2.0));
+        let top = rng.random_range(2.0..2.3f32).min(top);
+        let cabinet = Item {
+            kind: ItemKind::WallCabinet,
+            centre: c.centre + back,
+            size: Vec3::new(c.size.x, depth, top),
+            bottom: top - rng.random_range(0.5..0.75f32).min(top - c.size.z - 0.45),
+            yaw: c.yaw,
+            material: c.material,
+        };
+        self.place(rng, cabinet, Some(counter));
     }
 
     /// Curtain panels beside some of the windows, hanging to the floor from just above
@@ -1117,6 +1402,7 @@ impl Room {
                     kind: ItemKind::Curtain,
                     centre,
                     size: Vec3::new(width, thickness, top),
+                    bottom: 0.0,
                     yaw: d.y.atan2(d.x),
                     material,
                 };
@@ -1238,10 +1524,15 @@ impl Room {
             let Some(p) = random_point(rng, &self.footprint, 0.5) else {
                 break;
             };
-            if self
-                .lights
-                .iter()
-                .any(|l| l.position.truncate().distance(p) < 1.0)
+            let under_bulkhead = self.items.iter().any(|i| {
+                i.kind == ItemKind::Bulkhead
+                    && (inside(&i.corners(), p) || edge_distance(&i.corners(), p) < 0.3)
+            });
+            if under_bulkhead
+                || self
+                    .lights
+                    .iter()
+                    .any(|l| l.position.truncate().distance(p) < 1.0)
             {
                 continue;
             }

@@ -203,22 +203,29 @@ fn eval_resizes_predictions_keeping_metric_depth() {
     assert_eq!(json_number(&json, "delta1"), 1.0, "{json}");
 }
 
+/// A 4 m x 4 m x 2.6 m room, the camera centred 1.6 m above its floor, and its range
+/// map at `w` x `h`.
+fn box_room(w: usize, h: usize) -> (pano_gpu::geometry::mesh::TriangleMesh, Vec<f32>) {
+    let room = pano_gpu::geometry::mesh::TriangleMesh::cuboid([-2.0, -2.0, -1.6], [2.0, 2.0, 1.0]);
+    let ranges = pano_gpu::geometry::raycast::Scene::from_mesh(&room)
+        .unwrap()
+        .ranges(w, h);
+    (room, ranges)
+}
+
 /// `--box WxDxH` scores the fixed box room instead of predictions: exactly right on a
 /// box room of that size, wrong on another, and clear errors for sizes it cannot take.
 #[test]
 fn eval_scores_the_fixed_box_baseline() {
     let scratch = scratch_dir("eval-box");
     let dir = scratch.path();
-    // A 4 m x 4 m x 2.6 m room, the camera centred 1.6 m above its floor: its range map
-    // and its mesh as ground truth.
-    let room = pano_gpu::geometry::mesh::TriangleMesh::cuboid([-2.0, -2.0, -1.6], [2.0, 2.0, 1.0]);
+    // The box room's range map and its mesh as ground truth.
     let (w, h) = (128, 64);
+    let (room, ranges) = box_room(w, h);
     let depth = DepthMap {
         width: w,
         height: h,
-        metres: pano_gpu::geometry::raycast::Scene::from_mesh(&room)
-            .unwrap()
-            .ranges(w, h),
+        metres: ranges,
     };
     let (gt_depth, gt_room) = (dir.join("room.exr"), dir.join("room.obj"));
     depth.write_exr(&gt_depth).unwrap();
@@ -334,4 +341,122 @@ fn eval_reports_escape_file_names() {
     let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
     assert_eq!(&rows[0][0], name, "{csv}");
     assert_eq!(&rows[0][1], "0", "{csv}");
+}
+
+/// `--region` scores the room's walls, floor and ceiling apart from what stands in
+/// front of them, the layout given as a mesh or a corner annotation, one file or
+/// folders: a prediction right on the room and blind to the furniture is perfect on
+/// one and wrong on the other.
+#[test]
+fn eval_depth_scores_the_room_and_the_objects_apart() {
+    let scratch = scratch_dir("eval-region");
+    let dir = scratch.path();
+    // The box room; in the truth a block at half the range over a quarter of the
+    // columns' lower half.
+    let (w, h) = (128, 64);
+    let (room, ranges) = box_room(w, h);
+    let block = |i: usize| i % w < w / 4 && i / w >= h / 2;
+    let truth = DepthMap {
+        width: w,
+        height: h,
+        metres: (0..w * h)
+            .map(|i| if block(i) { 0.5 * ranges[i] } else { ranges[i] })
+            .collect(),
+    };
+    let blind = DepthMap {
+        width: w,
+        height: h,
+        metres: ranges.clone(),
+    };
+    let (pred, gt, mesh) = (
+        dir.join("pred.exr"),
+        dir.join("gt.exr"),
+        dir.join("room.obj"),
+    );
+    blind.write_exr(&pred).unwrap();
+    truth.write_exr(&gt).unwrap();
+    room.write(&mesh, pano_gpu::geometry::Axes::Network)
+        .unwrap();
+    let mut cor = String::new();
+    for (x, y) in [(-2.0, -2.0), (2.0, -2.0), (2.0, 2.0), (-2.0, 2.0)] {
+        for z in [1.0, -1.6] {
+            let [u, v] = pano_gpu::geometry::pixel_at(glam::Vec3::new(x, y, z), 1024, 512);
+            cor += &format!("{u} {v}\n");
+        }
+    }
+    let label = dir.join("room_layout.txt");
+    std::fs::write(&label, cor).unwrap();
+    let eval = |pred: &std::path::Path, gt: &std::path::Path, layout: &std::path::Path, region| {
+        pano_gpu(&[
+            "eval",
+            "depth",
+            "--pred",
+            pred.to_str().unwrap(),
+            "--gt",
+            gt.to_str().unwrap(),
+            "--layout",
+            layout.to_str().unwrap(),
+            "--region",
+            region,
+            "--json",
+        ])
+    };
+    for layout in [&mesh, &label] {
+        let out = eval(&pred, &gt, layout, "room");
+        succeeded(&out);
+        let json = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            json_number(&json, "mae") < 1e-3,
+            "{}: {json}",
+            layout.display()
+        );
+        assert_eq!(json_number(&json, "delta1"), 1.0, "{json}");
+        let out = eval(&pred, &gt, layout, "objects");
+        succeeded(&out);
+        let json = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(json_number(&json, "delta1"), 0.0, "{json}");
+        assert!((json_number(&json, "abs_rel") - 1.0).abs() < 1e-3, "{json}");
+    }
+    // Folders: the layout found under the view's name with `_layout`.
+    let (pred_dir, gt_dir) = (dir.join("preds"), dir.join("truths"));
+    std::fs::create_dir_all(&pred_dir).unwrap();
+    std::fs::create_dir_all(&gt_dir).unwrap();
+    std::fs::copy(&pred, pred_dir.join("room.exr")).unwrap();
+    std::fs::copy(&gt, gt_dir.join("room.exr")).unwrap();
+    let out = eval(&pred_dir, &gt_dir, dir, "objects");
+    succeeded(&out);
+    assert_eq!(
+        json_number(&String::from_utf8_lossy(&out.stdout), "delta1"),
+        0.0
+    );
+    // A view with nothing in front of its walls has no objects to score; a region
+    // that is neither, or no layout, is refused.
+    let out = eval(&pred, &pred, &mesh, "objects");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("too few pixels in the objects region"),
+        "{stderr}"
+    );
+    let out = eval(&pred, &gt, &mesh, "walls");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("room or objects"));
+    let out = pano_gpu(&[
+        "eval",
+        "depth",
+        "--pred",
+        pred.to_str().unwrap(),
+        "--gt",
+        gt.to_str().unwrap(),
+        "--region",
+        "room",
+    ]);
+    assert!(!out.status.success(), "--region without --layout");
+    let missing = eval(&pred_dir, &gt_dir, &pred_dir, "room");
+    assert!(!missing.status.success());
+    assert!(
+        String::from_utf8_lossy(&missing.stderr).contains("no layout named room.obj"),
+        "{}",
+        String::from_utf8_lossy(&missing.stderr)
+    );
 }

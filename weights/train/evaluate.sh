@@ -16,7 +16,10 @@
 # like the panoramas (`--depth`), such as `dpc`'s OUT_DIR/lidar32_anchored/pred.
 # Writes OUT_DIR/input (links to the panoramas), OUT_DIR/pred/STEM.{exr,obj}, OUT_DIR/gt
 # (links to the truth, named like the predictions: `eval` pairs files by name) and
-# OUT_DIR/metrics.json (per file and the mean). `validation` scores every shipped
+# OUT_DIR/metrics.json (per file and the mean); for depth also OUT_DIR/metrics_room.json
+# and OUT_DIR/metrics_objects.json, the same scores on the walls, floor and ceiling alone
+# and on what stands in front of them (`eval depth --region`, against the folder's
+# layouts; views with under 1% of objects are left out of the second). `validation` scores every shipped
 # default (DPC with each sparse input, OUT_DIR/dpc/; the layout also fitted to
 # SliceNet's depth and to DPC's, anchored to the 32-beam LiDAR) and the box on the
 # validation set (OUT_DIR/<task>_<model>/) and prints the table. `dpc` scores a DPC network on TEST_DIR with each sparse input of SPARSE below
@@ -34,6 +37,21 @@ camera_height=1.6
 SPARSE=("none|" "lidar16|--lidar beams=16,vfov=30,step=0.2,noise=0.01"
         "lidar32|--lidar beams=32,vfov=30,step=0.2,noise=0.01" "bernoulli2|--bernoulli 0.02"
         "features|--features 8000 --contrast 0.02")
+
+# score_regions TEST_DIR OUT_PREFIX EVAL_DEPTH_OPTIONS...: the depth scores on the room
+# and on the objects apart, against TEST_DIR's layouts: OUT_PREFIX_room.json and
+# OUT_PREFIX_objects.json (empty where no view has the region).
+score_regions() {
+    local test_dir=$1 prefix=$2 region
+    shift 2
+    local height=(--camera-height $camera_height)
+    [[ " $* " == *" --camera-height "* ]] && height=()
+    for region in room objects; do
+        "$pano_gpu" eval depth "$@" "${height[@]}" --layout "$test_dir" --region $region \
+            --json > "${prefix}_$region.json" 2> /dev/null \
+            || echo "evaluate.sh: no $region region to score in $test_dir" >&2
+    done
+}
 
 if [ "${1:-}" = dpc ]; then
     weights=$2 test_dir=$3 out=$4
@@ -70,18 +88,29 @@ if [ "${1:-}" = dpc ]; then
                 --out-dir "$out/$folder/pred" -o .exr --overwrite
             "$pano_gpu" eval depth --pred "$out/$folder/pred" --gt "$out/slicenet/gt" "${gt_unit[@]}" \
                 --json > "$out/$folder/metrics.json"
+            score_regions "$test_dir" "$out/$folder/metrics" --pred "$out/$folder/pred" \
+                --gt "$out/slicenet/gt" "${gt_unit[@]}"
         done
     done
     python3 - "$out" "${SPARSE[@]%%|*}" <<'PY'
-import json, sys
+import json, os, sys
 out, names = sys.argv[1], sys.argv[2:]
-print("| network | sparse input | MAE (m) | AbsRel | RMSE (m) | delta1 |")
-print("|---|---|---|---|---|---|")
+
+
+def region(prefix, name):
+    path = f"{prefix}_{name}.json"
+    return f"{json.load(open(path))['mean']['delta1']:.3f}" if os.path.getsize(path) else ""
+
+
+print("| network | sparse input | MAE (m) | AbsRel | RMSE (m) | delta1 | delta1, room | delta1, objects |")
+print("|---|---|---|---|---|---|---|---|")
 runs = [("SliceNet", "slicenet", "none")] + [("DPC", n, n) for n in names]
 runs += [("DPC, anchored", f"{n}_anchored", n) for n in names if n != "none"]
 for net, name, label in runs:
     m = json.load(open(f"{out}/{name}/metrics.json"))["mean"]
-    print(f"| {net} | {label} | " + " | ".join(f"{m[k]:.3f}" for k in ("mae", "abs_rel", "rmse", "delta1")) + " |")
+    regions = [region(f"{out}/{name}/metrics", r) for r in ("room", "objects")]
+    print(f"| {net} | {label} | " + " | ".join(f"{m[k]:.3f}" for k in ("mae", "abs_rel", "rmse", "delta1"))
+          + " | " + " | ".join(regions) + " |")
 PY
     exit 0
 fi
@@ -101,19 +130,30 @@ if [ "${1:-}" = validation ]; then
         "$0" "$1" "$3" "$s3d" "$out/$1_$2" "$pano_gpu" ${4:-} > /dev/null
     done
     python3 - "$out" "${SPARSE[@]%%|*}" <<'PY'
-import json, sys
+import json, os, sys
 out, inputs = sys.argv[1], sys.argv[2:]
+
+
+def region(folder, name):
+    path = f"{out}/{folder}/metrics_{name}.json"
+    if not os.path.exists(path) or not os.path.getsize(path):
+        return None
+    return json.load(open(path))["mean"]["delta1"]
+
+
 rows = [("depth", "slicenet", "dpc/slicenet")] + [("depth", f"dpc, {i}", f"dpc/{i}") for i in inputs]
 rows += [("depth", f"dpc, {i}, anchored", f"dpc/{i}_anchored") for i in inputs if i != "none"]
 rows += [("depth", "box", "depth_box"), ("layout", "deep3dlayout", "layout_deep3dlayout"),
          ("layout", "deep3dlayout, fitted to SliceNet's depth", "layout_deep3dlayout_fitted"),
          ("layout", "deep3dlayout, fitted to DPC's depth, lidar32, anchored", "layout_deep3dlayout_fitted_lidar32"),
          ("layout", "box", "layout_box")]
-print("| task | model | " + " | ".join(["MAE (m)", "AbsRel", "delta1", "3D IoU", "2D IoU"]) + " |")
-print("|---|---|---|---|---|---|---|")
+print("| task | model | " + " | ".join(["MAE (m)", "AbsRel", "delta1", "delta1, room", "delta1, objects",
+                                         "3D IoU", "2D IoU"]) + " |")
+print("|---|---|---|---|---|---|---|---|---|")
 for task, model, folder in rows:
     m = json.load(open(f"{out}/{folder}/metrics.json"))["mean"]
-    cells = [m.get(k) for k in ("mae", "abs_rel", "delta1", "iou3d", "iou2d")]
+    cells = [m.get(k) for k in ("mae", "abs_rel", "delta1")] + [region(folder, r) for r in ("room", "objects")]
+    cells += [m.get(k) for k in ("iou3d", "iou2d")]
     print(f"| {task} | {model} | " + " | ".join("" if c is None else f"{c:.3f}" for c in cells) + " |")
 PY
     exit 0
@@ -165,4 +205,7 @@ else
     predicted=(--pred "$out/pred")
 fi
 "$pano_gpu" eval "$task" "${predicted[@]}" --gt "$out/gt" "${score[@]}" --json > "$out/metrics.json"
+if [ "$task" = depth ]; then
+    score_regions "$test_dir" "$out/metrics" "${predicted[@]}" --gt "$out/gt" "${score[@]}"
+fi
 "$pano_gpu" eval "$task" "${predicted[@]}" --gt "$out/gt" "${score[@]}" | tail -n 3

@@ -21,8 +21,10 @@ Models.
 
 Data. Each folder holds, per sample `STEM`: `STEM.png` (8-bit sRGB RGB panorama, 2:1)
 and `STEM_depth.exr` (float metres along each pixel's ray, channel Y, read with the
-OpenEXR package; 0, inf or NaN = no depth); the `_layout.obj` and `.json` files are not
-used. Samples are resized to --size if they differ (RGB: area/bilinear, depth: nearest).
+OpenEXR package; 0, inf or NaN = no depth); with --object-weight also
+`STEM_layout.exr`, the depth of the room's layout alone (`pano-gpu simulate
+STEM_layout.obj --bernoulli 1 --size HxW`, weights/train/README.md); the `.json` files are
+not used. Samples are resized to --size if they differ (RGB: area/bilinear, depth: nearest).
 Everything is read into memory once (uint8 RGB + float32 depth: 0.92 MB per 256x512
 sample, 1.8 GB for 2000) unless that would pass --max-memory-gb, in which case samples
 are read from disk at each use. Nothing is held out here: evaluate on a separate folder
@@ -72,7 +74,11 @@ checkpoints in git. Otherwise the output starts at the training depths' scale (b
 Loss, over valid ground-truth pixels only:
     loss = BerHu + 0.5 * (1 - SSIM) / 2
     BerHu (reverse Huber): |e| where |e| <= c, (e^2 + c^2) / (2c) elsewhere, with
-        c = 0.2 * max |e| over the batch's valid pixels (Laina et al. 2016).
+        c = 0.2 * max |e| over the batch's valid pixels (Laina et al. 2016); a weighted
+        mean with --object-weight W: W on the pixels of things in front of the room's
+        layout (depth under 0.97 x the layout's depth), 1 elsewhere. Such pixels are
+        some 9% of the synthetic rooms' and the network got them worst on Structured3D
+        (weights/slicenet_synth_256x512.md, part 5).
     SSIM of predicted against true depth, both divided by the sample's largest true
         depth, 3x3 box window on spherically padded maps (circular along the width,
         reflect along the height), C1 = 0.01^2, C2 = 0.03^2; invalid truth pixels are
@@ -155,6 +161,7 @@ SIFT_CONTRAST = (0.04, 0.02, 0.01, 0.005)
 SIFT_EDGE = 5
 SIFT_MAX = 8000
 BERHU_C = 0.2
+OBJECT_MARGIN = 0.97  # depth under this share of the layout's: a thing in front of the walls
 SSIM_WEIGHT = 0.5
 SSIM_C1, SSIM_C2 = 0.01 ** 2, 0.03 ** 2
 CLIP_NORM = 1.0
@@ -180,16 +187,22 @@ def parse_size(text, model):
 # --- data ------------------------------------------------------------------------------
 
 
-def find_samples(dirs):
+def find_samples(dirs, with_layout):
+    """(png, depth exr, layout depth exr or None) per sample."""
     samples = []
     for d in dirs:
         if not os.path.isdir(d):
             raise SystemExit(f"--data {d}: not a folder")
         found = 0
         for exr in sorted(glob.glob(os.path.join(d, "*_depth.exr"))):
-            png = exr[: -len("_depth.exr")] + ".png"
+            stem = exr[: -len("_depth.exr")]
+            png = stem + ".png"
             if os.path.isfile(png):
-                samples.append((png, exr))
+                layout = stem + "_layout.exr" if with_layout else None
+                if layout and not os.path.isfile(layout):
+                    raise SystemExit(f"{layout}: missing (--object-weight needs each sample's layout depth: "
+                                     "weights/train/README.md)")
+                samples.append((png, exr, layout))
                 found += 1
         if not found:
             raise SystemExit(f"--data {d}: no STEM.png with STEM_depth.exr in it")
@@ -210,7 +223,9 @@ def read_depth(path):
         return np.asarray(channels[name].pixels, dtype=np.float32)
 
 
-def load_sample(png, exr, h, w):
+def load_sample(png, exr, layout, h, w):
+    """rgb uint8 (H,W,3), depth float32 (H,W) and, given `layout`, the mask (uint8) of the
+    pixels of things in front of the layout."""
     bgr = cv2.imread(png, cv2.IMREAD_COLOR)
     if bgr is None:
         raise SystemExit(f"{png}: cannot read")
@@ -225,7 +240,13 @@ def load_sample(png, exr, h, w):
         shrink = rgb.shape[0] > h
         rgb = cv2.resize(rgb, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
         depth = cv2.resize(depth, (w, h), interpolation=cv2.INTER_NEAREST)
-    return np.ascontiguousarray(rgb), depth
+    objects = None
+    if layout:
+        shell = read_depth(layout)
+        if shell.shape != (h, w):
+            shell = cv2.resize(shell, (w, h), interpolation=cv2.INTER_NEAREST)
+        objects = ((depth > 0) & (depth < OBJECT_MARGIN * shell)).astype(np.uint8)
+    return np.ascontiguousarray(rgb), depth, objects
 
 
 def keypoints(rgb, depth, min_points):
@@ -254,17 +275,22 @@ class Dataset:
         self.samples, self.h, self.w = samples, h, w
         self.sift, self.min_features = sift, min_features
         self.kp = [None] * len(samples)
-        self.bytes_per_sample = h * w * (3 + 4)
+        self.with_layout = bool(samples) and samples[0][2] is not None
+        self.bytes_per_sample = h * w * (3 + 4 + int(self.with_layout))
         self.in_memory = len(samples) * self.bytes_per_sample <= max_memory_gb * 2 ** 30
-        self.rgb = self.depth = None
+        self.rgb = self.depth = self.objects = None
         t0 = time.time()
         contrasts = []
         if self.in_memory:
             self.rgb = np.empty((len(samples), h, w, 3), np.uint8)
             self.depth = np.empty((len(samples), h, w), np.float32)
+            if self.with_layout:
+                self.objects = np.empty((len(samples), h, w), np.uint8)
 
             def load(i):
-                self.rgb[i], self.depth[i] = load_sample(*samples[i], h, w)
+                self.rgb[i], self.depth[i], objects = load_sample(*samples[i], h, w)
+                if objects is not None:
+                    self.objects[i] = objects
                 if sift:
                     self.kp[i], c = keypoints(self.rgb[i], self.depth[i], min_features)
                     return c
@@ -294,12 +320,14 @@ class Dataset:
         return len(self.samples)
 
     def get(self, i):
+        """rgb, depth, keypoints (or None), object mask (or None)."""
         if self.in_memory:
-            return self.rgb[i], self.depth[i], self.kp[i]
-        rgb, depth = load_sample(*self.samples[i], self.h, self.w)
+            objects = self.objects[i] if self.with_layout else None
+            return self.rgb[i], self.depth[i], self.kp[i], objects
+        rgb, depth, objects = load_sample(*self.samples[i], self.h, self.w)
         if self.sift and self.kp[i] is None:
             self.kp[i] = keypoints(rgb, depth, self.min_features)[0]
-        return rgb, depth, self.kp[i]
+        return rgb, depth, self.kp[i], objects
 
 
 def lidar(depth, beams, vfov_deg, step_deg, noise_m, pitch_deg, roll_deg, rng):
@@ -376,9 +404,9 @@ def check_lidar(pano_gpu):
         f"(ranges within {worst:.1e} m)")
 
 
-def draw_sample(rgb, depth, kp, rng, with_sparse):
+def draw_sample(rgb, depth, kp, objects, rng, with_sparse):
     """One augmented training sample: rgb uint8 (H,W,3), depth (1,H,W), sparse (1,H,W)
-    or None, kind index."""
+    or None, kind index, object mask (1,H,W) or None."""
     h, w = depth.shape
     flip = rng.random() < 0.5
     shift = int(rng.integers(w))
@@ -387,10 +415,11 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
     if flip:
         cols = w - 1 - cols
     rgb, depth = rgb[:, cols], depth[:, cols]  # one gather each (a copy)
+    objects = objects[None, :, cols] if objects is not None else None
     if rng.random() < PHOTOMETRIC["share"]:
         rgb = photometric(rgb, rng)
     if not with_sparse:
-        return rgb, depth[None], None, 0
+        return rgb, depth[None], None, 0, objects
     kind = rng.choice(list(PATTERN_SHARES), p=list(PATTERN_SHARES.values()))
     if kind == "lidar":
         beams = int(rng.choice(LIDAR_BEAMS))
@@ -399,7 +428,7 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
         tilt = rng.uniform(-LIDAR_TILT_DEG, LIDAR_TILT_DEG, 2)
         sparse = lidar(depth, beams, rng.uniform(*LIDAR_VFOV_DEG), rng.uniform(*LIDAR_STEP_DEG),
                        rng.uniform(*LIDAR_NOISE_M), tilt[0], tilt[1], rng)
-        return rgb, depth[None], sparse[None], KINDS.index(kind)
+        return rgb, depth[None], sparse[None], KINDS.index(kind), objects
     sparse = np.zeros((h, w), np.float32)
     if kind == "bernoulli":
         p = math.exp(rng.uniform(math.log(BERNOULLI_P[0]), math.log(BERNOULLI_P[1])))
@@ -412,12 +441,13 @@ def draw_sample(rgb, depth, kp, rng, with_sparse):
             kx = w - 1 - kx
         kx = (kx + shift) % w
         sparse[ky, kx] = depth[ky, kx]
-    return rgb, depth[None], sparse[None], KINDS.index(kind)
+    return rgb, depth[None], sparse[None], KINDS.index(kind), objects
 
 
 class Batches:
     """Draws batches on background threads (numpy and OpenCV release the GIL): rgb uint8
-    (B,H,W,3), depth (B,1,H,W), sparse (B,1,H,W) or None, kinds (B,) int64. One worker
+    (B,H,W,3), depth (B,1,H,W), sparse (B,1,H,W) or None, kinds (B,) int64, object masks
+    (B,1,H,W) uint8 or None. One worker
     draws from `rng` itself. Several (a GPU outruns one) each draw whole batches from a
     generator seeded from `rng`, which advances it (a resumed run draws new samples);
     the order in which their batches arrive is not reproducible."""
@@ -440,7 +470,8 @@ class Batches:
                 out = [torch.from_numpy(np.stack([it[0] for it in items])),
                        torch.from_numpy(np.stack([it[1] for it in items])),
                        torch.from_numpy(np.stack([it[2] for it in items])) if self.with_sparse else None,
-                       torch.tensor([it[3] for it in items], dtype=torch.int64)]
+                       torch.tensor([it[3] for it in items], dtype=torch.int64),
+                       torch.from_numpy(np.stack([it[4] for it in items])) if self.data.with_layout else None]
                 if self.pin:
                     out = [t.pin_memory() if t is not None else None for t in out]
                 while not self.stop.is_set():
@@ -470,11 +501,12 @@ def spherical_pad(x, p):
     return F.pad(x, (0, 0, p, p), mode="reflect")
 
 
-def berhu(pred, gt, mask):
-    """Mean over valid pixels, masked by multiplication (no boolean indexing, no sync)."""
-    m = mask.to(pred.dtype)
+def berhu(pred, gt, mask, weight=None):
+    """Mean over valid pixels, weighted by `weight` where given, masked by multiplication
+    (no boolean indexing, no sync)."""
     err = (pred - gt).abs()
-    c = (BERHU_C * (err * m).amax()).detach().clamp_min(1e-6)
+    c = (BERHU_C * (err * mask).amax()).detach().clamp_min(1e-6)
+    m = mask.to(pred.dtype) if weight is None else mask * weight
     b = torch.where(err <= c, err, (err * err + c * c) / (2 * c))
     return (b * m).sum() / m.sum().clamp_min(1)
 
@@ -614,6 +646,9 @@ def main(argv=None):
     ap.add_argument("--amp", action="store_true", help="bfloat16 autocast (CUDA)")
     ap.add_argument("--log-every", type=int, default=10)
     ap.add_argument("--save-minutes", type=float, default=10.0)
+    ap.add_argument("--object-weight", type=float, default=1.0,
+                    help="BerHu weight of the pixels of things in front of the room's layout (needs "
+                         "STEM_layout.exr; default 1: no weighting)")
     ap.add_argument("--min-features", type=int, default=300, help="DPC: SIFT keypoints wanted per image")
     ap.add_argument("--max-memory-gb", type=float, default=4.0,
                     help="hold the data in memory up to this many GiB (0.92 MB per 256x512 sample), "
@@ -653,13 +688,18 @@ def main(argv=None):
     sizes = (f"{cfg['backbone']}, hidden {cfg['hidden']}" if name == "slicenet"
              else f"base {cfg['base']}, ff {cfg['ff']}")
 
-    samples = find_samples(args.data)
+    if not args.object_weight > 0:
+        raise SystemExit(f"--object-weight {args.object_weight}: must be positive")
+    weighted = args.object_weight != 1.0
+    samples = find_samples(args.data, weighted)
     log(f"{name} {h}x{w} ({sizes}): {n_params / 1e6:.2f} M parameters ({2 * n_params / 1e6:.1f} MB in f16); "
         f"{len(samples)} samples in {data_label}")
     data = Dataset(samples, h, w, with_sparse, args.min_features, args.max_memory_gb, args.threads)
     msg = (f"loaded in {data.load_seconds:.1f} s ("
            f"{'in memory, %.2f GiB' % (len(data) * data.bytes_per_sample / 2 ** 30) if data.in_memory else 'from disk'}); "
            f"depth median {data.median_depth:.2f} m, std {data.std_depth:.2f} m")
+    if weighted:
+        msg += f"; objects weighted {args.object_weight}"
     if with_sparse:
         mean_kp, thresholds = data.kp_stats
         msg += f"; SIFT keypoints on valid depth: {mean_kp:.0f} per image (contrast thresholds used: {thresholds})"
@@ -709,7 +749,7 @@ def main(argv=None):
     try:
         while elapsed < budget and not (args.max_steps and step >= args.max_steps) and stop["signal"] is None:
             t0 = time.perf_counter()
-            rgb8, gt, sparse, kinds = batches.next()
+            rgb8, gt, sparse, kinds, objects = batches.next()
             wait_s += time.perf_counter() - t0
             # uint8 NHWC -> float NCHW in [0, 1], contiguous (channels-last activations measured no faster on CPU).
             rgb = rgb8.to(device, non_blocking=non_blocking).permute(0, 3, 1, 2).float().div_(255).contiguous()
@@ -726,7 +766,10 @@ def main(argv=None):
             if with_sparse and step == first_step:
                 check_vertical(pred)
             mask = gt > 0
-            l_berhu = berhu(pred, gt, mask)
+            weight = None
+            if weighted:
+                weight = 1 + (args.object_weight - 1) * objects.to(device, non_blocking=non_blocking).float()
+            l_berhu = berhu(pred, gt, mask, weight)
             l_ssim = ssim_term(pred, gt, mask)
             loss = l_berhu + SSIM_WEIGHT * l_ssim
             opt.zero_grad(set_to_none=True)

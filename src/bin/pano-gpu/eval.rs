@@ -27,6 +27,21 @@ pub enum Eval {
         /// Ground truth: .exr or 16-bit .png (--gt-unit), or a folder.
         #[arg(long)]
         gt: PathBuf,
+        /// Score one region of each view only: room (the walls, floor and ceiling:
+        /// ground truth within 3% of the layout's range) or objects (ground truth
+        /// nearer than that: furniture, lowered ceilings); needs --layout. A view where
+        /// the region holds under 1% of the pixels with depth is not scored.
+        #[arg(long, requires = "layout")]
+        region: Option<String>,
+        /// The room's layout, for --region: a mesh (.obj, metres, camera frame) or a
+        /// corner annotation (label_cor .txt, with --camera-height and
+        /// --corner-image); with folders, a folder holding each view's as NAME.obj or
+        /// NAME.txt, or NAME_layout.obj or NAME_layout.txt.
+        #[arg(long, requires = "region")]
+        layout: Option<PathBuf>,
+        /// Size HxW of the panorama --layout's corner annotations refer to.
+        #[arg(long, default_value = "512x1024")]
+        corner_image: String,
         /// standard or slicenet.
         #[arg(long, default_value = "standard")]
         protocol: String,
@@ -85,8 +100,9 @@ pub struct BoxBaseline {
     /// cast at each ground truth's size.
     #[arg(long = "box", value_name = "WxDxH", conflicts_with = "pred")]
     box_room: Option<String>,
-    /// Camera height above the box's floor, metres (with --box).
-    #[arg(long, default_value_t = 1.6, requires = "box_room")]
+    /// Camera height above the floor, metres: the --box's, and that of --layout's
+    /// corner annotations.
+    #[arg(long, default_value_t = 1.6)]
     camera_height: f32,
 }
 
@@ -204,8 +220,46 @@ fn list_files(dir: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// One evaluation of a (prediction, ground truth) pair: metric names and values.
-type PairMetric = Box<dyn Fn(&Path, &Path) -> Result<Vec<(String, f64)>>>;
+/// One evaluation of a pair (its name, prediction, ground truth): metric names and
+/// values.
+type PairMetric = Box<dyn Fn(&str, &Path, &Path) -> Result<Vec<(String, f64)>>>;
+
+/// The least share of a view's pixels with depth that `--region` scores.
+const MIN_REGION_SHARE: f64 = 0.01;
+
+/// A room's layout read from a mesh (.obj) or a corner annotation (.txt, of an image
+/// `corner_image` [h, w] seen from `camera_height` above the floor).
+fn read_layout(path: &Path, corner_image: [usize; 2], camera_height: f32) -> Result<TriangleMesh> {
+    if extension(path) == "txt" {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let [h, w] = corner_image;
+        Ok(
+            pano_gpu::metrics::layout::room_from_corners(&text, [w, h], camera_height)
+                .with_context(|| path.display().to_string())?,
+        )
+    } else {
+        Ok(TriangleMesh::read_obj(path)?)
+    }
+}
+
+/// The layout file of view `name`: `layout` itself, or in folder `layout` the file
+/// named `name` or `name_layout`, .obj or .txt.
+fn layout_of(layout: &Path, name: &str) -> Result<PathBuf> {
+    if !layout.is_dir() {
+        return Ok(layout.to_path_buf());
+    }
+    [name.to_string(), format!("{name}_layout")]
+        .iter()
+        .flat_map(|stem| ["obj", "txt"].map(|ext| layout.join(format!("{stem}.{ext}"))))
+        .find(|p| p.is_file())
+        .with_context(|| {
+            format!(
+                "no layout named {name}.obj, {name}.txt, {name}_layout.obj or {name}_layout.txt in {}",
+                layout.display()
+            )
+        })
+}
 
 pub fn evaluate(what: Eval) -> Result<()> {
     let (pairs, report, metric): (_, Report, PairMetric) = match what {
@@ -213,6 +267,9 @@ pub fn evaluate(what: Eval) -> Result<()> {
             pred,
             baseline,
             gt,
+            region,
+            layout,
+            corner_image,
             protocol,
             max_depth,
             mask,
@@ -220,6 +277,15 @@ pub fn evaluate(what: Eval) -> Result<()> {
             gt_unit,
             report,
         } => {
+            let region = match &region {
+                Some(name) => Some(
+                    pano_gpu::metrics::Region::parse(name)
+                        .with_context(|| format!("--region {name}: room or objects"))?,
+                ),
+                None => None,
+            };
+            let corner_image = parse_size(&corner_image)?;
+            let camera_height = baseline.camera_height;
             let protocol = pano_gpu::metrics::Protocol::parse(&protocol)
                 .with_context(|| format!("--protocol {protocol}: standard or slicenet"))?;
             let (pred_png, gt_png) = (parse_unit(&pred_unit)?, parse_unit(&gt_unit)?);
@@ -232,7 +298,7 @@ pub fn evaluate(what: Eval) -> Result<()> {
                 Some(size) => Some(Scene::from_mesh(&box_room(size, baseline.camera_height)?)?),
                 None => None,
             };
-            let metric = move |p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
+            let metric = move |name: &str, p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
                 let truth = DepthMap::read(g, gt_png)?;
                 let mut prediction = match &fixed {
                     Some(scene) => DepthMap {
@@ -255,10 +321,34 @@ pub fn evaluate(what: Eval) -> Result<()> {
                     );
                     prediction = prediction.resized([truth.height, truth.width]);
                 }
-                let validity = pano_gpu::metrics::Validity {
-                    max_depth,
-                    mask: mask.clone(),
-                };
+                let mut mask = mask.clone();
+                if let (Some(region), Some(layout)) = (region, &layout) {
+                    let path = layout_of(layout, name)?;
+                    let room = Scene::from_mesh(&read_layout(&path, corner_image, camera_height)?)
+                        .with_context(|| path.display().to_string())?;
+                    let inside = region.mask(&truth, &room.ranges(truth.width, truth.height));
+                    let (n, valid) = (
+                        inside.iter().filter(|&&b| b).count(),
+                        truth
+                            .metres
+                            .iter()
+                            .filter(|&&g| g.is_finite() && g > 0.0)
+                            .count(),
+                    );
+                    // A view with next to no furniture would score noise (a few edge pixels).
+                    anyhow::ensure!(
+                        n as f64 >= MIN_REGION_SHARE * valid as f64,
+                        "too few pixels in the {} region to score: {n} of {valid} with depth, \
+                         under {}%",
+                        region.name(),
+                        100.0 * MIN_REGION_SHARE
+                    );
+                    mask = Some(match mask {
+                        Some(m) => m.iter().zip(&inside).map(|(&a, &b)| a && b).collect(),
+                        None => inside,
+                    });
+                }
+                let validity = pano_gpu::metrics::Validity { max_depth, mask };
                 let m = pano_gpu::metrics::depth_metrics(&prediction, &truth, protocol, &validity)?;
                 Ok(m.into_iter().map(|(k, v)| (k.to_string(), v)).collect())
             };
@@ -285,19 +375,12 @@ pub fn evaluate(what: Eval) -> Result<()> {
                 Some(size) => Some(box_room(size, camera_height)?),
                 None => None,
             };
-            let metric = move |p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
+            let metric = move |_: &str, p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
                 let prediction = match &fixed {
                     Some(mesh) => mesh.clone(),
                     None => TriangleMesh::read_obj(p)?,
                 };
-                let truth = if extension(g) == "txt" {
-                    let text = std::fs::read_to_string(g)
-                        .with_context(|| format!("reading {}", g.display()))?;
-                    pano_gpu::metrics::layout::room_from_corners(&text, [w, h], camera_height)
-                        .with_context(|| g.display().to_string())?
-                } else {
-                    TriangleMesh::read_obj(g)?
-                };
+                let truth = read_layout(g, [h, w], camera_height)?;
                 Ok(pano_gpu::metrics::layout::layout_metrics(
                     &prediction,
                     &truth,
@@ -313,7 +396,7 @@ pub fn evaluate(what: Eval) -> Result<()> {
         if !single {
             eprintln!("[{}/{}] {name}", i + 1, pairs.len());
         }
-        match metric(p, g) {
+        match metric(name, p, g) {
             Ok(m) => rows.push((name.clone(), m)),
             // One bad pair in a folder is reported and the rest goes on.
             Err(e) if !single => eprintln!("{name}: {e:#}, skipped"),
