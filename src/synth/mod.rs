@@ -299,6 +299,7 @@ mod tests {
                 "wall cabinets",
                 kinds.get("wall cabinet").copied().unwrap_or(0),
             ),
+            ("bulkheads", kinds.get("bulkhead").copied().unwrap_or(0)),
         ] {
             assert!(n >= 3, "only {n} {what} in 80 scenes");
         }

@@ -977,9 +977,9 @@ impl Room {
         ]
     }
 
-    /// Furniture after what the room is for (`Use`), then a few pieces of any kind: a
-    /// Structured3D furnished view has some 65% of its pixels on things in front of the
-    /// walls, where the 0-8 pieces placed anywhere before gave 4% (README, `pano-gpu
+    /// Furniture after what the room is for, then a few pieces of any kind: in a
+    /// furnished Structured3D view half the pixels and more lie in front of the layout,
+    /// where the 0-8 pieces placed anywhere before gave 4% of a view (README, `pano-gpu
     /// synth`). Tables get chairs, sofas a low table, beds night tables, counters wall
     /// cabinets.
     fn add_items(&mut self, rng: &mut StdRng) {
@@ -1138,8 +1138,8 @@ impl Room {
         true
     }
 
-    /// Where an item of `size` stands against a wall clear of its doorways and doors:
-    /// its centre, and the wall's direction as its yaw (its back, local -y, to the wall).
+    /// Where an item of `size` stands against a wall: its centre, and the wall's
+    /// direction as its yaw (its back, local -y, to the wall).
     fn against_wall(&self, rng: &mut StdRng, size: Vec3) -> Option<(Vec2, f32)> {
         let n = self.footprint.len();
         let wall = rng.random_range(0..n);
@@ -1151,19 +1151,32 @@ impl Room {
         let d = (b - a) / length;
         let inward = Vec2::new(-d.y, d.x);
         let u = rng.random_range(size.x / 2.0 + 0.05..length - size.x / 2.0 - 0.05);
-        let (lo, hi) = (u - size.x / 2.0, u + size.x / 2.0);
-        let blocks_door = self
-            .openings
-            .iter()
-            .map(|o| (o.wall, o.u0, o.u1))
-            .chain(
-                self.decals
-                    .iter()
-                    .filter(|d| d.kind == DecalKind::Door)
-                    .map(|d| (d.wall, d.u0, d.u1)),
-            )
-            .any(|(w, u0, u1)| w == wall && hi > u0 - 0.1 && lo < u1 + 0.1);
-        (!blocks_door).then(|| (a + d * u + inward * (size.y / 2.0 + 0.02), d.y.atan2(d.x)))
+        Some((a + d * u + inward * (size.y / 2.0 + 0.02), d.y.atan2(d.x)))
+    }
+
+    /// The floor in front of each opening and door, 0.1 m past its sides and 0.6 m
+    /// into the room: what stands on the floor keeps out of it.
+    fn door_zones(&self) -> Vec<[Vec2; 4]> {
+        let n = self.footprint.len();
+        let spans = self.openings.iter().map(|o| (o.wall, o.u0, o.u1)).chain(
+            self.decals
+                .iter()
+                .filter(|d| d.kind == DecalKind::Door)
+                .map(|d| (d.wall, d.u0, d.u1)),
+        );
+        spans
+            .map(|(wall, u0, u1)| {
+                let (a, b) = (self.footprint[wall], self.footprint[(wall + 1) % n]);
+                let d = (b - a).normalize();
+                let inward = Vec2::new(-d.y, d.x);
+                let centre = a + d * ((u0 + u1) / 2.0) + inward * 0.3;
+                turned_rect(
+                    centre,
+                    Vec2::new((u1 - u0) / 2.0 + 0.1, 0.3),
+                    d.y.atan2(d.x),
+                )
+            })
+            .collect()
     }
 
     /// Adds `item` if it stands inside the room, clear of the camera and of every other
@@ -1174,13 +1187,22 @@ impl Room {
         let camera = self.camera.truncate();
         let clear_of_camera = item.bottom > self.camera.z + 0.3
             || (edge_distance(&corners, camera) > 0.4 && !inside(&corners, camera));
+        let clear_of_doors = item.bottom > 0.0
+            || self
+                .door_zones()
+                .iter()
+                .all(|zone| !overlap(&corners, zone, 0.0));
         let clear_of_others = self.items.iter().enumerate().all(|(i, o)| {
             Some(i) == companion
                 || item.bottom >= o.size.z
                 || o.bottom >= item.size.z
                 || !overlap(&corners, &o.corners(), 0.05)
         });
-        if !(clear_of_camera && clear_of_others && fits(&self.footprint, &corners, 0.0)) {
+        if !(clear_of_camera
+            && clear_of_doors
+            && clear_of_others
+            && fits(&self.footprint, &corners, 0.0))
+        {
             return None;
         }
         if item.material == self.materials.len() {
@@ -1209,7 +1231,7 @@ impl Room {
     fn add_chairs(&mut self, rng: &mut StdRng, table: usize, against_wall: bool) {
         let t = self.items[table].clone();
         let size = chair_size(rng);
-        let per_side = ((t.size.x / 0.6).floor() as usize).clamp(1, 3);
+        let per_side = ((t.size.x / 0.6).floor() as usize).max(1);
         // One material for the set: the first chair placed adds it (`place`).
         let material = self.materials.len();
         let sides: &[f32] = if against_wall { &[1.0] } else { &[-1.0, 1.0] };
@@ -1219,7 +1241,8 @@ impl Room {
                     continue;
                 }
                 let u = ((k as f32 + 0.5) / per_side as f32 - 0.5) * t.size.x;
-                let v = side * (t.size.y / 2.0 + size.y * 0.3);
+                // Its front 2 cm under the top: clear of the legs, 3 cm in from its edge.
+                let v = side * (t.size.y / 2.0 + size.y / 2.0 - 0.02);
                 let centre = t.centre + Vec2::from_angle(t.yaw).rotate(Vec2::new(u, v));
                 // Local +y, away from the back, towards the table.
                 let yaw = if side < 0.0 {
@@ -1260,9 +1283,9 @@ impl Room {
         self.place(rng, table, Some(sofa));
     }
 
-    /// Bulkheads along one to three walls of a third of the rooms with a flat ceiling
-    /// and no cavities: 0.15-0.45 m deep, 0.25-0.9 m out from the wall, along all of
-    /// it or part, over its openings and 0.3 m over the camera at least.
+    /// Bulkheads along up to three walls of a third of the rooms with a flat ceiling
+    /// and no cavities: 0.1-0.45 m deep, 0.25-0.9 m out from the wall, along all of it
+    /// or part, over the room's openings, doors and pictures and 0.3 m over the camera.
     fn add_bulkheads(&mut self, rng: &mut StdRng) {
         if self.ceiling.slope != Vec2::ZERO || !self.cavities.is_empty() || !rng.random_bool(0.35) {
             return;
@@ -1275,11 +1298,12 @@ impl Room {
             let (a, b) = (self.footprint[wall], self.footprint[(wall + 1) % n]);
             let length = a.distance(b);
             let d = (b - a) / length;
+            // Over every opening, door and picture of the room: it may meet them at a corner.
             let openings_top = self
                 .openings
                 .iter()
-                .filter(|o| o.wall == wall)
                 .map(|o| o.top)
+                .chain(self.decals.iter().map(|d| d.z1))
                 .fold(0.0, f32::max);
             let drop = rng
                 .random_range(0.15..0.45f32)
@@ -1562,5 +1586,77 @@ impl Room {
                 ceiling_lamp: false,
             });
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn outlines_overlap_when_they_meet_within_the_margin() {
+        let square = turned_rect(Vec2::ZERO, Vec2::splat(0.5), 0.0);
+        let beside = turned_rect(Vec2::new(1.04, 0.0), Vec2::splat(0.5), 0.0);
+        assert!(!overlap(&square, &beside, 0.0), "4 cm apart");
+        assert!(overlap(&square, &beside, 0.05), "4 cm apart, 5 cm margin");
+        // Diagonal neighbours whose boxes (axis-aligned bounds) overlap, the shapes not.
+        let diamond = turned_rect(
+            Vec2::new(1.1, 1.1),
+            Vec2::splat(0.5),
+            std::f32::consts::FRAC_PI_4,
+        );
+        assert!(!overlap(&square, &diamond, 0.0));
+        let inside = turned_rect(Vec2::new(0.1, 0.0), Vec2::splat(0.1), 0.3);
+        assert!(overlap(&square, &inside, 0.0), "one inside the other");
+    }
+
+    /// Furniture keeps out of the camera's 0.4 m unless it hangs over its head; what
+    /// stands on the floor, out of the floor in front of doors and openings and clear
+    /// of every other piece, but chairs at their tables.
+    #[test]
+    fn furniture_keeps_clear_of_the_camera_the_doors_and_each_other() {
+        let mut furnished = 0;
+        for i in 0..80 {
+            let seed = crate::synth::scene_seed(9, i);
+            let room = Room::random(&mut StdRng::seed_from_u64(seed));
+            let camera = room.camera.truncate();
+            let zones = room.door_zones();
+            let floor: Vec<&Item> = room
+                .items
+                .iter()
+                .filter(|i| i.bottom == 0.0 && i.kind != ItemKind::Curtain)
+                .collect();
+            furnished += usize::from(floor.len() >= 4);
+            for item in room.items.iter().filter(|i| i.kind != ItemKind::Curtain) {
+                let c = item.corners();
+                assert!(
+                    item.bottom > room.camera.z + 0.3
+                        || (!inside(&c, camera) && edge_distance(&c, camera) > 0.4),
+                    "scene {seed}: {item:?} at the camera"
+                );
+                if item.bottom == 0.0 {
+                    for zone in &zones {
+                        assert!(!overlap(&c, zone, 0.0), "scene {seed}: {item:?} at a door");
+                    }
+                }
+            }
+            for (k, a) in floor.iter().enumerate() {
+                for b in &floor[k + 1..] {
+                    let at_table = matches!(
+                        (a.kind, b.kind),
+                        (ItemKind::Chair, ItemKind::Table) | (ItemKind::Table, ItemKind::Chair)
+                    );
+                    assert!(
+                        at_table || !overlap(&a.corners(), &b.corners(), 0.0),
+                        "scene {seed}: {a:?} and {b:?} overlap"
+                    );
+                }
+            }
+        }
+        assert!(
+            furnished >= 30,
+            "{furnished} of 80 rooms with 4 pieces or more"
+        );
     }
 }

@@ -452,6 +452,22 @@ fn eval_depth_scores_the_room_and_the_objects_apart() {
         "room",
     ]);
     assert!(!out.status.success(), "--region without --layout");
+    let out = pano_gpu(&[
+        "eval",
+        "depth",
+        "--pred",
+        pred.to_str().unwrap(),
+        "--gt",
+        gt.to_str().unwrap(),
+        "--layout",
+        mesh.to_str().unwrap(),
+        "--region",
+        "room",
+        "--protocol",
+        "slicenet",
+    ]);
+    assert!(!out.status.success(), "--region with the SliceNet protocol");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("standard protocol only"));
     let missing = eval(&pred_dir, &gt_dir, &pred_dir, "room");
     assert!(!missing.status.success());
     assert!(

@@ -40,16 +40,19 @@ SPARSE=("none|" "lidar16|--lidar beams=16,vfov=30,step=0.2,noise=0.01"
 
 # score_regions TEST_DIR OUT_PREFIX EVAL_DEPTH_OPTIONS...: the depth scores on the room
 # and on the objects apart, against TEST_DIR's layouts: OUT_PREFIX_room.json and
-# OUT_PREFIX_objects.json (empty where no view has the region).
+# OUT_PREFIX_objects.json (empty where no view could be scored), OUT_PREFIX_<region>.log.
 score_regions() {
     local test_dir=$1 prefix=$2 region
     shift 2
     local height=(--camera-height $camera_height)
     [[ " $* " == *" --camera-height "* ]] && height=()
     for region in room objects; do
-        "$pano_gpu" eval depth "$@" "${height[@]}" --layout "$test_dir" --region $region \
-            --json > "${prefix}_$region.json" 2> /dev/null \
-            || echo "evaluate.sh: no $region region to score in $test_dir" >&2
+        # The views left out (under 1% of the region) are listed in OUT_PREFIX_REGION.log.
+        if ! "$pano_gpu" eval depth "$@" "${height[@]}" --layout "$test_dir" --region $region \
+            --json > "${prefix}_$region.json" 2> "${prefix}_$region.log"; then
+            echo "evaluate.sh: the $region region not scored: $(tail -n 1 "${prefix}_$region.log")" >&2
+            : > "${prefix}_$region.json"
+        fi
     done
 }
 

@@ -26,7 +26,7 @@ OpenEXR package; 0, inf or NaN = no depth); with --object-weight also
 STEM_layout.obj --bernoulli 1 --size HxW`, weights/train/README.md); the `.json` files are
 not used. Samples are resized to --size if they differ (RGB: area/bilinear, depth: nearest).
 Everything is read into memory once (uint8 RGB + float32 depth: 0.92 MB per 256x512
-sample, 1.8 GB for 2000) unless that would pass --max-memory-gb, in which case samples
+sample, 1.8 GB for 2000; with --object-weight a uint8 mask more, 1.05 MB) unless that would pass --max-memory-gb, in which case samples
 are read from disk at each use. Nothing is held out here: evaluate on a separate folder
 made with another seed (README.md).
 
@@ -651,7 +651,8 @@ def main(argv=None):
                          "STEM_layout.exr; default 1: no weighting)")
     ap.add_argument("--min-features", type=int, default=300, help="DPC: SIFT keypoints wanted per image")
     ap.add_argument("--max-memory-gb", type=float, default=4.0,
-                    help="hold the data in memory up to this many GiB (0.92 MB per 256x512 sample), "
+                    help="hold the data in memory up to this many GiB (0.92 MB per 256x512 sample, "
+                         "1.05 MB with --object-weight), "
                          "else read from disk at each use")
     ap.add_argument("--check-lidar", metavar="PANO_GPU", default=None,
                     help="check the LiDAR simulation against this pano-gpu binary's `simulate`; no training")

@@ -30,7 +30,8 @@ pub enum Eval {
         /// Score one region of each view only: room (the walls, floor and ceiling:
         /// ground truth within 3% of the layout's range) or objects (ground truth
         /// nearer than that: furniture, lowered ceilings); needs --layout. A view where
-        /// the region holds under 1% of the pixels with depth is not scored.
+        /// the region holds under 1% of the pixels evaluated otherwise is not scored.
+        /// Standard protocol only.
         #[arg(long, requires = "layout")]
         region: Option<String>,
         /// The room's layout, for --region: a mesh (.obj, metres, camera frame) or a
@@ -288,6 +289,11 @@ pub fn evaluate(what: Eval) -> Result<()> {
             let camera_height = baseline.camera_height;
             let protocol = pano_gpu::metrics::Protocol::parse(&protocol)
                 .with_context(|| format!("--protocol {protocol}: standard or slicenet"))?;
+            anyhow::ensure!(
+                region.is_none() || protocol == pano_gpu::metrics::Protocol::Standard,
+                "--region scores the standard protocol only: the SliceNet script's means run \
+                 over every pixel of the image"
+            );
             let (pred_png, gt_png) = (parse_unit(&pred_unit)?, parse_unit(&gt_unit)?);
             let mask = match &mask {
                 Some(path) => Some(read_mask(path)?),
@@ -323,23 +329,38 @@ pub fn evaluate(what: Eval) -> Result<()> {
                 }
                 let mut mask = mask.clone();
                 if let (Some(region), Some(layout)) = (region, &layout) {
-                    let path = layout_of(layout, name)?;
+                    // One file's name keeps its extension; a folder's views are stems.
+                    let view = name
+                        .strip_suffix(&format!(".{}", extension(p)))
+                        .unwrap_or(name);
+                    let path = layout_of(layout, view)?;
                     let room = Scene::from_mesh(&read_layout(&path, corner_image, camera_height)?)
                         .with_context(|| path.display().to_string())?;
                     let inside = region.mask(&truth, &room.ranges(truth.width, truth.height));
-                    let (n, valid) = (
-                        inside.iter().filter(|&&b| b).count(),
-                        truth
-                            .metres
-                            .iter()
-                            .filter(|&&g| g.is_finite() && g > 0.0)
-                            .count(),
-                    );
+                    if let Some(m) = &mask {
+                        anyhow::ensure!(
+                            m.len() == inside.len(),
+                            "the mask has {} pixels, the ground truth {}",
+                            m.len(),
+                            inside.len()
+                        );
+                    }
+                    let scored = |i: usize| {
+                        let g = truth.metres[i];
+                        g.is_finite()
+                            && g > 0.0
+                            && max_depth.is_none_or(|d| g <= d)
+                            && mask.as_ref().is_none_or(|m| m[i])
+                    };
+                    let of = (0..inside.len()).filter(|&i| scored(i)).count();
+                    let n = (0..inside.len())
+                        .filter(|&i| scored(i) && inside[i])
+                        .count();
                     // A view with next to no furniture would score noise (a few edge pixels).
                     anyhow::ensure!(
-                        n as f64 >= MIN_REGION_SHARE * valid as f64,
-                        "too few pixels in the {} region to score: {n} of {valid} with depth, \
-                         under {}%",
+                        n as f64 >= MIN_REGION_SHARE * of as f64,
+                        "too few pixels in the {} region to score: {n} of the {of} evaluated \
+                         otherwise, under {}%",
                         region.name(),
                         100.0 * MIN_REGION_SHARE
                     );
