@@ -417,12 +417,13 @@ fn eval_depth_scores_the_room_and_the_objects_apart() {
         assert_eq!(json_number(&json, "delta1"), 0.0, "{json}");
         assert!((json_number(&json, "abs_rel") - 1.0).abs() < 1e-3, "{json}");
     }
-    // Folders: the layout found under the view's name with `_layout`.
+    // Folders named as `synth` names its files: the truth and the layout found under
+    // the view's name with `_depth` and `_layout`.
     let (pred_dir, gt_dir) = (dir.join("preds"), dir.join("truths"));
     std::fs::create_dir_all(&pred_dir).unwrap();
     std::fs::create_dir_all(&gt_dir).unwrap();
     std::fs::copy(&pred, pred_dir.join("room.exr")).unwrap();
-    std::fs::copy(&gt, gt_dir.join("room.exr")).unwrap();
+    std::fs::copy(&gt, gt_dir.join("room_depth.exr")).unwrap();
     let out = eval(&pred_dir, &gt_dir, dir, "objects");
     succeeded(&out);
     assert_eq!(

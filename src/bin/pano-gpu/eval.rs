@@ -141,8 +141,9 @@ pub struct Report {
 }
 
 /// (name, prediction, ground truth) pairs: two files, or the files of folder `pred`
-/// with the same name (without extension) in folder `gt`; unmatched predictions are
-/// reported and skipped. Without `pred` (a fixed baseline), every ground truth of
+/// with the same name (without extension) in folder `gt`, or else the name with
+/// `suffix` (a `synth` folder's `NAME_depth.exr`); unmatched predictions are reported
+/// and skipped. Without `pred` (a fixed baseline), every ground truth of
 /// `gt_kinds` in `gt`, each with itself in the prediction's place; in a folder that
 /// names its ground truth `STEM{suffix}.*` beside other files (a `synth` or
 /// Structured3D folder's `_depth` / `_layout`), those alone, named `STEM`.
@@ -190,12 +191,15 @@ fn eval_pairs(
     let mut pairs = Vec::new();
     for p in list_files(pred)? {
         let name = stem(&p).unwrap_or_default();
-        match truths.iter().find(|t| {
-            stem(t).as_deref() == Some(name.as_str()) && gt_kinds.contains(&extension(t).as_str())
-        }) {
+        let named = |wanted: &str| {
+            truths.iter().find(|t| {
+                stem(t).as_deref() == Some(wanted) && gt_kinds.contains(&extension(t).as_str())
+            })
+        };
+        match named(&name).or_else(|| named(&format!("{name}{suffix}"))) {
             Some(t) => pairs.push((name, p, t.clone())),
             None => eprintln!(
-                "{}: no ground truth named {name}.* in {}, skipped",
+                "{}: no ground truth named {name}.* or {name}{suffix}.* in {}, skipped",
                 p.display(),
                 gt.display()
             ),
