@@ -386,20 +386,26 @@ fn eval_depth_scores_the_room_and_the_objects_apart() {
     }
     let label = dir.join("room_layout.txt");
     std::fs::write(&label, cor).unwrap();
-    let eval = |pred: &std::path::Path, gt: &std::path::Path, layout: &std::path::Path, region| {
-        pano_gpu(&[
+    // `eval depth --pred P --gt G` with `options`, as JSON.
+    let run = |pred: &std::path::Path, gt: &std::path::Path, options: &[&str]| {
+        let mut args = vec![
             "eval",
             "depth",
             "--pred",
             pred.to_str().unwrap(),
             "--gt",
             gt.to_str().unwrap(),
-            "--layout",
-            layout.to_str().unwrap(),
-            "--region",
-            region,
-            "--json",
-        ])
+        ];
+        args.extend_from_slice(options);
+        args.push("--json");
+        pano_gpu(&args)
+    };
+    let eval = |pred: &std::path::Path, gt: &std::path::Path, layout: &std::path::Path, region| {
+        run(
+            pred,
+            gt,
+            &["--layout", layout.to_str().unwrap(), "--region", region],
+        )
     };
     for layout in [&mesh, &label] {
         let out = eval(&pred, &gt, layout, "room");
@@ -442,31 +448,20 @@ fn eval_depth_scores_the_room_and_the_objects_apart() {
     let out = eval(&pred, &gt, &mesh, "walls");
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("room or objects"));
-    let out = pano_gpu(&[
-        "eval",
-        "depth",
-        "--pred",
-        pred.to_str().unwrap(),
-        "--gt",
-        gt.to_str().unwrap(),
-        "--region",
-        "room",
-    ]);
+    let out = run(&pred, &gt, &["--region", "room"]);
     assert!(!out.status.success(), "--region without --layout");
-    let out = pano_gpu(&[
-        "eval",
-        "depth",
-        "--pred",
-        pred.to_str().unwrap(),
-        "--gt",
-        gt.to_str().unwrap(),
-        "--layout",
-        mesh.to_str().unwrap(),
-        "--region",
-        "room",
-        "--protocol",
-        "slicenet",
-    ]);
+    let out = run(
+        &pred,
+        &gt,
+        &[
+            "--layout",
+            mesh.to_str().unwrap(),
+            "--region",
+            "room",
+            "--protocol",
+            "slicenet",
+        ],
+    );
     assert!(!out.status.success(), "--region with the SliceNet protocol");
     assert!(String::from_utf8_lossy(&out.stderr).contains("standard protocol only"));
     let missing = eval(&pred_dir, &gt_dir, &pred_dir, "room");
