@@ -21,6 +21,13 @@
 //!   wrapping; columns without depth or without a hit count for nothing, and those
 //!   far from any that counts take the median), scales every vertex horizontally at
 //!   its longitude.
+//! - **Far views.** A network's depth may carry the ceiling on past a near wall into
+//!   what a window or a doorway near the ceiling's height shows (on the validation set
+//!   up to 6 times the wall's distance, in a room where the camera stood 0.77 m from a
+//!   window). A column whose ratio exceeds the median of the columns within
+//!   FAR_VIEW_DEGREES either side by more than FAR_VIEW_FACTOR counts for nothing.
+//!   Only too far: a ceiling's edge hidden nearer than its wall is rare, and a mesh
+//!   whose shape is wrong (a box for an L-shaped room) needs the columns that differ.
 //! - **Floor and ceiling.** The median ratio of the depth's height (`d sin(latitude)`) to
 //!   the mesh's, over pixels within CAP_DEGREES of the nadir (zenith), scales the
 //!   vertices below (above) the camera vertically.
@@ -49,6 +56,10 @@ pub const CEILING_TOLERANCE: f32 = 0.25;
 pub const SMOOTHING_DEGREES: f32 = 11.25;
 /// Pixels within this angle of the nadir (zenith) give the floor's (ceiling's) height.
 pub const CAP_DEGREES: f32 = 30.0;
+/// A column's wall scale more than this factor above the median scale of the columns
+/// within this many degrees either side is taken for a far view, not a wall.
+pub const FAR_VIEW_FACTOR: f32 = 1.5;
+pub const FAR_VIEW_DEGREES: f32 = 90.0;
 
 /// `mesh` (the network frame: camera at the origin, Z up) scaled to agree with `metres`,
 /// a depth map of the same view (row-major, `width` columns, range along each pixel's
@@ -125,6 +136,7 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
              of the mesh"
         )));
     }
+    pass_over_far_views(&log_scale, &mut known);
     // A normalised blur: unknown columns take their neighbours' scale, and those far
     // from any known column (3 sigma) the median known scale, blended in smoothly.
     let mut known_scales: Vec<f32> = log_scale
@@ -193,6 +205,31 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
 fn median(values: &mut [f32]) -> Option<f32> {
     let mid = values.len() / 2;
     (!values.is_empty()).then(|| *values.select_nth_unstable_by(mid, f32::total_cmp).1)
+}
+
+/// Marks unknown the known columns whose log wall scale exceeds the median of the
+/// known columns within FAR_VIEW_DEGREES either side (wrapping) by more than
+/// ln FAR_VIEW_FACTOR. The column of the least scale stays known.
+fn pass_over_far_views(log_scale: &[f32], known: &mut [f32]) {
+    let width = known.len() as isize;
+    let half = (FAR_VIEW_DEGREES / 360.0 * width as f32).round() as isize;
+    let far: Vec<bool> = (0..width)
+        .map(|x| {
+            let mut around: Vec<f32> = (x - half..=x + half)
+                .map(|c| c.rem_euclid(width) as usize)
+                .filter(|&c| known[c] > 0.0)
+                .map(|c| log_scale[c])
+                .collect();
+            known[x as usize] > 0.0
+                && median(&mut around)
+                    .is_some_and(|m| log_scale[x as usize] - m > FAR_VIEW_FACTOR.ln())
+        })
+        .collect();
+    for (k, far) in known.iter_mut().zip(far) {
+        if far {
+            *k = 0.0;
+        }
+    }
 }
 
 /// Horizontal distance from the camera to `scene` at the longitude of `ray`: the mean
@@ -301,6 +338,30 @@ mod tests {
             }
         }
         assert_extents_match(&fit_to_depth(&room, &depth, width).unwrap(), &room);
+    }
+
+    /// A window in a near wall whose view the depth draws as the ceiling going on
+    /// 2.5 times as far (as networks do) does not push that wall out.
+    #[test]
+    fn a_far_view_drawn_as_ceiling_does_not_push_the_wall_out() {
+        let room = TriangleMesh::cuboid([-3.0, -3.0, -1.6], [1.0, 3.0, 1.0]);
+        let width = 256;
+        let mut depth = depth_of(&room, width);
+        for y in 0..width / 4 {
+            for x in 0..width {
+                let ray = pixel_ray(x, y, width, width / 2);
+                let d = &mut depth[y * width + x];
+                let hit = ray * *d;
+                if hit.x > 0.999 && hit.y.abs() < 0.3 {
+                    // The ceiling's plane, out to 2.5 times the wall: a window 0.6 m
+                    // wide, 1 m away, 33 degrees of columns scaled 2.5 times.
+                    *d = (1.0 / ray.z).min(2.5 * *d);
+                }
+            }
+        }
+        // Vertices on the wall at the window's longitudes, not only the corners.
+        let fine = (0..3).fold(room.clone(), |mesh, _| mesh.subdivide().0);
+        assert_extents_match(&fit_to_depth(&fine, &depth, width).unwrap(), &room);
     }
 
     #[test]
