@@ -255,6 +255,19 @@ mod tests {
         Scene::from_mesh(room).unwrap().ranges(width, width / 2)
     }
 
+    /// `depth_of(room, width)` with each pixel's range replaced by `edit(ray, range)`.
+    fn edited_depth_of(
+        room: &TriangleMesh,
+        width: usize,
+        edit: impl Fn(Vec3, f32) -> f32,
+    ) -> Vec<f32> {
+        let mut depth = depth_of(room, width);
+        for (i, d) in depth.iter_mut().enumerate() {
+            *d = edit(pixel_ray(i % width, i / width, width, width / 2), *d);
+        }
+        depth
+    }
+
     fn extent(mesh: &TriangleMesh, axis: usize) -> [f32; 2] {
         mesh.verts.iter().fold([f32::MAX, f32::MIN], |[lo, hi], v| {
             [lo.min(v[axis]), hi.max(v[axis])]
@@ -321,22 +334,20 @@ mod tests {
     fn furniture_and_doorways_do_not_move_the_walls() {
         let room = TriangleMesh::cuboid([-2.0, -2.0, -1.6], [2.0, 2.0, 1.0]);
         let width = 256;
-        let mut depth = depth_of(&room, width);
-        for y in 0..width / 2 {
-            for x in 0..width {
-                let d = &mut depth[y * width + x];
-                let hit = pixel_ray(x, y, width, width / 2) * *d;
-                if hit.y < -1.999 && hit.x.abs() < 0.5 && hit.z < 0.4 {
-                    // A doorway 1 m wide and 2 m high in the wall ahead, the next room
-                    // 2.5 times as deep.
-                    *d *= 2.5;
-                } else if hit.x > 1.999 && hit.y.abs() < 1.0 && hit.z < 0.85 {
-                    // A wardrobe 2.45 m high against the wall on the right, 0.15 m
-                    // short of the ceiling: its front 40% nearer than the wall.
-                    *d *= 0.6;
-                }
+        let depth = edited_depth_of(&room, width, |ray, d| {
+            let hit = ray * d;
+            if hit.y < -1.999 && hit.x.abs() < 0.5 && hit.z < 0.4 {
+                // A doorway 1 m wide and 2 m high in the wall ahead, the next room
+                // 2.5 times as deep.
+                d * 2.5
+            } else if hit.x > 1.999 && hit.y.abs() < 1.0 && hit.z < 0.85 {
+                // A wardrobe 2.45 m high against the wall on the right, 0.15 m
+                // short of the ceiling: its front 40% nearer than the wall.
+                d * 0.6
+            } else {
+                d
             }
-        }
+        });
         assert_extents_match(&fit_to_depth(&room, &depth, width).unwrap(), &room);
     }
 
@@ -346,19 +357,16 @@ mod tests {
     fn a_far_view_drawn_as_ceiling_does_not_push_the_wall_out() {
         let room = TriangleMesh::cuboid([-3.0, -3.0, -1.6], [1.0, 3.0, 1.0]);
         let width = 256;
-        let mut depth = depth_of(&room, width);
-        for y in 0..width / 4 {
-            for x in 0..width {
-                let ray = pixel_ray(x, y, width, width / 2);
-                let d = &mut depth[y * width + x];
-                let hit = ray * *d;
-                if hit.x > 0.999 && hit.y.abs() < 0.3 {
-                    // The ceiling's plane, out to 2.5 times the wall: a window 0.6 m
-                    // wide, 1 m away, 33 degrees of columns scaled 2.5 times.
-                    *d = (1.0 / ray.z).min(2.5 * *d);
-                }
+        let depth = edited_depth_of(&room, width, |ray, d| {
+            let hit = ray * d;
+            if ray.z > 0.0 && hit.x > 0.999 && hit.y.abs() < 0.3 {
+                // The ceiling's plane, out to 2.5 times the wall: a window 0.6 m
+                // wide, 1 m away, 33 degrees of columns scaled 2.5 times.
+                (1.0 / ray.z).min(2.5 * d)
+            } else {
+                d
             }
-        }
+        });
         // Vertices on the wall at the window's longitudes, not only the corners.
         let fine = (0..3).fold(room.clone(), |mesh, _| mesh.subdivide().0);
         assert_extents_match(&fit_to_depth(&fine, &depth, width).unwrap(), &room);

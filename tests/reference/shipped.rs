@@ -68,9 +68,10 @@ fn the_default_network_predicts_the_example_room() {
     let rgb = RgbImage::read(&example).unwrap().to_tensor([256, 512]);
     let depth = net.predict(&rgb).unwrap();
     let (mae, delta1) = depth_scores(&depth.data, &scene.depth.metres);
-    // Measured 0.170 m and 0.948 (weights/slicenet_synth_256x512.md); the fixed box
-    // (`eval depth --box 4x4x2.6`) scores 0.525 m and 0.458 on this room.
-    assert!(mae < 0.2 && delta1 > 0.93, "MAE {mae} m, delta1 {delta1}");
+    // Measured 0.118 m and 0.961 (weights/slicenet_synth_256x512.md, part 6; part 2
+    // scored 0.170 m and 0.948); the fixed box (`eval depth --box 4x4x2.6`) scores
+    // 0.525 m and 0.458 on this room.
+    assert!(mae < 0.15 && delta1 > 0.945, "MAE {mae} m, delta1 {delta1}");
 }
 
 #[test]
@@ -95,7 +96,7 @@ fn the_default_dpc_completes_the_example_room_from_a_lidar() {
     let (mae, delta1) = depth_scores(&completed.data, &scene.depth.metres);
     let (mae_alone, delta1_alone) = depth_scores(&predicted.data, &scene.depth.metres);
     // Measured 0.133 m and 0.951 with the LiDAR, 0.170 m and 0.927 without
-    // (weights/dpc_synth_256x512.md); SliceNet 0.170 m and 0.948.
+    // (weights/dpc_synth_256x512.md); SliceNet 0.118 m and 0.961.
     assert!(
         mae < 0.2 && delta1 > 0.92 && mae < mae_alone,
         "MAE {mae} m, delta1 {delta1} with the LiDAR; {mae_alone} m, {delta1_alone} without"
@@ -145,9 +146,9 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&fitted, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (fitted_iou3d, fitted_fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.776 and 0.922 (Chamfer 0.173 m² against the network's 0.057): below
-    // the network's here, where a deep bulkhead's edge passes for one wall's top (the
-    // layout's model card).
+    // Measured 0.776 and 0.929 (Chamfer 0.118 m² against the network's 0.057): below
+    // the network's here, where SliceNet puts the far walls 5-10% too far and a deep
+    // bulkhead's edge passes for one wall's top (the layout's model card).
     assert!(
         fitted_iou3d > 0.72 && fitted_fscore > 0.88,
         "fitted: 3D IoU {fitted_iou3d}, F-score@0.5 {fitted_fscore}"
