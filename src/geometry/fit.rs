@@ -3,9 +3,9 @@
 //!
 //! The shipped Deep3DLayout draws a room's shape better than its size: on the validation
 //! set its walls stood about 1.5 times too far (floor areas 2-5 times too large) while
-//! its floor and ceiling heights were right, and the shipped SliceNet's depth of the
-//! same views was within 5% in six rooms of nine. `fit_to_depth` takes the size from
-//! the depth:
+//! its floor and ceiling heights were right, and SliceNet's depth of the same views
+//! (part 2 of the default) was within 5% in six rooms of nine. `fit_to_depth` takes
+//! the size from the depth:
 //!
 //! - **Walls.** In each image column the wall's horizontal distance is where the
 //!   ceiling meets it: the farthest horizontal distance `d cos(latitude)` in the run
@@ -24,18 +24,21 @@
 //! - **Far views.** A network's depth may carry the ceiling on past a near wall into
 //!   what a window or a doorway near the ceiling's height shows (on the validation set
 //!   up to 6 times the wall's distance, in a room where the camera stood 0.77 m from a
-//!   window). A column whose ratio exceeds the median of the columns within
-//!   FAR_VIEW_DEGREES either side by more than FAR_VIEW_FACTOR counts for nothing.
-//!   Only too far: a ceiling's edge hidden nearer than its wall is rare, and a mesh
-//!   whose shape is wrong (a box for an L-shaped room) needs the columns that differ.
+//!   window). A column whose ratio is more than FAR_VIEW_FACTOR times the median ratio
+//!   of the known columns within FAR_VIEW_DEGREES either side (itself included)
+//!   counts for nothing. Only too far: a ceiling's edge hidden nearer than its wall
+//!   is rare, and a mesh whose shape is wrong (a box for an L-shaped room) needs the
+//!   columns that differ from it. A wing that far beyond the mesh's wall over less
+//!   than half the window is dropped too, and keeps the mesh's shape there.
 //! - **Floor and ceiling.** The median ratio of the depth's height (`d sin(latitude)`) to
 //!   the mesh's, over pixels within CAP_DEGREES of the nadir (zenith), scales the
 //!   vertices below (above) the camera vertically.
 //!
-//! The rule and its constants were chosen on synthetic rooms (20 held out of `synth
-//! --seed 1000019`, and the example room) with the shipped SliceNet's depth, each
-//! candidate's validation score seen beside them; the figures are in
-//! weights/layout_synth_256x512.md.
+//! The walls' and caps' rule and constants were chosen on synthetic rooms (20 held out
+//! of `synth --seed 1000019`, and the example room) with SliceNet part 2's depth, each
+//! candidate's validation score seen beside them; the far views' on the validation
+//! set, 30 held-out rooms of `--seed 1000028` and the example, with the depth of
+//! SliceNet parts 2 and 6. The figures are in weights/layout_synth_256x512.md.
 
 use glam::Vec3;
 
@@ -56,9 +59,11 @@ pub const CEILING_TOLERANCE: f32 = 0.25;
 pub const SMOOTHING_DEGREES: f32 = 11.25;
 /// Pixels within this angle of the nadir (zenith) give the floor's (ceiling's) height.
 pub const CAP_DEGREES: f32 = 30.0;
-/// A column's wall scale more than this factor above the median scale of the columns
-/// within this many degrees either side is taken for a far view, not a wall.
+/// A column's wall scale more than this many times the median scale of the known
+/// columns within FAR_VIEW_DEGREES either side is taken for a far view, not a wall.
 pub const FAR_VIEW_FACTOR: f32 = 1.5;
+/// Half the width of the window of columns whose median a column's wall scale is
+/// compared with, degrees.
 pub const FAR_VIEW_DEGREES: f32 = 90.0;
 
 /// `mesh` (the network frame: camera at the origin, Z up) scaled to agree with `metres`,
@@ -145,7 +150,8 @@ pub fn fit_to_depth(mesh: &TriangleMesh, metres: &[f32], width: usize) -> Result
         .filter(|&(_, &k)| k > 0.0)
         .map(|(&s, _)| s)
         .collect();
-    let median_scale = median(&mut known_scales).expect("a known column, checked above");
+    // The column of the least scale is known: checked above, and never a far view.
+    let median_scale = median(&mut known_scales).expect("a known column");
     let sigma = SMOOTHING_DEGREES / 360.0 * width as f32;
     let weighted: Vec<f32> = log_scale.iter().zip(&known).map(|(s, k)| s * k).collect();
     let (weighted, known) = (
@@ -215,14 +221,15 @@ fn pass_over_far_views(log_scale: &[f32], known: &mut [f32]) {
     let half = (FAR_VIEW_DEGREES / 360.0 * width as f32).round() as isize;
     let far: Vec<bool> = (0..width)
         .map(|x| {
+            if known[x as usize] == 0.0 {
+                return false;
+            }
             let mut around: Vec<f32> = (x - half..=x + half)
                 .map(|c| c.rem_euclid(width) as usize)
                 .filter(|&c| known[c] > 0.0)
                 .map(|c| log_scale[c])
                 .collect();
-            known[x as usize] > 0.0
-                && median(&mut around)
-                    .is_some_and(|m| log_scale[x as usize] - m > FAR_VIEW_FACTOR.ln())
+            median(&mut around).is_some_and(|m| log_scale[x as usize] - m > FAR_VIEW_FACTOR.ln())
         })
         .collect();
     for (k, far) in known.iter_mut().zip(far) {
