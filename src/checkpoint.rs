@@ -347,6 +347,38 @@ pub fn metadata(identity: &Identity, checkpoint: &Checkpoint) -> BTreeMap<String
     m
 }
 
+/// The safetensors file of `views` with `meta` as its header's `__metadata__`, in key
+/// order. (`safetensors::serialize` takes the metadata as a `HashMap` and writes it in
+/// the process's hash order, so two conversions of one checkpoint would differ in
+/// bytes and in SHA-256.) The tensors keep the crate's layout; only the header's first
+/// entry is ours.
+fn with_metadata<'a>(
+    views: Vec<(&'a str, TensorView<'a>)>,
+    meta: &BTreeMap<String, String>,
+) -> std::result::Result<Vec<u8>, String> {
+    let bare = safetensors::serialize(views, None).map_err(|e| e.to_string())?;
+    let header_len = bare
+        .get(..8)
+        .map(|n| u64::from_le_bytes(n.try_into().unwrap()) as usize)
+        .filter(|&n| bare.len() >= 8 + n)
+        .ok_or("safetensors wrote no header")?;
+    let header = std::str::from_utf8(&bare[8..8 + header_len]).map_err(|e| e.to_string())?;
+    let entries = header
+        .trim_end()
+        .strip_prefix('{')
+        .ok_or("safetensors wrote a header that is not a JSON object")?;
+    let separator = if entries.starts_with('}') { "" } else { "," };
+    let meta = serde_json::to_string(meta).map_err(|e| e.to_string())?;
+    let mut header = format!("{{\"__metadata__\":{meta}{separator}{entries}").into_bytes();
+    // The data starts 8-byte aligned, as the format asks.
+    header.resize(header.len().next_multiple_of(8), b' ');
+    let mut file = Vec::with_capacity(8 + header.len() + bare.len() - 8 - header_len);
+    file.extend_from_slice(&(header.len() as u64).to_le_bytes());
+    file.extend_from_slice(&header);
+    file.extend_from_slice(&bare[8 + header_len..]);
+    Ok(file)
+}
+
 /// The outcome of [`convert`].
 pub struct Conversion {
     pub identity: Identity,
@@ -407,11 +439,9 @@ pub fn convert(input: &Path, output: &Path, storage: Storage) -> Result<Conversi
             .map_err(|e| weights.error(format!("{name}: {e}")))?;
         views.push((*name, view));
     }
-    let meta: HashMap<String, String> = meta.into_iter().collect();
-    crate::io::write_atomically(output, |temp| {
-        safetensors::serialize_to_file(views, Some(meta), temp)
-            .map_err(|e| weights.error(format!("writing {}: {e}", output.display())))
-    })?;
+    let bytes = with_metadata(views, &meta)
+        .map_err(|e| weights.error(format!("writing {}: {e}", output.display())))?;
+    crate::io::write_file(output, &bytes)?;
     Ok(Conversion {
         identity,
         tensors: names.len(),

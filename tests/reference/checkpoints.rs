@@ -168,6 +168,19 @@ fn zip_format_dataparallel_checkpoint_converts_bit_identically() {
         "--half",
     ]));
     let bytes = std::fs::read(&half).unwrap();
+    // Another process hashes another way: the metadata must not follow the hash order.
+    let again = dir.join("again.safetensors");
+    succeeded(&pano_gpu(&[
+        "convert",
+        source.to_str().unwrap(),
+        "-o",
+        again.to_str().unwrap(),
+        "--half",
+    ]));
+    assert!(
+        std::fs::read(&again).unwrap() == bytes,
+        "two conversions of one checkpoint differ"
+    );
     let file = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let widened = Weights::load(&half).unwrap();
     assert_eq!(widened.metadata("storage"), Some("f16 (rounded from f32)"));
