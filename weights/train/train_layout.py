@@ -35,8 +35,10 @@ u = atan2(x, -y) / pi the content moves right, as the image does), after a horiz
 flip with probability 0.5 (image columns reversed, mesh x -> -x, face winding reversed
 so the faces stay outward). `--self-check` verifies both (and the stages below).
 Photometric, on 80% of the samples (the image only): the depth recipe's gamma, gain,
-contrast, white balance, saturation, blur and JPEG (training.py, PHOTOMETRIC).
---no-augment turns all of it off.
+contrast, white balance, saturation, blur and JPEG (training.py, PHOTOMETRIC). Missing
+caps, on --missing-caps of the samples (default none): the image black near the zenith,
+the nadir or both, as a rig that did not see them leaves it (Stanford2D3D's panoramas;
+training.py, MISSING_CAPS); the mesh stays whole. --no-augment turns all of it off.
 
 Initialisation: --init WEIGHTS.safetensors (a `pano-gpu convert` file, such as the
 shipped default) starts from those weights with a new optimizer and schedule, as the
@@ -122,7 +124,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
 from training import (PHOTOMETRIC, atomic_save, device_shims, load_init, log, lr_at,  # noqa: E402
-                      make_optimizer, photometric, restore)
+                      make_optimizer, missing_caps, photometric, restore)
 import generate as reference  # noqa: E402  (the Deep3DLayout definition)
 
 RECIPE = "weights/train/train_layout.py"
@@ -511,6 +513,14 @@ def self_check():
     log(f"self-check: the augmentation keeps the image and the mesh together (max error {worst:.3f} on a unit "
         "image under reference.vertex_pool; the opposite turn or a missing mirror fails), faces stay outward")
 
+    grey = np.full((h, w, 3), 128, np.uint8)
+    for _ in range(20):
+        capped = missing_caps(grey, rng) == 0
+        band = [int(capped[:h // 2, :, 0].sum(0).min()), int(capped[h // 2:, :, 0].sum(0).min())]
+        assert capped[:, :, 0].any() and not capped[h // 2 - 20:h // 2 + 20].any(), "caps: black at a pole only"
+        assert (capped == capped[:, :, :1]).all() and all(n == 0 or n >= 0.03 * h for n in band)
+    log("self-check: missing caps black the rows near a pole, all three channels, none near the horizon")
+
     creases = crease_edges(verts, faces)
     assert len(creases) == 12, f"a box has 12 crease edges (its 6 diagonals are not), found {len(creases)}"
     gt = sample_truth(verts, faces, creases, 3000, 500, torch.Generator().manual_seed(1))
@@ -595,6 +605,9 @@ def main(argv=None):
     ap.add_argument("--stage0-weight", type=float, default=0.5)
     ap.add_argument("--dropout", type=float, default=0.0,
                     help="the transformers' dropout in training (default 0; the reference defines 0.1)")
+    ap.add_argument("--missing-caps", type=float, default=0.0,
+                    help="share of the samples whose image is black near a pole or both "
+                         "(training.py, MISSING_CAPS; default 0)")
     ap.add_argument("--no-augment", action="store_true",
                     help="no flip, turn or photometric change (e.g. for an overfitting test)")
     ap.add_argument("--out", default=None, help="checkpoint to write (.pth); default: --resume's, else layout_synth.pth")
@@ -694,6 +707,8 @@ def main(argv=None):
                 rgb, verts, faces = augment(rgb, verts, faces, int(rng.integers(w)), bool(rng.random() < 0.5))
                 if rng.random() < PHOTOMETRIC["share"]:
                     rgb = photometric(rgb, rng)
+                if rng.random() < args.missing_caps:
+                    rgb = missing_caps(rgb, rng)
             gt = sample_truth(verts, faces, s.creases, args.samples, args.sharp_samples, None)
             images.append(rgb)
             truths.append({k: t.to(device) for k, t in gt.items()})

@@ -1,6 +1,6 @@
 """What the training recipes (train_depth.py, train_layout.py) share: logging, the
 reference's device shims, checkpoint writing, starting from shipped weights, the
-optimiser, the schedule and the photometric augmentation."""
+optimiser, the schedule, the photometric augmentation and missing caps."""
 
 import math
 import os
@@ -15,6 +15,12 @@ MIN_LR_FRACTION = 0.01
 PHOTOMETRIC = {"share": 0.8, "gamma": (0.75, 1.35), "gain": (0.7, 1.3), "contrast": (0.75, 1.25),
                "white_balance": 0.08, "saturation": (0.6, 1.3), "blur_share": 0.2, "blur_max": 1.2,
                "jpeg_share": 0.3, "jpeg_quality": (40, 96)}
+
+# Panoramas whose rig saw neither pole, or only one (Stanford2D3D's are black near both,
+# a tripod's shadow is often blacked out): the rows within a drawn fraction of the
+# height of a pole are black, the edge wavering along the longitude by up to "ragged"
+# of the height. "sides" are the odds of both poles, the zenith alone, the nadir alone.
+MISSING_CAPS = {"rows": (0.05, 0.18), "ragged": 0.02, "sides": (0.6, 0.1, 0.3)}
 
 
 def log(msg):
@@ -125,4 +131,23 @@ def photometric(rgb, rng):
         ok, code = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, quality])
         if ok:
             out = cv2.imdecode(code, cv2.IMREAD_UNCHANGED)
+    return out
+
+
+def missing_caps(rgb, rng):
+    """rgb (uint8 HxWx3) with the image black near its zenith, its nadir or both
+    (MISSING_CAPS states the odds and sizes)."""
+    h, w = rgb.shape[:2]
+    out = rgb.copy()
+    side = rng.choice(3, p=MISSING_CAPS["sides"])
+    lon = np.arange(w) * (2 * math.pi / w)
+    for pole, missing in (("zenith", side in (0, 1)), ("nadir", side in (0, 2))):
+        if not missing:
+            continue
+        # Whole periods along the longitude, so that the edge meets itself at the seam.
+        waves = sum(np.cos(k * lon + rng.uniform(0, 2 * math.pi)) for k in (2, 3, 5)) / 3
+        edge = rng.uniform(*MISSING_CAPS["rows"]) + MISSING_CAPS["ragged"] * waves
+        black = np.arange(h)[:, None] < np.round(edge * h)[None, :]
+        view = out if pole == "zenith" else out[::-1]
+        view[black] = 0
     return out
