@@ -123,8 +123,8 @@ from PIL import Image
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
-from training import (PHOTOMETRIC, atomic_save, device_shims, load_init, log, lr_at,  # noqa: E402
-                      make_optimizer, missing_caps, photometric, restore)
+from training import (MISSING_CAPS, PHOTOMETRIC, atomic_save, device_shims, load_init,  # noqa: E402
+                      log, lr_at, make_optimizer, missing_caps, photometric, restore)
 import generate as reference  # noqa: E402  (the Deep3DLayout definition)
 
 RECIPE = "weights/train/train_layout.py"
@@ -514,12 +514,18 @@ def self_check():
         "image under reference.vertex_pool; the opposite turn or a missing mirror fails), faces stay outward")
 
     grey = np.full((h, w, 3), 128, np.uint8)
+    lo, hi = MISSING_CAPS["rows"][0] - MISSING_CAPS["ragged"], MISSING_CAPS["rows"][1] + MISSING_CAPS["ragged"]
     for _ in range(20):
         capped = missing_caps(grey, rng) == 0
-        band = [int(capped[:h // 2, :, 0].sum(0).min()), int(capped[h // 2:, :, 0].sum(0).min())]
-        assert capped[:, :, 0].any() and not capped[h // 2 - 20:h // 2 + 20].any(), "caps: black at a pole only"
-        assert (capped == capped[:, :, :1]).all() and all(n == 0 or n >= 0.03 * h for n in band)
-    log("self-check: missing caps black the rows near a pole, all three channels, none near the horizon")
+        assert (capped == capped[:, :, :1]).all(), "caps: all three channels"
+        capped = capped[:, :, 0]
+        # Per pole, every column black from the pole down to its edge and nowhere else, or none.
+        for half in (capped[:h // 2], capped[h // 2:][::-1]):
+            rows = half.sum(0)
+            assert (rows == 0).all() or (lo * h - 1 <= rows.min() and rows.max() <= hi * h + 1), rows
+            assert (half == (np.arange(h // 2)[:, None] < rows[None, :])).all(), "caps: black from the pole down"
+        assert capped.any(), "caps: at least one pole"
+    log("self-check: missing caps black each column from a pole down to a wavering edge, 3-20% of the height")
 
     creases = crease_edges(verts, faces)
     assert len(creases) == 12, f"a box has 12 crease edges (its 6 diagonals are not), found {len(creases)}"
@@ -609,7 +615,7 @@ def main(argv=None):
                     help="share of the samples whose image is black near a pole or both "
                          "(training.py, MISSING_CAPS; default 0)")
     ap.add_argument("--no-augment", action="store_true",
-                    help="no flip, turn or photometric change (e.g. for an overfitting test)")
+                    help="no flip, turn, photometric change or missing caps (e.g. for an overfitting test)")
     ap.add_argument("--out", default=None, help="checkpoint to write (.pth); default: --resume's, else layout_synth.pth")
     ap.add_argument("--resume", default=None, help="a checkpoint of this script to continue")
     ap.add_argument("--init", default=None,
@@ -624,6 +630,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.init and args.resume:
         ap.error("--init starts new training from weights; --resume continues a checkpoint: one of them")
+    if not 0 <= args.missing_caps <= 1:
+        ap.error(f"--missing-caps is a share of the samples, 0 to 1, not {args.missing_caps}")
 
     torch.set_num_threads(max(1, args.threads))
     if args.self_check:
@@ -707,7 +715,7 @@ def main(argv=None):
                 rgb, verts, faces = augment(rgb, verts, faces, int(rng.integers(w)), bool(rng.random() < 0.5))
                 if rng.random() < PHOTOMETRIC["share"]:
                     rgb = photometric(rgb, rng)
-                if rng.random() < args.missing_caps:
+                if args.missing_caps > 0 and rng.random() < args.missing_caps:
                     rgb = missing_caps(rgb, rng)
             gt = sample_truth(verts, faces, s.creases, args.samples, args.sharp_samples, None)
             images.append(rgb)

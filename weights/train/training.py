@@ -17,9 +17,10 @@ PHOTOMETRIC = {"share": 0.8, "gamma": (0.75, 1.35), "gain": (0.7, 1.3), "contras
                "jpeg_share": 0.3, "jpeg_quality": (40, 96)}
 
 # Panoramas whose rig saw neither pole, or only one (Stanford2D3D's are black near both,
-# a tripod's shadow is often blacked out): the rows within a drawn fraction of the
-# height of a pole are black, the edge wavering along the longitude by up to "ragged"
-# of the height. "sides" are the odds of both poles, the zenith alone, the nadir alone.
+# a tripod's shadow is often blacked out): the rows within a drawn fraction ("rows") of
+# the height of a pole are black, the edge wavering along the longitude by up to
+# "ragged" of the height either way (so 3-20% in all). "sides" are the odds of both
+# poles, the zenith alone, the nadir alone.
 MISSING_CAPS = {"rows": (0.05, 0.18), "ragged": 0.02, "sides": (0.6, 0.1, 0.3)}
 
 
