@@ -128,8 +128,8 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&mesh, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (iou3d, fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.848 and 0.994 on this room (weights/layout_synth_256x512.md, part 4;
-    // part 3 0.820 and 0.990); the fixed box (`eval layout --box 4x4x2.6`) scores 0.540
+    // Measured 0.850 and 0.994 on this room (weights/layout_synth_256x512.md, part 5;
+    // part 4 0.848 and 0.994, part 3 0.820 and 0.990); the fixed box (`eval layout --box 4x4x2.6`) scores 0.540
     // and 0.733.
     assert!(
         iou3d > 0.81 && fscore > 0.96,
@@ -147,7 +147,7 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&fitted, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (fitted_iou3d, fitted_fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.789 and 0.932 (Chamfer 0.112 m² against the network's 0.046): below
+    // Measured 0.791 and 0.939 (Chamfer 0.111 m² against the network's 0.043): below
     // the network's here, where SliceNet puts the far walls 5-10% too far and a deep
     // bulkhead's edge passes for one wall's top (the layout's model card).
     assert!(
