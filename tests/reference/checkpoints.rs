@@ -158,25 +158,22 @@ fn zip_format_dataparallel_checkpoint_converts_bit_identically() {
     // --half stores every tensor rounded to f16; the loader widens it back.
     let scratch = scratch_dir("convert-half");
     let dir = scratch.path();
-    let half = dir.join("half.safetensors");
     let source = checkpoint_path("dpc_tiny_dataparallel");
-    succeeded(&pano_gpu(&[
-        "convert",
-        source.to_str().unwrap(),
-        "-o",
-        half.to_str().unwrap(),
-        "--half",
-    ]));
+    let convert_half = |name: &str| {
+        let out = dir.join(name);
+        succeeded(&pano_gpu(&[
+            "convert",
+            source.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--half",
+        ]));
+        out
+    };
+    let half = convert_half("half.safetensors");
     let bytes = std::fs::read(&half).unwrap();
     // Another process hashes another way: the metadata must not follow the hash order.
-    let again = dir.join("again.safetensors");
-    succeeded(&pano_gpu(&[
-        "convert",
-        source.to_str().unwrap(),
-        "-o",
-        again.to_str().unwrap(),
-        "--half",
-    ]));
+    let again = convert_half("again.safetensors");
     assert!(
         std::fs::read(&again).unwrap() == bytes,
         "two conversions of one checkpoint differ"
