@@ -129,8 +129,8 @@ fn the_default_layout_network_meshes_the_example_room() {
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (iou3d, fscore) = (get("iou3d"), get("fscore_0.5"));
     // Measured 0.850 and 0.994 on this room (weights/layout_synth_256x512.md, part 5;
-    // part 4 0.848 and 0.994, part 3 0.820 and 0.990); the fixed box (`eval layout --box 4x4x2.6`) scores 0.540
-    // and 0.733.
+    // part 4 0.848 and 0.994, part 3 0.820 and 0.990); the fixed box (`eval layout
+    // --box 4x4x2.6`) scores 0.540 and 0.733.
     assert!(
         iou3d > 0.81 && fscore > 0.96,
         "3D IoU {iou3d}, F-score@0.5 {fscore}"

@@ -142,13 +142,12 @@ def missing_caps(rgb, rng):
     out = rgb.copy()
     side = rng.choice(3, p=MISSING_CAPS["sides"])
     lon = np.arange(w) * (2 * math.pi / w)
-    for pole, missing in (("zenith", side in (0, 1)), ("nadir", side in (0, 2))):
+    # The nadir's rows counted from the bottom: a reversed view writes through to out.
+    for from_pole, missing in ((out, side in (0, 1)), (out[::-1], side in (0, 2))):
         if not missing:
             continue
         # Whole periods along the longitude, so that the edge meets itself at the seam.
         waves = sum(np.cos(k * lon + rng.uniform(0, 2 * math.pi)) for k in (2, 3, 5)) / 3
         edge = rng.uniform(*MISSING_CAPS["rows"]) + MISSING_CAPS["ragged"] * waves
-        black = np.arange(h)[:, None] < np.round(edge * h)[None, :]
-        view = out if pole == "zenith" else out[::-1]
-        view[black] = 0
+        from_pole[np.arange(h)[:, None] < np.round(edge * h)[None, :]] = 0
     return out
