@@ -64,7 +64,11 @@ a horizontal flip with probability 0.5. Photometric, on 80% of the samples (RGB 
 another camera's picture of the same room): gamma log-uniform in [0.75, 1.35], gain
 [0.7, 1.3], contrast [0.75, 1.25] about mid-grey, per-channel white balance +-8%,
 saturation [0.6, 1.3]; then on 20% of those (16% of all) a Gaussian blur (sigma 0.3-1.2
-px) and on 30% (24% of all) a JPEG round trip at quality 40-95 (PHOTOMETRIC).
+px) and on 30% (24% of all) a JPEG round trip at quality 40-95 (PHOTOMETRIC). Missing
+caps, on --missing-caps of the samples (default none): the image black near the zenith,
+the nadir or both, as a rig that did not see them leaves it (Stanford2D3D's panoramas;
+training.py, MISSING_CAPS, the layout recipe's); the depth and the sparse input stay
+whole, so the network learns to carry the ceiling and floor on where it sees nothing.
 
 Initialisation: --init WEIGHTS.safetensors (a `pano-gpu convert` file, such as the
 shipped default) starts from those weights with a new optimizer and schedule: how a
@@ -138,7 +142,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
 from training import (PHOTOMETRIC, atomic_save, device_shims, load_init, log, lr_at,  # noqa: E402
-                      make_optimizer, photometric, restore)
+                      make_optimizer, missing_caps, photometric, restore)
 import generate as reference  # noqa: E402  (the SliceNet and DPC definitions)
 
 RECIPE = "weights/train/train_depth.py"
@@ -404,9 +408,10 @@ def check_lidar(pano_gpu):
         f"(ranges within {worst:.1e} m)")
 
 
-def draw_sample(rgb, depth, kp, objects, rng, with_sparse):
+def draw_sample(rgb, depth, kp, objects, rng, with_sparse, caps_share):
     """One augmented training sample: rgb uint8 (H,W,3), depth (1,H,W), sparse (1,H,W)
-    or None, kind index, object mask (1,H,W) or None."""
+    or None, kind index, object mask (1,H,W) or None. On `caps_share` of the samples the
+    image is black near a pole or both (the depth stays whole)."""
     h, w = depth.shape
     flip = rng.random() < 0.5
     shift = int(rng.integers(w))
@@ -418,6 +423,9 @@ def draw_sample(rgb, depth, kp, objects, rng, with_sparse):
     objects = objects[None, :, cols] if objects is not None else None
     if rng.random() < PHOTOMETRIC["share"]:
         rgb = photometric(rgb, rng)
+    # At share 0 no number is drawn: earlier recipes keep their random streams.
+    if caps_share > 0 and rng.random() < caps_share:
+        rgb = missing_caps(rgb, rng)
     if not with_sparse:
         return rgb, depth[None], None, 0, objects
     kind = rng.choice(list(PATTERN_SHARES), p=list(PATTERN_SHARES.values()))
@@ -452,9 +460,9 @@ class Batches:
     generator seeded from `rng`, which advances it (a resumed run draws new samples);
     the order in which their batches arrive is not reproducible."""
 
-    def __init__(self, data, batch, rng, with_sparse, pin, workers=1, prefetch=3):
+    def __init__(self, data, batch, rng, with_sparse, caps_share, pin, workers=1, prefetch=3):
         self.data, self.batch = data, batch
-        self.with_sparse, self.pin = with_sparse, pin
+        self.with_sparse, self.caps_share, self.pin = with_sparse, caps_share, pin
         self.q = queue.Queue(max(prefetch, workers + 1))
         self.stop = threading.Event()
         rngs = [rng] if workers == 1 else [np.random.default_rng(int(x)) for x in rng.integers(2 ** 63, size=workers)]
@@ -466,7 +474,7 @@ class Batches:
         try:
             while not self.stop.is_set():
                 idx = rng.integers(len(self.data), size=self.batch)
-                items = [draw_sample(*self.data.get(int(i)), rng, self.with_sparse) for i in idx]
+                items = [draw_sample(*self.data.get(int(i)), rng, self.with_sparse, self.caps_share) for i in idx]
                 out = [torch.from_numpy(np.stack([it[0] for it in items])),
                        torch.from_numpy(np.stack([it[1] for it in items])),
                        torch.from_numpy(np.stack([it[2] for it in items])) if self.with_sparse else None,
@@ -649,6 +657,9 @@ def main(argv=None):
     ap.add_argument("--object-weight", type=float, default=1.0,
                     help="BerHu weight of the pixels of things in front of the room's layout (needs "
                          "STEM_layout.exr; default 1: no weighting)")
+    ap.add_argument("--missing-caps", type=float, default=0.0,
+                    help="share of the samples whose image is black near a pole or both "
+                         "(training.py, MISSING_CAPS; default 0)")
     ap.add_argument("--min-features", type=int, default=300, help="DPC: SIFT keypoints wanted per image")
     ap.add_argument("--max-memory-gb", type=float, default=4.0,
                     help="hold the data in memory up to this many GiB (0.92 MB per 256x512 sample, "
@@ -666,6 +677,8 @@ def main(argv=None):
         ap.error("--init starts new training from weights; --resume continues a checkpoint: one of them")
     if args.workers < 1:
         ap.error(f"--workers {args.workers}: at least 1")
+    if not 0 <= args.missing_caps <= 1:
+        ap.error(f"--missing-caps is a share of the samples, 0 to 1, not {args.missing_caps}")
 
     torch.set_num_threads(max(1, args.threads))
     cv2.setNumThreads(1)
@@ -727,7 +740,8 @@ def main(argv=None):
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    batches = Batches(data, args.batch, rng, with_sparse, pin=device.type == "cuda", workers=args.workers)
+    batches = Batches(data, args.batch, rng, with_sparse, args.missing_caps, pin=device.type == "cuda",
+                      workers=args.workers)
     budget = args.minutes * 60
     t_start = time.time()
     last_save = t_start
