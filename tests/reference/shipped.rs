@@ -68,9 +68,9 @@ fn the_default_network_predicts_the_example_room() {
     let rgb = RgbImage::read(&example).unwrap().to_tensor([256, 512]);
     let depth = net.predict(&rgb).unwrap();
     let (mae, delta1) = depth_scores(&depth.data, &scene.depth.metres);
-    // Measured 0.118 m and 0.961 (weights/slicenet_synth_256x512.md, part 6; part 2
-    // scored 0.170 m and 0.948); the fixed box (`eval depth --box 4x4x2.6`) scores
-    // 0.525 m and 0.458 on this room.
+    // Measured 0.116 m and 0.971 (weights/slicenet_synth_256x512.md, part 7; part 6
+    // scored 0.118 m and 0.961, part 2 0.170 m and 0.948); the fixed box (`eval depth
+    // --box 4x4x2.6`) scores 0.525 m and 0.458 on this room.
     assert!(mae < 0.15 && delta1 > 0.945, "MAE {mae} m, delta1 {delta1}");
 }
 
@@ -147,8 +147,8 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&fitted, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (fitted_iou3d, fitted_fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.791 and 0.939 (Chamfer 0.111 m² against the network's 0.043): below
-    // the network's here, where SliceNet puts the far walls 5-10% too far and a deep
+    // Measured 0.791 and 0.959 (Chamfer 0.093 m² against the network's 0.043): below
+    // the network's here, where SliceNet puts the far walls about 5% too far and a deep
     // bulkhead's edge passes for one wall's top (the layout's model card).
     assert!(
         fitted_iou3d > 0.75 && fitted_fscore > 0.90,
