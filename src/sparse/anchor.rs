@@ -26,9 +26,10 @@
 //! reweighted least squares: each round is a symmetric positive definite system,
 //! solved by conjugate gradients with a Jacobi preconditioner from the last round's
 //! solution. The first two constants were chosen on held-out synthetic rooms (20 of
-//! `synth --seed 1000019`, 32-beam LiDAR), not on the validation set, and the first was
-//! checked again for a later network on other held-out rooms; the figures, and how the
-//! third was chosen, are in weights/dpc_synth_256x512.md.
+//! `synth --seed 1000019`, 32-beam LiDAR), not on the validation set. Re-checked for a
+//! later network (session 29), other held-out rooms preferred an edge constant of 1.6 by
+//! 0.002 delta1, which cost the shipped network 0.007 on validation, so 0.8 stayed. The
+//! figures, and how the third was chosen, are in weights/dpc_synth_256x512.md.
 
 use crate::error::{Error, Result};
 use crate::io::DepthMap;

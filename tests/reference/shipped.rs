@@ -96,7 +96,7 @@ fn the_default_dpc_completes_the_example_room_from_a_lidar() {
     let (mae, delta1) = depth_scores(&completed.data, &scene.depth.metres);
     let (mae_alone, delta1_alone) = depth_scores(&predicted.data, &scene.depth.metres);
     // Measured 0.133 m and 0.951 with the LiDAR, 0.170 m and 0.927 without
-    // (weights/dpc_synth_256x512.md); SliceNet 0.118 m and 0.961.
+    // (weights/dpc_synth_256x512.md); SliceNet 0.116 m and 0.971.
     assert!(
         mae < 0.2 && delta1 > 0.92 && mae < mae_alone,
         "MAE {mae} m, delta1 {delta1} with the LiDAR; {mae_alone} m, {delta1_alone} without"

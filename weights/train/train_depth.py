@@ -67,8 +67,9 @@ saturation [0.6, 1.3]; then on 20% of those (16% of all) a Gaussian blur (sigma 
 px) and on 30% (24% of all) a JPEG round trip at quality 40-95 (PHOTOMETRIC). Missing
 caps, on --missing-caps of the samples (default none): the image black near the zenith,
 the nadir or both, as a rig that did not see them leaves it (Stanford2D3D's panoramas;
-training.py, MISSING_CAPS, the layout recipe's); the depth and the sparse input stay
-whole, so the network learns to carry the ceiling and floor on where it sees nothing.
+training.py, MISSING_CAPS, the layout recipe's); the depth and a LiDAR's or Bernoulli
+points stay whole (feature points drop where the image is black), so the network learns
+to carry the ceiling and floor on where it sees nothing.
 
 Initialisation: --init WEIGHTS.safetensors (a `pano-gpu convert` file, such as the
 shipped default) starts from those weights with a new optimizer and schedule: how a
@@ -448,6 +449,9 @@ def draw_sample(rgb, depth, kp, objects, rng, with_sparse, caps_share):
         if flip:
             kx = w - 1 - kx
         kx = (kx + shift) % w
+        # Under a missing cap a feature detector finds nothing.
+        seen = rgb[ky, kx].any(axis=1)
+        ky, kx = ky[seen], kx[seen]
         sparse[ky, kx] = depth[ky, kx]
     return rgb, depth[None], sparse[None], KINDS.index(kind), objects
 
@@ -714,6 +718,8 @@ def main(argv=None):
            f"depth median {data.median_depth:.2f} m, std {data.std_depth:.2f} m")
     if weighted:
         msg += f"; objects weighted {args.object_weight}"
+    if args.missing_caps > 0:
+        msg += f"; {args.missing_caps:.0%} of the images black near a pole or both"
     if with_sparse:
         mean_kp, thresholds = data.kp_stats
         msg += f"; SIFT keypoints on valid depth: {mean_kp:.0f} per image (contrast thresholds used: {thresholds})"
