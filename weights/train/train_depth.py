@@ -68,7 +68,7 @@ px) and on 30% (24% of all) a JPEG round trip at quality 40-95 (PHOTOMETRIC). Mi
 caps, on --missing-caps of the samples (default none): the image black near the zenith,
 the nadir or both, as a rig that did not see them leaves it (Stanford2D3D's panoramas;
 training.py, MISSING_CAPS, the layout recipe's); the depth and a LiDAR's or Bernoulli
-points stay whole (feature points drop where the image is black), so the network learns
+points stay whole (feature points under a cap are dropped), so the network learns
 to carry the ceiling and floor on where it sees nothing.
 
 Initialisation: --init WEIGHTS.safetensors (a `pano-gpu convert` file, such as the
@@ -425,7 +425,8 @@ def draw_sample(rgb, depth, kp, objects, rng, with_sparse, caps_share):
     if rng.random() < PHOTOMETRIC["share"]:
         rgb = photometric(rgb, rng)
     # At share 0 no number is drawn: earlier recipes keep their random streams.
-    if caps_share > 0 and rng.random() < caps_share:
+    capped = caps_share > 0 and rng.random() < caps_share
+    if capped:
         rgb = missing_caps(rgb, rng)
     if not with_sparse:
         return rgb, depth[None], None, 0, objects
@@ -449,9 +450,10 @@ def draw_sample(rgb, depth, kp, objects, rng, with_sparse, caps_share):
         if flip:
             kx = w - 1 - kx
         kx = (kx + shift) % w
-        # Under a missing cap a feature detector finds nothing.
-        seen = rgb[ky, kx].any(axis=1)
-        ky, kx = ky[seen], kx[seen]
+        if capped:
+            # Under a missing cap a feature detector finds nothing.
+            seen = rgb[ky, kx].any(axis=1)
+            ky, kx = ky[seen], kx[seen]
         sparse[ky, kx] = depth[ky, kx]
     return rgb, depth[None], sparse[None], KINDS.index(kind), objects
 
