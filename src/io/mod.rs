@@ -1,6 +1,7 @@
 //! Images in; depth maps (EXR, 16-bit PNG), previews, point clouds and meshes out.
 
 pub mod mesh;
+pub mod naming;
 
 use std::path::Path;
 
@@ -260,6 +261,62 @@ impl PngDepth {
     }
 }
 
+/// The farthest a dense depth map's pixel is read as depth by default, metres: beyond
+/// any room, and below the huge values datasets write for "no depth" (3D60 and Pano3D
+/// write 1e10).
+pub const DEFAULT_MAX_RANGE: f32 = 100.0;
+
+/// Whether `d` is a depth: finite, above zero and at most `max_range` metres. Every
+/// reader of a dense map holds its pixels to this; the rest is "no depth".
+pub fn is_valid_depth(d: f32, max_range: f32) -> bool {
+    d.is_finite() && d > 0.0 && d <= max_range
+}
+
+/// The pixels of a depth map that held no valid depth ([`is_valid_depth`]), by what
+/// they held.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct InvalidDepth {
+    /// The pixels of the map, valid or not.
+    pub pixels: usize,
+    /// 0 or below: every dataset's "no reading" (a PNG unit's own marker, such as
+    /// Stanford2D3D's 65535, reads as 0).
+    pub not_positive: usize,
+    /// NaN or infinite.
+    pub not_finite: usize,
+    /// Beyond the maximum range (markers such as 1e10).
+    pub beyond_range: usize,
+    /// The maximum range they were held to, metres.
+    pub max_range: f32,
+}
+
+impl InvalidDepth {
+    /// How many pixels held no valid depth.
+    pub fn count(&self) -> usize {
+        self.not_positive + self.not_finite + self.beyond_range
+    }
+
+    /// Their share of the map's pixels, in [0, 1].
+    pub fn share(&self) -> f64 {
+        self.count() as f64 / self.pixels.max(1) as f64
+    }
+}
+
+impl std::fmt::Display for InvalidDepth {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} of {} pixels ({:.2}%) hold no valid depth ({} at 0 or below, {} not finite, {} beyond {} m)",
+            self.count(),
+            self.pixels,
+            100.0 * self.share(),
+            self.not_positive,
+            self.not_finite,
+            self.beyond_range,
+            self.max_range
+        )
+    }
+}
+
 /// A depth map in metres, row-major `[height, width]`.
 #[derive(Clone, Debug)]
 pub struct DepthMap {
@@ -285,6 +342,30 @@ impl DepthMap {
             height: h,
             metres: t.data.clone(),
         }
+    }
+
+    /// Sets every pixel without a valid depth ([`is_valid_depth`]) to 0, "no depth", and
+    /// says what they held.
+    pub fn keep_valid(&mut self, max_range: f32) -> InvalidDepth {
+        let mut invalid = InvalidDepth {
+            pixels: self.metres.len(),
+            max_range,
+            ..Default::default()
+        };
+        for d in &mut self.metres {
+            if is_valid_depth(*d, max_range) {
+                continue;
+            }
+            if !d.is_finite() {
+                invalid.not_finite += 1;
+            } else if *d <= 0.0 {
+                invalid.not_positive += 1;
+            } else {
+                invalid.beyond_range += 1;
+            }
+            *d = 0.0;
+        }
+        invalid
     }
 
     /// Bilinear resize (e.g. back to the input's size), as `F.interpolate(..,
@@ -355,20 +436,46 @@ impl DepthMap {
     /// every sample goes to the cell that holds its centre and, where several land in
     /// one cell, the one nearest the cell's centre is kept (a cell never mixes depths
     /// from either side of an edge, and shrinking a map by 2 keeps a sample in each cell
-    /// that had one, not only those on even pixels). Values that are not finite or
-    /// negative are an error naming how many there are and the first: a sparse map holds
-    /// depths or 0.
-    pub fn to_sparse_tensor(&self, path: &Path, [h, w]: [usize; 2]) -> Result<HostTensor> {
-        if let Some(i) = self.metres.iter().position(|d| !d.is_finite() || *d < 0.0) {
-            let bad = self
+    /// that had one, not only those on even pixels). A sparse map holds depths or 0, so
+    /// a value that is not finite, negative or beyond `max_range` is an error naming
+    /// how many there are, the first and the largest: anchoring would carry a "no
+    /// depth" marker such as 1e10 into the output.
+    pub fn to_sparse_tensor(
+        &self,
+        path: &Path,
+        [h, w]: [usize; 2],
+        max_range: f32,
+    ) -> Result<HostTensor> {
+        let bad = |d: f32| d != 0.0 && !is_valid_depth(d, max_range);
+        if let Some(i) = self.metres.iter().position(|&d| bad(d)) {
+            let count =
+                |test: &dyn Fn(f32) -> bool| self.metres.iter().filter(|&&d| test(d)).count();
+            let kinds = [
+                (count(&|d| !d.is_finite()), "not finite"),
+                (count(&|d| d < 0.0), "negative"),
+                (
+                    count(&|d| d.is_finite() && d > max_range),
+                    "beyond the maximum range",
+                ),
+            ];
+            let largest = self
                 .metres
                 .iter()
-                .filter(|d| !d.is_finite() || **d < 0.0)
-                .count();
+                .copied()
+                .filter(|d| d.is_finite())
+                .fold(0.0f32, f32::max);
+            let listed: Vec<String> = kinds
+                .iter()
+                .filter(|(n, _)| *n > 0)
+                .map(|(n, what)| format!("{n} {what}"))
+                .collect();
             return Err(io_error(
                 path,
                 format!(
-                    "has {bad} depths that are not finite or negative (first at x={}, y={}: {}); use 0 for no sample",
+                    "has {} samples that are not depths within {max_range} m ({}; first at x={}, y={}: {}; the largest finite {largest} m): \
+                     use 0 for no sample, or --max-range for a longer range",
+                    count(&bad),
+                    listed.join(", "),
                     i % self.width,
                     i / self.width,
                     self.metres[i]
@@ -608,9 +715,13 @@ mod tests {
             height: 4,
             metres,
         };
-        let half = odd.to_sparse_tensor(path, [2, 4]).unwrap();
+        let half = odd
+            .to_sparse_tensor(path, [2, 4], DEFAULT_MAX_RANGE)
+            .unwrap();
         assert_eq!(half.data, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
-        let grown = odd.to_sparse_tensor(path, [8, 16]).unwrap();
+        let grown = odd
+            .to_sparse_tensor(path, [8, 16], DEFAULT_MAX_RANGE)
+            .unwrap();
         let mut kept: Vec<f32> = grown.data.iter().copied().filter(|&d| d > 0.0).collect();
         kept.sort_by(f32::total_cmp);
         assert_eq!(kept, vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]);
@@ -623,14 +734,83 @@ mod tests {
             height: 3,
             metres: block,
         };
-        assert_eq!(one.to_sparse_tensor(path, [1, 1]).unwrap().data, vec![2.5]);
-        let bad = DepthMap {
-            width: 1,
-            height: 1,
-            metres: vec![f32::NAN],
+        assert_eq!(
+            one.to_sparse_tensor(path, [1, 1], DEFAULT_MAX_RANGE)
+                .unwrap()
+                .data,
+            vec![2.5]
+        );
+    }
+
+    /// A sparse map with a sample that is no depth is refused, naming how many, by kind,
+    /// and the largest; within a longer range the far ones are samples.
+    #[test]
+    fn sparse_samples_beyond_the_range_are_refused() {
+        let path = Path::new("sparse");
+        let map = DepthMap {
+            width: 4,
+            height: 2,
+            metres: vec![0.0, 2.0, 1e10, f32::NAN, 0.0, 150.0, f32::INFINITY, 3.0],
         };
-        let err = bad.to_sparse_tensor(path, [1, 1]).unwrap_err().to_string();
-        assert!(err.contains("not finite"), "{err}");
+        let err = map
+            .to_sparse_tensor(path, [2, 4], DEFAULT_MAX_RANGE)
+            .unwrap_err()
+            .to_string();
+        for part in [
+            "has 4 samples",
+            "2 not finite",
+            "2 beyond the maximum range",
+            "x=2, y=0",
+        ] {
+            assert!(err.contains(part), "{part}: {err}");
+        }
+        assert!(err.contains("10000000000 m"), "the largest named: {err}");
+        let far = DepthMap {
+            metres: vec![0.0, 2.0, 0.0, 0.0, 0.0, 150.0, 0.0, 3.0],
+            ..map
+        };
+        assert!(
+            far.to_sparse_tensor(path, [2, 4], DEFAULT_MAX_RANGE)
+                .is_err()
+        );
+        let kept = far.to_sparse_tensor(path, [2, 4], 200.0).unwrap();
+        assert_eq!(kept.data, far.metres);
+        let negative = DepthMap {
+            metres: vec![-1.0; 8],
+            ..far
+        };
+        let err = negative
+            .to_sparse_tensor(path, [2, 4], DEFAULT_MAX_RANGE)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("8 negative"), "{err}");
+    }
+
+    /// Every marker datasets write for "no depth" becomes 0, counted by kind.
+    #[test]
+    fn dense_maps_keep_valid_depths_only() {
+        let mut map = DepthMap {
+            width: 3,
+            height: 2,
+            metres: vec![0.0, 1e10, f32::INFINITY, f32::NAN, 2.5, -1.0],
+        };
+        let invalid = map.keep_valid(DEFAULT_MAX_RANGE);
+        assert_eq!(map.metres, vec![0.0, 0.0, 0.0, 0.0, 2.5, 0.0]);
+        assert_eq!(
+            (
+                invalid.not_positive,
+                invalid.not_finite,
+                invalid.beyond_range
+            ),
+            (2, 2, 1)
+        );
+        assert_eq!((invalid.count(), invalid.pixels), (5, 6));
+        let line = invalid.to_string();
+        assert!(line.starts_with("5 of 6 pixels (83.33%)"), "{line}");
+        assert!(line.contains("1 beyond 100 m"), "{line}");
+        let stanford = PngDepth::parse("stanford").unwrap();
+        assert_eq!(stanford.metres(u16::MAX), 0.0);
+        assert_eq!(stanford.metres(512), 1.0);
     }
 
     /// Replaces a file whole, leaves nothing beside it, keeps the old file when the

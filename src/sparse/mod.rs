@@ -16,7 +16,9 @@ fn valid(d: f32) -> bool {
     d.is_finite() && d > 0.0
 }
 
-/// Each valid pixel kept with probability `p`.
+/// Each pixel with a depth (finite, above zero) kept with probability `p`. A map from a
+/// dataset goes through [`DepthMap::keep_valid`] first, so that its "no depth" markers
+/// (1e10 and the like) are not sampled as depths; `feature_points` the same.
 pub fn bernoulli(depth: &DepthMap, p: f64, seed: u64) -> DepthMap {
     let mut rng = StdRng::seed_from_u64(seed);
     let metres = depth
@@ -54,6 +56,8 @@ pub struct LidarHead {
     pub roll_deg: f32,
     /// Standard deviation of the isotropic 3D noise on each return, metres per axis.
     pub noise_m: f32,
+    /// The sensor's range: returns farther than this from the head are lost, metres.
+    pub range_m: f32,
 }
 
 impl Default for LidarHead {
@@ -69,6 +73,7 @@ impl Default for LidarHead {
             pitch_deg: 0.0,
             roll_deg: 0.0,
             noise_m: 0.0,
+            range_m: crate::io::DEFAULT_MAX_RANGE,
         }
     }
 }
@@ -155,7 +160,7 @@ pub fn lidar(room: Room, heads: &[LidarHead], seed: u64) -> Result<DepthMap> {
                         * glam::Vec3::from_array(std::array::from_fn(|_| gaussian(&mut rng)));
                 }
                 let range = point.length();
-                if range < 1e-3 {
+                if range < 1e-3 || (point - head.position).length() > head.range_m {
                     continue;
                 }
                 let (x, y) = ray_pixel(point / range, width, height);
@@ -388,6 +393,35 @@ mod tests {
         assert!(
             total > n / 2 && agree as f32 > 0.95 * total as f32,
             "{agree} of {total}"
+        );
+    }
+
+    #[test]
+    fn returns_beyond_the_heads_range_are_lost() {
+        let depth = room(1024, 512);
+        let head = LidarHead::default();
+        let all = lidar(Room::Depth(&depth), &[head], 3).unwrap();
+        let near = lidar(
+            Room::Depth(&depth),
+            &[LidarHead {
+                range_m: 3.02,
+                ..head
+            }],
+            3,
+        )
+        .unwrap();
+        let kept = near.metres.iter().filter(|&&d| d > 0.0).count();
+        assert!(kept > 0 && near.metres.iter().all(|&d| d <= 3.02));
+        assert!(
+            coverage(&near) < 0.5 * coverage(&all),
+            "{kept} returns kept"
+        );
+        assert!(
+            near.metres
+                .iter()
+                .zip(&all.metres)
+                .all(|(&n, &a)| n == 0.0 || n == a),
+            "the returns within range are those of an unlimited head"
         );
     }
 

@@ -52,7 +52,9 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
     let raw = dir.join("raw.exr");
     succeeded(&run_with(&sparse_path, &raw, &["--no-anchor"]));
     let net = Dpc::load(gpu(), &weights).unwrap();
-    let sparse_t = sparse.to_sparse_tensor(&sparse_path, [256, 512]).unwrap();
+    let sparse_t = sparse
+        .to_sparse_tensor(&sparse_path, [256, 512], pano_gpu::io::DEFAULT_MAX_RANGE)
+        .unwrap();
     assert!(
         sparse_t.data.iter().any(|&v| v > 0.0),
         "samples survive the resize"
@@ -108,7 +110,9 @@ fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
     let out = run(&bad, &dir.join("o1.exr"));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
-        !out.status.success() && stderr.contains("2 depths that are not finite or negative"),
+        !out.status.success()
+            && stderr
+                .contains("2 samples that are not depths within 100 m (1 not finite, 1 negative"),
         "{stderr}"
     );
     let small = dir.join("small.exr");

@@ -111,7 +111,7 @@ fn eval_depth_reads_dataset_pngs_and_folders() {
         "{out}"
     );
     assert!(err.contains("b: ") && err.contains("skipped"), "{err}");
-    assert!(err.contains("no ground truth named unmatched"), "{err}");
+    assert!(err.contains("no ground truth of view unmatched"), "{err}");
     // A mask that leaves nothing is an error, not NaN.
     let black = image::GrayImage::new(w as u32, h as u32);
     black.save(dir.join("mask.png")).unwrap();

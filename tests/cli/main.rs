@@ -23,6 +23,7 @@ mod complete;
 mod depth;
 mod eval;
 mod layout;
+mod markers;
 mod simulate;
 mod synth;
 

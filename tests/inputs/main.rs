@@ -17,7 +17,7 @@ use std::time::Duration;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
+use pano_gpu::io::{DEFAULT_MAX_RANGE, DepthMap, PngDepth, RgbImage};
 
 /// Counts the bytes each thread holds and the most it held since the last reset.
 struct Counting;
@@ -255,6 +255,29 @@ fn read_depth(path: &Path) -> Outcome {
     outcome(DepthMap::read(path, PngDepth::parse("mm").unwrap()))
 }
 
+/// As `read_depth`, then held to the range as every command holds a map: no pixel
+/// beyond it stays a depth, and as a sparse map it is refused or within range.
+fn read_depth_in_range(path: &Path) -> Outcome {
+    let Ok(mut map) = DepthMap::read(path, PngDepth::parse("mm").unwrap()) else {
+        return Outcome::Refused;
+    };
+    if let Ok(sparse) = map.to_sparse_tensor(path, [8, 16], DEFAULT_MAX_RANGE) {
+        assert!(
+            sparse
+                .data
+                .iter()
+                .all(|&d| (0.0..=DEFAULT_MAX_RANGE).contains(&d))
+        );
+    }
+    map.keep_valid(DEFAULT_MAX_RANGE);
+    assert!(
+        map.metres
+            .iter()
+            .all(|&d| (0.0..=DEFAULT_MAX_RANGE).contains(&d))
+    );
+    Outcome::Read
+}
+
 #[test]
 fn images() {
     let n = cases_per_seed(600);
@@ -301,6 +324,20 @@ fn depth_maps() {
         400,
         n,
         read_depth,
+    );
+    // As 3D60 and Pano3D write them: 1e10 where there is no depth.
+    let far = dir.join("far.exr");
+    let mut marked = depth_map();
+    for d in marked.metres.iter_mut().step_by(5) {
+        *d = 1e10;
+    }
+    marked.write_exr(&far).unwrap();
+    fuzz(
+        "depth_far.exr",
+        std::fs::read(&far).unwrap(),
+        400,
+        n,
+        read_depth_in_range,
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -88,7 +88,9 @@ fn the_default_dpc_completes_the_example_room_from_a_lidar() {
         ..LidarHead::default()
     };
     let beams = lidar(Room::Depth(&scene.depth), &[head], 0).unwrap();
-    let sparse = beams.to_sparse_tensor(Path::new("lidar"), size).unwrap();
+    let sparse = beams
+        .to_sparse_tensor(Path::new("lidar"), size, pano_gpu::io::DEFAULT_MAX_RANGE)
+        .unwrap();
     let completed = net.predict(&rgb, &sparse).unwrap();
     let predicted = net
         .predict(&rgb, &HostTensor::zeros(&[1, 1, size[0], size[1]]))

@@ -123,6 +123,40 @@ pub fn read_panorama(path: &Path, any_aspect: bool) -> Result<RgbImage> {
     Ok(rgb)
 }
 
+/// The farthest depth a depth map the user gives is read as holding (`simulate`,
+/// `eval depth`, `layout --depth`, `complete --sparse`).
+#[derive(clap::Args)]
+pub struct MaxRange {
+    /// Metres: a depth map's pixels beyond this, like those not finite or not above 0,
+    /// hold no depth (datasets mark "no depth" with 0, 65535 in Stanford2D3D's PNGs,
+    /// 1e10 in 3D60's and Pano3D's EXRs, inf or NaN).
+    #[arg(long, default_value_t = pano_gpu::io::DEFAULT_MAX_RANGE, value_parser = parse_max_range)]
+    pub max_range: f32,
+}
+
+fn parse_max_range(s: &str) -> Result<f32, String> {
+    s.parse::<f32>()
+        .ok()
+        .filter(|r| r.is_finite() && *r > 0.0)
+        .ok_or_else(|| format!("{s}: a positive number of metres"))
+}
+
+/// A dense depth map, every pixel without a valid depth set to 0 ("no depth"); the
+/// share of those is said on stderr, and a map with no valid depth at all is an error.
+pub fn read_dense_depth(path: &Path, png: PngDepth, max_range: f32) -> Result<DepthMap> {
+    let mut map = DepthMap::read(path, png)?;
+    let invalid = map.keep_valid(max_range);
+    anyhow::ensure!(
+        invalid.count() < invalid.pixels,
+        "{}: no pixel holds a valid depth: {invalid} (check the depth unit and --max-range)",
+        path.display()
+    );
+    if invalid.count() > 0 {
+        eprintln!("{}: {invalid}", path.display());
+    }
+    Ok(map)
+}
+
 pub fn parse_unit(unit: &str) -> Result<PngDepth> {
     PngDepth::parse(unit).with_context(|| {
         format!(

@@ -9,6 +9,8 @@ use std::sync::mpsc::sync_channel;
 
 use anyhow::{Context, Result, bail};
 
+use pano_gpu::io::naming;
+
 /// Image files a folder contributes.
 const IMAGE_KINDS: [&str; 3] = ["png", "jpg", "jpeg"];
 
@@ -26,21 +28,20 @@ impl Job {
 }
 
 /// The inputs named by `args`: files as given, the image files of folders (sorted),
-/// and glob patterns expanded (sorted).
+/// and glob patterns expanded (sorted). Folders and patterns leave out depth maps
+/// (a dataset keeps `NAME_depth.png` beside `NAME.png`), saying how many.
 fn expand(args: &[String]) -> Result<Vec<PathBuf>> {
     let mut inputs = Vec::new();
     for arg in args {
         let path = Path::new(arg);
-        if path.is_dir() {
-            let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        let mut files: Vec<PathBuf> = if path.is_dir() {
+            std::fs::read_dir(path)
                 .with_context(|| format!("reading {arg}"))?
                 .filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|p| p.is_file() && IMAGE_KINDS.contains(&extension(p).as_str()))
-                .collect();
-            files.sort();
-            inputs.extend(files);
+                .collect()
         } else if arg.contains(['*', '?', '[']) && !path.exists() {
-            let mut files: Vec<PathBuf> = glob::glob(arg)
+            let files: Vec<PathBuf> = glob::glob(arg)
                 .with_context(|| format!("{arg}: not a valid pattern"))?
                 .filter_map(|p| p.ok())
                 .filter(|p| p.is_file())
@@ -48,11 +49,24 @@ fn expand(args: &[String]) -> Result<Vec<PathBuf>> {
             if files.is_empty() {
                 bail!("{arg}: no file matches");
             }
-            files.sort();
-            inputs.extend(files);
+            files
         } else {
             inputs.push(path.to_path_buf());
+            continue;
+        };
+        let before = files.len();
+        files.retain(|p| !naming::is_depth_map(p));
+        if files.len() < before {
+            eprintln!(
+                "{arg}: left out {} depth maps (EXRs, 16-bit grey PNGs and files named *_depth*)",
+                before - files.len()
+            );
         }
+        if files.is_empty() {
+            bail!("{arg}: no panorama, only depth maps");
+        }
+        files.sort();
+        inputs.extend(files);
     }
     if inputs.is_empty() {
         bail!("no input images in {}", args.join(" "));
@@ -140,24 +154,25 @@ pub fn jobs(
         })
 }
 
-/// The file in folder `dir` named like `input` (without extension), of one of `kinds`.
+/// The depth map in folder `dir` of `input`'s view, of one of `kinds`: `NAME.exr`,
+/// `NAME_depth.png`, `X_depth.exr` for `X_rgb.png` (`pano_gpu::io::naming`), never
+/// a panorama of the same name.
 fn named_like(dir: &Path, input: &Path, kinds: &[&str]) -> Result<PathBuf> {
-    let stem = input.file_stem().unwrap_or_default();
-    kinds
-        .iter()
-        .map(|k| {
-            // Not `with_extension`: `scan.1` would look for `scan.exr`.
-            let mut name = stem.to_os_string();
-            name.push(format!(".{k}"));
-            dir.join(name)
-        })
-        .find(|p| p.is_file())
+    let stem = input.file_stem().unwrap_or_default().to_string_lossy();
+    let view = naming::view_of(&stem);
+    let mut candidates: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file() && kinds.contains(&extension(p).as_str()))
+        .collect();
+    candidates.sort();
+    naming::file_of_view(&candidates, &view, "depth", naming::is_depth_map)
+        .cloned()
         .with_context(|| {
             format!(
-                "no file named {}.{{{}}} in {}",
-                stem.to_string_lossy(),
-                kinds.join(","),
-                dir.display()
+                "no depth map of {view} ({view}.{{{k}}} or {view}_depth.{{{k}}}) in {}",
+                dir.display(),
+                k = kinds.join(",")
             )
         })
 }

@@ -9,7 +9,9 @@ use pano_gpu::models::Network;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::{Gpu, WeightSource};
 
-use crate::args::{DepthOutputs, GravityArgs, Panoramas, parse_size, parse_unit, read_panorama};
+use crate::args::{
+    DepthOutputs, GravityArgs, MaxRange, Panoramas, parse_size, parse_unit, read_panorama,
+};
 use crate::batch;
 
 /// Dense depth (metres) from RGB plus optional sparse depth with DPC.
@@ -19,10 +21,13 @@ pub struct Args {
     panoramas: Panoramas,
     /// Sparse depth registered to the image, same size: float EXR in metres (channel
     /// Y, Z, depth or R, else the first) or 16-bit PNG (see --sparse-unit); 0 = no
-    /// sample. With --out-dir, a folder holding each image's map under the image's
-    /// name (any of .exr, .png). Without it: pure prediction.
+    /// sample; a map with a sample that is not finite or beyond --max-range is
+    /// refused. With --out-dir, a folder holding each image's map under the image's
+    /// name or view (NAME, NAME_depth; .exr or .png). Without it: pure prediction.
     #[arg(long)]
     sparse: Option<PathBuf>,
+    #[command(flatten)]
+    range: MaxRange,
     /// Encoding of a 16-bit sparse PNG: mm, cm, m, metres per step, matterport,
     /// stanford or structured3d.
     #[arg(long, default_value = "mm")]
@@ -50,6 +55,7 @@ pub fn run(args: Args) -> Result<()> {
         panoramas: Panoramas { images },
         sparse,
         sparse_unit,
+        range: MaxRange { max_range },
         no_anchor,
         weights,
         out,
@@ -78,7 +84,7 @@ pub fn run(args: Args) -> Result<()> {
             let sparse_tensor = match &sparse {
                 Some(path) => {
                     let path = batch::map_for(job, path, "sparse map")?;
-                    read_sparse(&path, sparse_png, &rgb, size)?
+                    read_sparse(&path, sparse_png, max_range, &rgb, size)?
                 }
                 None => pano_gpu::HostTensor::zeros(&[1, 1, size[0], size[1]]),
             };
@@ -103,10 +109,12 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// A sparse map registered to `rgb` (same size), as the model's `[1, 1, H, W]` input.
+/// A sparse map registered to `rgb` (same size), as the model's `[1, 1, H, W]` input;
+/// samples beyond `max_range` are refused.
 fn read_sparse(
     path: &Path,
     png: PngDepth,
+    max_range: f32,
     rgb: &RgbImage,
     size: [usize; 2],
 ) -> Result<pano_gpu::HostTensor> {
@@ -121,5 +129,5 @@ fn read_sparse(
             rgb.height
         );
     }
-    Ok(map.to_sparse_tensor(path, size)?)
+    Ok(map.to_sparse_tensor(path, size, max_range)?)
 }

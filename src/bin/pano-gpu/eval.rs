@@ -9,9 +9,9 @@ use serde_json::{Value, json};
 
 use pano_gpu::geometry::mesh::TriangleMesh;
 use pano_gpu::geometry::raycast::Scene;
-use pano_gpu::io::DepthMap;
+use pano_gpu::io::{DepthMap, naming};
 
-use crate::args::{parse_size, parse_unit, print_json};
+use crate::args::{MaxRange, parse_size, parse_unit, print_json, read_dense_depth};
 use crate::batch::extension;
 
 #[derive(Subcommand)]
@@ -24,9 +24,14 @@ pub enum Eval {
         pred: Option<PathBuf>,
         #[command(flatten)]
         baseline: BoxBaseline,
-        /// Ground truth: .exr or 16-bit .png (--gt-unit), or a folder.
+        /// Ground truth: .exr or 16-bit .png (--gt-unit), or a folder; with folders,
+        /// each prediction is scored against the truth folder's depth map of its view
+        /// (NAME or NAME_depth; X_rgb or X_color against X_depth; 3D60's
+        /// N_color_0_... against N_depth_0_...), never against a panorama.
         #[arg(long)]
         gt: PathBuf,
+        #[command(flatten)]
+        range: MaxRange,
         /// Score one region of each view only: room (the walls, floor and ceiling:
         /// ground truth within 3% of the layout's range) or objects (ground truth
         /// nearer than that: furniture, lowered ceilings); needs --layout. A view where
@@ -140,40 +145,68 @@ pub struct Report {
     csv: bool,
 }
 
-/// (name, prediction, ground truth) pairs: two files, or the files of folder `pred`
-/// with the same name (without extension) in folder `gt`, or else the name with
-/// `suffix` (a `synth` folder's `NAME_depth.exr`); unmatched predictions are reported
-/// and skipped. Without `pred` (a fixed baseline), every ground truth of
-/// `gt_kinds` in `gt`, each with itself in the prediction's place; in a folder that
-/// names its ground truth `STEM{suffix}.*` beside other files (a `synth` or
-/// Structured3D folder's `_depth` / `_layout`), those alone, named `STEM`.
+/// What is scored against what: the ground truth's file kinds, the marker word that
+/// names them beside other files of a view (`depth`, `layout`), and which files of
+/// those kinds are ground truth (a depth map, not the panorama beside it).
+struct Truths {
+    kinds: &'static [&'static str],
+    marker: &'static str,
+    accept: fn(&Path) -> bool,
+}
+
+impl Truths {
+    const DEPTH: Truths = Truths {
+        kinds: &["exr", "png"],
+        marker: "depth",
+        accept: naming::is_depth_map,
+    };
+    const LAYOUT: Truths = Truths {
+        kinds: &["obj", "txt"],
+        marker: "layout",
+        accept: |_| true,
+    };
+
+    fn holds(&self, path: &Path) -> bool {
+        self.kinds.contains(&extension(path).as_str()) && (self.accept)(path)
+    }
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .map_or_else(String::new, |s| s.to_string_lossy().into_owned())
+}
+
+/// (name, prediction, ground truth) pairs: two files, or each file of folder `pred`
+/// with the ground truth of its view in folder `gt` (`pano_gpu::io::naming`: `NAME`
+/// with `NAME` or `NAME_depth`, `X_rgb` with `X_depth`, ..., the one named with the
+/// marker first); unmatched predictions are reported and skipped. Without `pred` (a
+/// fixed baseline), every ground truth in `gt`, each with itself in the prediction's
+/// place, named by its view; where some carry the marker (a Structured3D folder's
+/// `_depth` / `_layout` beside the panoramas), those alone.
 fn eval_pairs(
     pred: Option<&Path>,
     gt: &Path,
-    gt_kinds: &[&str],
-    suffix: &str,
+    truths: &Truths,
 ) -> Result<Vec<(String, PathBuf, PathBuf)>> {
-    let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned());
     let Some(pred) = pred else {
-        let mut truths: Vec<(String, PathBuf)> = if gt.is_dir() {
+        let mut found: Vec<PathBuf> = if gt.is_dir() {
             list_files(gt)?
                 .into_iter()
-                .filter(|t| gt_kinds.contains(&extension(t).as_str()))
-                .map(|t| (stem(&t).unwrap_or_default(), t))
+                .filter(|t| truths.holds(t))
                 .collect()
         } else {
-            vec![(stem(gt).unwrap_or_default(), gt.to_path_buf())]
+            vec![gt.to_path_buf()]
         };
-        if truths.iter().any(|(name, _)| name.ends_with(suffix)) {
-            truths.retain(|(name, _)| name.ends_with(suffix));
-            for (name, _) in &mut truths {
-                name.truncate(name.len() - suffix.len());
-            }
+        if found
+            .iter()
+            .any(|t| naming::is_marked(&stem(t), truths.marker))
+        {
+            found.retain(|t| naming::is_marked(&stem(t), truths.marker));
         }
-        anyhow::ensure!(!truths.is_empty(), "no ground truth in {}", gt.display());
-        return Ok(truths
+        anyhow::ensure!(!found.is_empty(), "no ground truth in {}", gt.display());
+        return Ok(found
             .into_iter()
-            .map(|(name, t)| (name, t.clone(), t))
+            .map(|t| (naming::view_of(&stem(&t)), t.clone(), t))
             .collect());
     };
     if !pred.is_dir() {
@@ -187,20 +220,21 @@ fn eval_pairs(
         gt.is_dir(),
         "--pred is a folder, so --gt must be a folder too"
     );
-    let truths = list_files(gt)?;
+    let candidates: Vec<PathBuf> = list_files(gt)?
+        .into_iter()
+        .filter(|t| truths.kinds.contains(&extension(t).as_str()))
+        .collect();
     let mut pairs = Vec::new();
     for p in list_files(pred)? {
-        let name = stem(&p).unwrap_or_default();
-        let named = |wanted: &str| {
-            truths.iter().find(|t| {
-                stem(t).as_deref() == Some(wanted) && gt_kinds.contains(&extension(t).as_str())
-            })
-        };
-        match named(&name).or_else(|| named(&format!("{name}{suffix}"))) {
+        let name = stem(&p);
+        let view = naming::view_of(&name);
+        match naming::file_of_view(&candidates, &view, truths.marker, truths.accept) {
             Some(t) => pairs.push((name, p, t.clone())),
             None => eprintln!(
-                "{}: no ground truth named {name}.* or {name}{suffix}.* in {}, skipped",
+                "{}: no ground truth of view {view} ({view}.* or {view}_{}.*, .{}) in {}, skipped",
                 p.display(),
+                truths.marker,
+                truths.kinds.join(", ."),
                 gt.display()
             ),
         }
@@ -272,6 +306,7 @@ pub fn evaluate(what: Eval) -> Result<()> {
             pred,
             baseline,
             gt,
+            range: MaxRange { max_range },
             region,
             layout,
             corner_image,
@@ -303,13 +338,13 @@ pub fn evaluate(what: Eval) -> Result<()> {
                 Some(path) => Some(read_mask(path)?),
                 None => None,
             };
-            let pairs = eval_pairs(pred.as_deref(), &gt, &["exr", "png"], "_depth")?;
+            let pairs = eval_pairs(pred.as_deref(), &gt, &Truths::DEPTH)?;
             let fixed = match &baseline.box_room {
                 Some(size) => Some(Scene::from_mesh(&box_room(size, baseline.camera_height)?)?),
                 None => None,
             };
             let metric = move |name: &str, p: &Path, g: &Path| -> Result<Vec<(String, f64)>> {
-                let truth = DepthMap::read(g, gt_png)?;
+                let truth = read_dense_depth(g, gt_png, max_range)?;
                 let mut prediction = match &fixed {
                     Some(scene) => DepthMap {
                         width: truth.width,
@@ -334,10 +369,11 @@ pub fn evaluate(what: Eval) -> Result<()> {
                 let mut mask = mask.clone();
                 if let (Some(region), Some(layout)) = (region, &layout) {
                     // One file's name keeps its extension; a folder's views are stems.
-                    let view = name
-                        .strip_suffix(&format!(".{}", extension(p)))
-                        .unwrap_or(name);
-                    let path = layout_of(layout, view)?;
+                    let view = naming::view_of(
+                        name.strip_suffix(&format!(".{}", extension(p)))
+                            .unwrap_or(name),
+                    );
+                    let path = layout_of(layout, &view)?;
                     let room = Scene::from_mesh(&read_layout(&path, corner_image, camera_height)?)
                         .with_context(|| path.display().to_string())?;
                     let inside = region.mask(&truth, &room.ranges(truth.width, truth.height));
@@ -395,7 +431,7 @@ pub fn evaluate(what: Eval) -> Result<()> {
                 samples,
                 ..Default::default()
             };
-            let pairs = eval_pairs(pred.as_deref(), &gt, &["obj", "txt"], "_layout")?;
+            let pairs = eval_pairs(pred.as_deref(), &gt, &Truths::LAYOUT)?;
             let fixed = match &box_size {
                 Some(size) => Some(box_room(size, camera_height)?),
                 None => None,

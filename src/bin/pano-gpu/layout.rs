@@ -12,7 +12,10 @@ use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Gpu, WeightSource};
 
-use crate::args::{GravityArgs, Panoramas, parse_axes, parse_size, parse_unit, read_panorama};
+use crate::args::{
+    GravityArgs, MaxRange, Panoramas, parse_axes, parse_size, parse_unit, read_dense_depth,
+    read_panorama,
+};
 use crate::batch;
 use crate::batch::extension;
 
@@ -51,10 +54,13 @@ pub struct Args {
     /// Fit the mesh to a depth map of the same view: its walls, floor and ceiling moved
     /// to the distances the depth gives, the network's shape kept
     /// (pano_gpu::geometry::fit). A map registered to the image (2:1, any size): float
-    /// EXR in metres or 16-bit PNG (see --depth-unit); 0 = no depth. With --out-dir, a
-    /// folder holding each image's map under the image's name (any of .exr, .png).
+    /// EXR in metres or 16-bit PNG (see --depth-unit); pixels without a valid depth
+    /// (see --max-range) count as unknown. With --out-dir, a folder holding each
+    /// image's map under the image's name or view (NAME, NAME_depth; .exr or .png).
     #[arg(long, conflicts_with = "depth_weights")]
     depth: Option<PathBuf>,
+    #[command(flatten)]
+    range: MaxRange,
     /// Encoding of a 16-bit --depth PNG: mm, cm, m, metres per step, matterport,
     /// stanford or structured3d.
     #[arg(long, default_value = "mm", requires = "depth")]
@@ -83,6 +89,7 @@ pub fn run(args: Args) -> Result<()> {
         config,
         depth,
         depth_unit,
+        range: MaxRange { max_range },
         depth_weights,
         gravity,
         overwrite,
@@ -141,7 +148,7 @@ pub fn run(args: Args) -> Result<()> {
             let given = match &depth {
                 Some(path) => {
                     let path = batch::map_for(job, path, "depth map")?;
-                    Some(read_depth(&path, depth_png)?)
+                    Some(read_depth(&path, depth_png, max_range)?)
                 }
                 None => None,
             };
@@ -178,9 +185,10 @@ pub fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// A depth map of a panorama's view: 2:1, as every equirectangular map.
-fn read_depth(path: &Path, png: PngDepth) -> Result<DepthMap> {
-    let map = DepthMap::read(path, png)?;
+/// A depth map of a panorama's view: 2:1, as every equirectangular map; pixels without
+/// a valid depth are 0 (unknown to the fit).
+fn read_depth(path: &Path, png: PngDepth, max_range: f32) -> Result<DepthMap> {
+    let map = read_dense_depth(path, png, max_range)?;
     anyhow::ensure!(
         map.width == 2 * map.height,
         "{}: the depth map is {}x{}, not an equirectangular 2:1 map",

@@ -6,7 +6,7 @@ use anyhow::{Context, Result, bail};
 
 use pano_gpu::io::{DepthMap, RgbImage};
 
-use crate::args::{parse_size, parse_unit};
+use crate::args::{MaxRange, parse_size, parse_unit, read_dense_depth};
 use crate::batch::{check_outputs, extension};
 
 /// Sparse depth as a sensor would give it, from a dense depth map.
@@ -19,6 +19,8 @@ pub struct Args {
     /// dataset's (matterport: 1/4000 m, stanford: 1/512 m, structured3d: mm).
     #[arg(long, default_value = "mm")]
     depth_unit: String,
+    #[command(flatten)]
+    range: MaxRange,
     /// Size HxW of the sparse map made from a mesh (a depth map gives its own).
     #[arg(long, default_value = "512x1024")]
     size: String,
@@ -27,7 +29,8 @@ pub struct Args {
     bernoulli: Option<f64>,
     /// A LiDAR head, e.g. beams=16,vfov=30,step=0.2,yaw=0,pitch=0,roll=0,
     /// noise=0.01,x=0,y=0,z=0.3 (degrees; metres: 3D noise sigma and the position
-    /// in the camera frame, Z up); repeat for several heads.
+    /// in the camera frame, Z up), range=100 (metres from the head: farther returns
+    /// are lost); repeat for several heads.
     #[arg(long, conflicts_with = "features")]
     lidar: Vec<String>,
     /// Depth at up to N keypoints of --image (difference of Gaussians, as SfM).
@@ -57,6 +60,7 @@ pub fn run(args: Args) -> Result<()> {
     let Args {
         source,
         depth_unit,
+        range: MaxRange { max_range },
         size,
         bernoulli,
         lidar,
@@ -89,12 +93,15 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         None
     };
+    // Nothing is sampled where the room has no valid depth, a mesh's as a map's.
     let dense = match &scene {
         Some(scene) => {
             let [h, w] = parse_size(&size)?;
-            DepthMap::of_scene(scene, w, h)
+            let mut cast = DepthMap::of_scene(scene, w, h);
+            cast.keep_valid(max_range);
+            cast
         }
-        None => DepthMap::read(&source, parse_unit(&depth_unit)?)?,
+        None => read_dense_depth(&source, parse_unit(&depth_unit)?, max_range)?,
     };
     let sparse = if let Some(p) = bernoulli {
         anyhow::ensure!(
@@ -157,11 +164,12 @@ fn parse_lidar(spec: &str) -> Result<pano_gpu::sparse::LidarHead> {
             "pitch" => head.pitch_deg = v,
             "roll" => head.roll_deg = v,
             "noise" => head.noise_m = v,
+            "range" => head.range_m = v,
             "x" => head.position.x = v,
             "y" => head.position.y = v,
             "z" => head.position.z = v,
             other => bail!(
-                "--lidar {spec}: unknown key {other} (beams, vfov, step, yaw, pitch, roll, noise, x, y, z)"
+                "--lidar {spec}: unknown key {other} (beams, vfov, step, yaw, pitch, roll, noise, range, x, y, z)"
             ),
         }
     }
@@ -169,5 +177,6 @@ fn parse_lidar(spec: &str) -> Result<pano_gpu::sparse::LidarHead> {
         head.azimuth_step_deg > 0.0,
         "--lidar {spec}: step must be positive"
     );
+    anyhow::ensure!(head.range_m > 0.0, "--lidar {spec}: range must be positive");
     Ok(head)
 }
