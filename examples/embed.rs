@@ -1,19 +1,14 @@
 //! Embedding pano-gpu in a native application that owns its wgpu device: the host
-//! creates the device, hands it to pano-gpu, runs DPC, and consumes the depth on the
-//! same device with a compute shader of its own (the mean depth, here), without
-//! reading the depth map back. Only the host's 4-byte result crosses to the CPU.
+//! creates the device, hands it to pano-gpu, runs the shipped SliceNet on the example
+//! panorama, and consumes the depth on the same device with a compute shader of its
+//! own (the mean depth, here), without reading the depth map back: only the host's
+//! 4-byte result crosses to the CPU. The same depth read back to the host agrees.
 //!
 //!     cargo run --release --example embed
-//!
-//! DPC runs with seeded random weights at 256x512 (no file needed); with real weights
-//! use `pano_gpu::Weights::load` and `Dpc::config_of`.
 
-use pano_gpu::WeightSource;
-use pano_gpu::geometry::gravity::Tilt;
-use pano_gpu::models::Network;
-use pano_gpu::models::dpc::Dpc;
+use pano_gpu::io::RgbImage;
 use pano_gpu::wgpu;
-use pano_gpu::{Gpu, HostTensor, RunOptions};
+use pano_gpu::{Gpu, GpuOptions, RunOptions, SliceNet};
 
 /// The host's own kernel: the mean of `depth` into `result[0]`, one workgroup.
 const MEAN: &str = r#"
@@ -41,6 +36,8 @@ fn main(@builtin(local_invocation_index) lane: u32) {
 "#;
 
 fn main() -> anyhow::Result<()> {
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { pano_gpu::gpu::quiet_headless_vulkan() };
     // The host application's device (any adapter; lavapipe on machines without a GPU).
     let instance = wgpu::Instance::new(pano_gpu::instance_descriptor());
     let adapter = pollster::block_on(instance.request_adapter(&Default::default()))?;
@@ -51,25 +48,27 @@ fn main() -> anyhow::Result<()> {
     }))?;
     println!("host device: {}", adapter.get_info().name);
 
-    // pano-gpu on the host's device; the device stays usable by the host.
-    let gpu = Gpu::from_device(device.clone(), queue.clone(), adapter.get_info())?;
-    let size = [256, 512];
-    let net = Dpc::new(
-        &gpu,
-        &WeightSource::random(1),
-        &Dpc::published(size)?,
-        Tilt::default(),
+    // pano-gpu on the host's device (the adapter's kernel tier); the device stays
+    // usable by the host.
+    let gpu = Gpu::from_device(
+        device.clone(),
+        queue.clone(),
+        adapter.get_info(),
+        &GpuOptions::default(),
     )?;
-    let [h, w] = size;
-    let rgb = HostTensor::new(&[1, 3, h, w], vec![0.5; 3 * h * w]);
-    let sparse = HostTensor::new(&[1, 1, h, w], vec![0.0; h * w]);
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let net = SliceNet::load(
+        &gpu,
+        &root.join("weights/slicenet_synth_256x512.safetensors"),
+    )?;
+    let [h, w] = net.size();
+    let rgb = RgbImage::read(&root.join("examples/synthetic_room.png"))?.to_tensor([h, w]);
     let exe = net.executable();
-    let options = RunOptions {
-        outputs_on_device: true,
-        ..Default::default()
-    };
-    exe.run(&[("rgb", &rgb), ("sparse", &sparse)], &options)?;
-    let depth = exe.buffer("output").expect("the network's output");
+    exe.run(
+        &[("rgb", &rgb)],
+        &RunOptions::default().outputs_on_device(true),
+    )?;
+    let depth = exe.buffer_of(net.output()).expect("the network's output");
 
     // The host's own pass over pano-gpu's output buffer.
     let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -130,9 +129,9 @@ fn main() -> anyhow::Result<()> {
     let bytes = staging.slice(..).get_mapped_range()?;
     let mean = f32::from_le_bytes(bytes[..4].try_into()?);
 
-    // The same run read back the usual way, to show both agree.
-    let host_mean = net.predict(&rgb, &sparse)?.data.iter().sum::<f32>() / (h * w) as f32;
-    println!("mean depth on the device: {mean:.6} m; read back and averaged: {host_mean:.6} m");
+    // The same depth read back to the host, to show both agree.
+    let host_mean = net.predict(&rgb)?.data.iter().sum::<f32>() / (h * w) as f32;
+    println!("mean depth on the device: {mean:.4} m; read back and averaged: {host_mean:.4} m");
     anyhow::ensure!(
         (mean - host_mean).abs() <= 1e-4 * host_mean.abs().max(1.0),
         "the device-side mean disagrees with the read-back depth"

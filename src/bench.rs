@@ -153,10 +153,7 @@ fn time_graph(
     let flops = graph.flops();
     let exe = Executable::new(gpu, graph)?;
     let profile = gpu.has_timestamps();
-    let options = RunOptions {
-        profile,
-        ..Default::default()
-    };
+    let options = RunOptions::default().profile(profile);
     exe.run(&[("x", input)], &options)?;
     let mut times = Vec::new();
     for _ in 0..runs.max(1) {
@@ -279,10 +276,7 @@ fn network<N: Network>(
     let exe = Executable::new(gpu, graph)?;
     let build_seconds = start.elapsed().as_secs_f64();
     let inputs: Vec<(&str, &HostTensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();
-    let options = RunOptions {
-        profile: gpu.has_timestamps(),
-        ..Default::default()
-    };
+    let options = RunOptions::default().profile(gpu.has_timestamps());
     progress("warm-up run");
     exe.run(&inputs, &options)?;
     struct Sample {

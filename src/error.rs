@@ -1,8 +1,9 @@
 //! The library's error type. Every failure a user can cause (bad sizes, a device that
 //! is too small, a missing tap) is one of these, never a panic.
 
-/// Everything pano-gpu can fail with.
+/// Everything pano-gpu can fail with. More variants may come: match with a `_` arm.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     #[error("no GPU adapter found{0}")]
     NoAdapter(String),

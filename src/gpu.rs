@@ -150,17 +150,83 @@ impl DeviceHealth {
     }
 }
 
-impl Gpu {
-    /// A headless device. `WGPU_BACKEND` (e.g. `vulkan`, `gl`) picks the backends
-    /// (default: the primary ones, [`instance_descriptor`]),
-    /// `WGPU_ADAPTER_NAME` picks the first adapter whose name contains it
-    /// (case-insensitive, e.g. `llvmpipe`); otherwise the default adapter, CPU
-    /// adapters included. The device gets the adapter's real limits.
+/// Which adapter a headless [`Gpu`] opens and which kernels it runs: what a host
+/// application sets in code, where the CLI reads the environment
+/// ([`GpuOptions::from_env`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct GpuOptions {
+    /// The first adapter whose name contains this (case-insensitive, e.g. `llvmpipe`
+    /// or `rtx`); `None`: the default adapter, CPU adapters included.
+    pub adapter: Option<String>,
+    /// The kernel tier; `None`: the adapter's ([`Tier::for_adapter`]; the cpu tier
+    /// where a GPU lacks the gpu tier's limits).
+    pub tier: Option<Tier>,
+}
+
+impl GpuOptions {
+    /// `WGPU_ADAPTER_NAME` and `PANO_GPU_TIER` (`cpu` or `gpu`), where set.
     pub fn from_env() -> Result<Self> {
-        pollster::block_on(Self::from_env_async())
+        let tier = match std::env::var("PANO_GPU_TIER") {
+            Ok(name) => Some(
+                Tier::parse(&name)
+                    .ok_or_else(|| Error::Gpu(format!("PANO_GPU_TIER={name:?}: use cpu or gpu")))?,
+            ),
+            Err(_) => None,
+        };
+        Ok(Self {
+            adapter: std::env::var("WGPU_ADAPTER_NAME").ok(),
+            tier,
+        })
     }
 
-    async fn from_env_async() -> Result<Self> {
+    /// These options with the adapter whose name contains `name`.
+    pub fn adapter(mut self, name: impl Into<String>) -> Self {
+        self.adapter = Some(name.into());
+        self
+    }
+
+    /// These options with the kernels of `tier`.
+    pub fn tier(mut self, tier: Tier) -> Self {
+        self.tier = Some(tier);
+        self
+    }
+}
+
+/// Keeps Mesa's Vulkan device-select layer from printing "error: XDG_RUNTIME_DIR is
+/// invalid or not set" on machines without a desktop session (headless servers, CI):
+/// the layer connects to the desktop's Wayland display to order the GPUs, which
+/// pano-gpu does not need, as it picks its adapter itself. Without a session, and
+/// unless `MESA_VK_DEVICE_SELECT` or `NODEVICE_SELECT` is set, it sets
+/// `NODEVICE_SELECT=1`. Call it before the first wgpu instance is made.
+///
+/// # Safety
+///
+/// It writes the process environment ([`std::env::set_var`]): call it where no other
+/// thread may read or write the environment, e.g. first thing in `main`.
+pub unsafe fn quiet_headless_vulkan() {
+    let set = |k: &str| std::env::var_os(k).is_some();
+    if !set("XDG_RUNTIME_DIR") && !set("NODEVICE_SELECT") && !set("MESA_VK_DEVICE_SELECT") {
+        // SAFETY: the caller's.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+}
+
+impl Gpu {
+    /// A headless device on the adapter `options` name, with the adapter's real
+    /// limits. `WGPU_BACKEND` (e.g. `vulkan`, `gl`) picks the backends (default: the
+    /// primary ones, [`instance_descriptor`]).
+    pub fn new(options: &GpuOptions) -> Result<Self> {
+        pollster::block_on(Self::open(options))
+    }
+
+    /// [`Gpu::new`] with the options of the environment ([`GpuOptions::from_env`]), as
+    /// the CLI and the tests open their device.
+    pub fn from_env() -> Result<Self> {
+        Self::new(&GpuOptions::from_env()?)
+    }
+
+    async fn open(options: &GpuOptions) -> Result<Self> {
         let descriptor = instance_descriptor();
         let backends = descriptor.backends;
         let instance = wgpu::Instance::new(descriptor);
@@ -169,20 +235,20 @@ impl Gpu {
             .iter()
             .map(|a| format!("{} ({:?})", a.get_info().name, a.get_info().backend))
             .collect();
-        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
-            Ok(wanted) => {
+        let adapter = match &options.adapter {
+            Some(wanted) => {
                 let wanted_lc = wanted.to_lowercase();
                 adapters
                     .into_iter()
                     .find(|a| a.get_info().name.to_lowercase().contains(&wanted_lc))
                     .ok_or_else(|| {
                         Error::NoAdapter(format!(
-                            " whose name contains WGPU_ADAPTER_NAME={wanted:?}; adapters: [{}]",
+                            " whose name contains {wanted:?} (WGPU_ADAPTER_NAME for the CLI); adapters: [{}]",
                             names.join(", ")
                         ))
                     })?
             }
-            Err(_) => instance
+            None => instance
                 .request_adapter(&wgpu::RequestAdapterOptions {
                     power_preference: wgpu::PowerPreference::from_env()
                         .unwrap_or(wgpu::PowerPreference::HighPerformance),
@@ -213,7 +279,7 @@ impl Gpu {
                 trace: wgpu::Trace::Off,
             })
             .await?;
-        let gpu = Self::new(device, queue, adapter.get_info())?;
+        let gpu = Self::wrap(device, queue, adapter.get_info(), options.tier)?;
         let lost = gpu.health.lost.clone();
         gpu.device.set_device_lost_callback(move |reason, message| {
             *lost.lock().unwrap_or_else(|e| e.into_inner()) =
@@ -222,20 +288,36 @@ impl Gpu {
         Ok(gpu)
     }
 
-    /// Builds on a host application's device and queue. Its limits are checked now, so
-    /// a device that is too small fails here with the limit named, not mid-run.
+    /// Builds on a host application's device and queue, with the kernels of
+    /// `options.tier` (the environment is not read). Its limits are checked now, so a
+    /// device that is too small fails here with the limit named, not mid-run; an
+    /// `options.adapter` that is not part of `info`'s name is an error.
     pub fn from_device(
         device: wgpu::Device,
         queue: wgpu::Queue,
         info: wgpu::AdapterInfo,
+        options: &GpuOptions,
     ) -> Result<Self> {
+        if let Some(wanted) = &options.adapter
+            && !info.name.to_lowercase().contains(&wanted.to_lowercase())
+        {
+            return Err(Error::NoAdapter(format!(
+                ": the host's device is on {}, not an adapter named {wanted:?}",
+                info.name
+            )));
+        }
         check_limits(&device.limits())?;
-        Self::new(device, queue, info)
+        Self::wrap(device, queue, info, options.tier)
     }
 
-    /// The kernel tier: `PANO_GPU_TIER` (`cpu` or `gpu`) where set, else the adapter's
-    /// ([`Tier::for_adapter`]; the cpu tier where a GPU lacks the gpu tier's limits).
-    fn new(device: wgpu::Device, queue: wgpu::Queue, info: wgpu::AdapterInfo) -> Result<Self> {
+    /// The kernel tier: `tier` where given, else the adapter's ([`Tier::for_adapter`];
+    /// the cpu tier where a GPU lacks the gpu tier's limits).
+    fn wrap(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        info: wgpu::AdapterInfo,
+        tier: Option<Tier>,
+    ) -> Result<Self> {
         let health = DeviceHealth {
             adapter: format!("{} ({:?})", info.name, info.backend),
             lost: Arc::default(),
@@ -249,9 +331,7 @@ impl Gpu {
             pipelines: Mutex::new(HashMap::new()),
             health,
         };
-        if let Ok(name) = std::env::var("PANO_GPU_TIER") {
-            let tier = Tier::parse(&name)
-                .ok_or_else(|| Error::Gpu(format!("PANO_GPU_TIER={name:?}: use cpu or gpu")))?;
+        if let Some(tier) = tier {
             return gpu.with_tier(tier);
         }
         match gpu.tier.missing(&gpu.limits()) {

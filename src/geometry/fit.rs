@@ -3,8 +3,8 @@
 //!
 //! The shipped Deep3DLayout draws a room's shape better than its size: on the validation
 //! set its walls stood about 1.5 times too far (floor areas 2-5 times too large) while
-//! its floor and ceiling heights were right, and SliceNet's depth of the same views
-//! (part 2 of the default) was within 5% in six rooms of nine. `fit_to_depth` takes
+//! its floor and ceiling heights were right, and an earlier SliceNet's depth of the
+//! same views was within 5% in six rooms of nine. `fit_to_depth` takes
 //! the size from the depth:
 //!
 //! - **Walls.** In each image column the wall's horizontal distance is where the
@@ -35,10 +35,10 @@
 //!   vertices below (above) the camera vertically.
 //!
 //! The walls' and caps' rule and constants were chosen on synthetic rooms (20 held out
-//! of `synth --seed 1000019`, and the example room) with SliceNet part 2's depth, each
-//! candidate's validation score seen beside them; the far views' on the validation
-//! set, 30 held-out rooms of `--seed 1000028` and the example, with the depth of
-//! SliceNet parts 2 and 6. The figures are in weights/layout_synth_256x512.md.
+//! of `synth --seed 1000019`, and the example room) with an earlier SliceNet's depth,
+//! each candidate's validation score seen beside them; the far views' on the
+//! validation set, 30 held-out rooms of `--seed 1000028` and the example, with the depth
+//! of two earlier SliceNets (CHANGELOG.md). The figures are in weights/layout_synth_256x512.md.
 
 use glam::Vec3;
 

@@ -1,5 +1,5 @@
 //! The icosphere and its subdivision, vertex for vertex and face for face as
-//! PyTorch3D's `ico_sphere` / `SubdivideMeshes` build them (deep3dlayout.md §2).
+//! PyTorch3D's `ico_sphere` / `SubdivideMeshes` build them (docs/networks/deep3dlayout.md §2).
 
 use crate::geometry::mesh::TriangleMesh;
 

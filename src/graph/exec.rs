@@ -4,30 +4,15 @@
 
 use std::collections::HashMap;
 use std::num::NonZeroU64;
-use std::sync::{Arc, mpsc};
+use std::sync::{Arc, Mutex, mpsc};
 
+use super::buffers::{Buffers, MemoryReport, uploaded};
 use super::memory::{MemoryPlan, plan_memory};
 use super::passes::{Binding, Buf, Limits, Pass};
 use super::{Graph, NodeIo, TensorId};
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 use crate::tensor::HostTensor;
-
-/// What the memory plan decided.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct MemoryReport {
-    /// Bytes of the shared activation buffers: the peak the plan needs.
-    pub activation_bytes: u64,
-    /// Bytes every activation would take without sharing.
-    pub unshared_bytes: u64,
-    /// Bytes of weights and other constants.
-    pub weight_bytes: u64,
-    /// Bytes of the working memory the nodes use in turn (recurrent state, partial
-    /// sums of split reductions).
-    pub scratch_bytes: u64,
-    /// Number of shared activation buffers.
-    pub buffers: usize,
-}
 
 /// GPU time of one node, from timestamp queries.
 #[derive(Clone, Debug)]
@@ -37,8 +22,11 @@ pub struct NodeTime {
     pub flops: u64,
 }
 
-/// What a run reads back: the outputs (unless left on the device) and taps.
+/// What a run reads back: the outputs (unless left on the device) and taps. Built
+/// from `RunOptions::default()` with its setters, e.g.
+/// `RunOptions::default().taps(&["encoder.conv1"])`.
 #[derive(Clone, Debug, Default)]
+#[non_exhaustive]
 pub struct RunOptions<'a> {
     /// Tensors (node labels or input names) to read back after they are computed.
     pub taps: &'a [&'a str],
@@ -47,6 +35,26 @@ pub struct RunOptions<'a> {
     /// Leave the outputs on the device, not read back (`RunOutput::outputs` is empty):
     /// use them through [`Executable::buffer`] until the next run.
     pub outputs_on_device: bool,
+}
+
+impl<'a> RunOptions<'a> {
+    /// These options reading back `taps` too.
+    pub fn taps(mut self, taps: &'a [&'a str]) -> Self {
+        self.taps = taps;
+        self
+    }
+
+    /// These options measuring per-node GPU time, or not.
+    pub fn profile(mut self, profile: bool) -> Self {
+        self.profile = profile;
+        self
+    }
+
+    /// These options leaving the outputs on the device, or not.
+    pub fn outputs_on_device(mut self, on_device: bool) -> Self {
+        self.outputs_on_device = on_device;
+        self
+    }
 }
 
 #[derive(Clone, Debug, Default)]
@@ -95,6 +103,9 @@ pub struct Executable {
     timestamp_period: f32,
     memory: MemoryReport,
     health: crate::gpu::DeviceHealth,
+    /// The read-back buffers of past runs, by tensor, taken by a run and given back
+    /// once read: a run after the first allocates none.
+    staging: Mutex<HashMap<TensorId, wgpu::Buffer>>,
 }
 
 /// Most queries in one query set (wgpu's limit).
@@ -132,6 +143,7 @@ impl Executable {
             timestamp_period: gpu.queue().get_timestamp_period(),
             memory,
             health: gpu.health().clone(),
+            staging: Mutex::default(),
         })
     }
 
@@ -143,12 +155,23 @@ impl Executable {
         &self.graph
     }
 
-    /// The GPU buffer holding a tensor, for use on the same device without a read-back.
-    /// Outputs keep their values until the next run; other tensors share buffers.
+    /// The GPU buffer holding the tensor named `name` (a node label or an input), for
+    /// use on the same device without a read-back. Outputs keep their values until the
+    /// next run; other tensors share buffers.
     pub fn buffer(&self, name: &str) -> Option<&wgpu::Buffer> {
-        self.graph
-            .tensor(name)
-            .and_then(|t| self.buffer_of[t.0].as_ref())
+        self.graph.tensor(name).and_then(|t| self.buffer_of(t))
+    }
+
+    /// The GPU buffer holding tensor `t`, as [`Executable::buffer`]; `None` for a
+    /// tensor of another graph.
+    pub fn buffer_of(&self, t: TensorId) -> Option<&wgpu::Buffer> {
+        self.buffer_of.get(t.0).and_then(Option::as_ref)
+    }
+
+    /// The graph's outputs, in the order they were marked: handles for
+    /// [`Executable::buffer_of`] that stay the same whatever the nodes are called.
+    pub fn outputs(&self) -> &[TensorId] {
+        &self.graph.outputs
     }
 
     /// Uploads the inputs, runs every node in one submission and reads back the
@@ -195,11 +218,14 @@ impl Executable {
         let mut read_back = |encoder: &mut wgpu::CommandEncoder, id: TensorId, is_tap: bool| {
             let info = &self.graph.tensors[id.0];
             let size = info.len() as u64 * 4;
-            let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(&info.name),
-                size,
-                usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
-                mapped_at_creation: false,
+            let kept = self.lock_staging().remove(&id);
+            let staging = kept.unwrap_or_else(|| {
+                self.device.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&info.name),
+                    size,
+                    usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+                    mapped_at_creation: false,
+                })
             });
             let src = self.buffer_of[id.0]
                 .as_ref()
@@ -307,6 +333,7 @@ impl Executable {
         scope.pop(&self.health, "the run's read-back buffers", read_back_bytes)?;
         for (rx, name, id, staging, is_tap) in pending {
             let data = read_mapped(rx, &staging)?;
+            self.lock_staging().insert(id, staging);
             let tensor = HostTensor::new(
                 &self.graph.tensors[id.0].shape,
                 bytemuck::cast_slice(&data).to_vec(),
@@ -336,125 +363,12 @@ impl Executable {
         Ok(out)
     }
 
+    fn lock_staging(&self) -> std::sync::MutexGuard<'_, HashMap<TensorId, wgpu::Buffer>> {
+        self.staging.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     fn root(&self, t: TensorId) -> TensorId {
         self.graph.tensors[t.0].alias_of.unwrap_or(t)
-    }
-}
-
-/// The buffers of a compiled graph: the plan's shared activation buffers, the
-/// uploaded constants, the nodes' working memory.
-struct Buffers {
-    slots: Vec<wgpu::Buffer>,
-    constants: Vec<wgpu::Buffer>,
-    scratch: Option<wgpu::Buffer>,
-    dummy: wgpu::Buffer,
-    /// The buffer holding each tensor.
-    buffer_of: Vec<Option<wgpu::Buffer>>,
-}
-
-impl Buffers {
-    /// Allocates the plan's buffers and uploads the graph's constants.
-    fn allocate(gpu: &Gpu, graph: &Graph, plan: &MemoryPlan, limits: &Limits) -> Result<Self> {
-        let device = gpu.device();
-        let max_buffer = gpu.limits().max_buffer_size;
-        if let Some(info) = graph
-            .tensors
-            .iter()
-            .find(|t| t.len() as u64 * 4 > max_buffer)
-        {
-            return Err(Error::TooLarge {
-                tensor: info.name.clone(),
-                bytes: info.len() as u64 * 4,
-                limit: max_buffer,
-                why: "no buffer of the adapter can hold it",
-            });
-        }
-        let storage = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size,
-                usage: wgpu::BufferUsages::STORAGE | usage,
-                mapped_at_creation: false,
-            })
-        };
-        let copies = wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST;
-        let slots: Vec<wgpu::Buffer> = plan
-            .sizes
-            .iter()
-            .enumerate()
-            .map(|(i, &size)| storage(&format!("activations {i}"), size, copies))
-            .collect();
-        let constants: Vec<wgpu::Buffer> = graph
-            .constants
-            .iter()
-            .map(|values| {
-                let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
-                bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
-                // COPY_SRC: constant tensors can be tapped.
-                let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
-                uploaded(gpu, "weights", &bytes, usage)
-            })
-            .collect();
-        let scratch_elems = graph
-            .nodes
-            .iter()
-            .map(|node| node.op.scratch(limits))
-            .max()
-            .unwrap_or(0);
-        let scratch = (scratch_elems > 0).then(|| {
-            let size = (scratch_elems as u64 * 4).next_multiple_of(16);
-            storage("working memory", size, wgpu::BufferUsages::empty())
-        });
-        let buffer_of = graph
-            .tensors
-            .iter()
-            .zip(&plan.slot_of)
-            .map(|(info, slot)| {
-                let root = info.alias_of.map_or(info, |r| &graph.tensors[r.0]);
-                match root.constant {
-                    Some(c) => Some(constants[c].clone()),
-                    None => slot.map(|s| slots[s].clone()),
-                }
-            })
-            .collect();
-        Ok(Self {
-            slots,
-            constants,
-            scratch,
-            dummy: storage("unused binding", 16, wgpu::BufferUsages::empty()),
-            buffer_of,
-        })
-    }
-
-    fn resolve(&self, buf: Buf) -> wgpu::Buffer {
-        match buf {
-            Buf::Tensor(t) => self.buffer_of[t]
-                .clone()
-                .expect("every tensor has a buffer"),
-            Buf::Const(c) => self.constants[c].clone(),
-            Buf::Scratch => self
-                .scratch
-                .clone()
-                .expect("the node asked for scratch memory"),
-            Buf::Dummy => self.dummy.clone(),
-            Buf::Unbound => unreachable!("nothing is bound to an unbound slot"),
-        }
-    }
-
-    fn report(&self, graph: &Graph, plan: &MemoryPlan) -> MemoryReport {
-        let unshared_bytes = graph
-            .tensors
-            .iter()
-            .filter(|t| t.alias_of.is_none() && t.constant.is_none())
-            .map(|t| t.len() as u64 * 4)
-            .sum();
-        MemoryReport {
-            activation_bytes: self.slots.iter().map(wgpu::Buffer::size).sum(),
-            unshared_bytes,
-            weight_bytes: self.constants.iter().map(wgpu::Buffer::size).sum(),
-            scratch_bytes: self.scratch.as_ref().map_or(0, wgpu::Buffer::size),
-            buffers: plan.sizes.len(),
-        }
     }
 }
 
@@ -596,20 +510,6 @@ fn storage_entry<'a>(
 }
 
 type MapResult = mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>;
-
-/// A buffer holding `bytes`, written through the queue: unlike a buffer mapped at
-/// creation, a failed allocation (out of memory, a lost device) then surfaces in the
-/// error scope instead of panicking in wgpu.
-fn uploaded(gpu: &Gpu, label: &str, bytes: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
-    let buffer = gpu.device().create_buffer(&wgpu::BufferDescriptor {
-        label: Some(label),
-        size: bytes.len() as u64,
-        usage: usage | wgpu::BufferUsages::COPY_DST,
-        mapped_at_creation: false,
-    });
-    gpu.queue().write_buffer(&buffer, 0, bytes);
-    buffer
-}
 
 fn map_read(buffer: &wgpu::Buffer) -> MapResult {
     let (tx, rx) = mpsc::channel();

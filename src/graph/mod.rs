@@ -7,11 +7,13 @@
 //! A node's label is its PyTorch module path: the same string names its output tensor,
 //! its tap and its key in a reference dump.
 
+mod buffers;
 mod exec;
 mod memory;
 pub(crate) mod passes;
 
-pub use exec::{Executable, MemoryReport, NodeTime, RunOptions, RunOutput};
+pub use buffers::MemoryReport;
+pub use exec::{Executable, NodeTime, RunOptions, RunOutput};
 
 use std::collections::HashMap;
 

@@ -1,5 +1,5 @@
 //! `nn.MultiheadAttention` (self-attention, batch 1) and the pre-norm transformer
-//! encoder layer of pytorch-semantics.md, shared by DPC and Deep3DLayout.
+//! encoder layer of docs/pytorch-semantics.md, shared by DPC and Deep3DLayout.
 
 use super::linear;
 use crate::error::{Error, Result};
@@ -90,7 +90,7 @@ pub fn prenorm_encoder_layer(
     g.add(vs.path(), x1, f)
 }
 
-/// The sinusoidal position encoding `[len, d]` of pytorch-semantics.md, computed with
+/// The sinusoidal position encoding `[len, d]` of docs/pytorch-semantics.md, computed with
 /// PyTorch's float32 operations in the same order (the arguments reach thousands of
 /// radians, where one rounding of the argument already moves sin by 1e-4).
 pub fn sinusoidal_encoding(len: usize, d: usize) -> Vec<f32> {

@@ -1,4 +1,4 @@
-//! Gated convolutions with a lightweight depthwise gate (dpc.md):
+//! Gated convolutions with a lightweight depthwise gate (docs/networks/dpc.md):
 //! `sigmoid(gate_pw(gate_dw(x))) * elu(feature(x))`, and their residual blocks.
 
 use crate::error::Result;

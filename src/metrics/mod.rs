@@ -13,7 +13,7 @@ pub enum Protocol {
     /// Means over valid pixels: MAE, MSE, RMSE (with the square root), RMSE(log),
     /// AbsRel, SqRel, delta < 1.25^n, SSIM.
     Standard,
-    /// The SliceNet paper's script (../shared/design/slicenet.md): pixels with
+    /// The SliceNet paper's script (docs/networks/slicenet.md): pixels with
     /// gt <= 1e-3 are set to 1 in both maps; deltas over valid pixels; "rmse" is
     /// mean((p - g)^2) over all pixels without the root; then both maps are divided by
     /// their own maximum and "rmse_log" = sqrt(mean(log p' - log g')^2), "mae" =

@@ -1,4 +1,4 @@
-//! Deep3DLayout (Pintore et al., SIGGRAPH Asia 2021; ../shared/design/deep3dlayout.md):
+//! Deep3DLayout (Pintore et al., SIGGRAPH Asia 2021; docs/networks/deep3dlayout.md):
 //! ResNet-18 and gravity-aligned features (GAF), then two refinement stages that deform
 //! an icosphere: vertex pooling of the GAF maps, a pre-norm transformer over the
 //! vertices, a bottleneck, six graph convolutions and a vertex offset; between the
@@ -218,13 +218,11 @@ pub fn output_faces(level: usize) -> Vec<[u32; 3]> {
     ico_sphere(level).subdivide().0.faces
 }
 
+network_calls!(Deep3DLayout);
+
 impl Deep3DLayout {
     /// The published input size.
     pub const SIZE: [usize; 2] = [512, 1024];
-
-    pub fn size(&self) -> [usize; 2] {
-        self.size
-    }
 
     /// The room mesh of `rgb` `[1, 3, H, W]` in [0, 1]: the stage-1 vertices (network
     /// frame under a level camera, else the camera's: at the origin, Z up) and the

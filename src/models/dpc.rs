@@ -1,5 +1,5 @@
 //! DPC (Pintore, Almansa et al., Computational Visual Media 2023; our definition in
-//! ../shared/design/dpc.md): RGB plus optional sparse depth to dense depth. Gated
+//! docs/networks/dpc.md): RGB plus optional sparse depth to dense depth. Gated
 //! convolutions with a lightweight depthwise gate, spherical padding (circular along
 //! W; along H reflect in the encoder and the compression, zeros in the decoder and the
 //! head), a residual gated encoder, asymmetric compression widened to W/4 tokens, one
@@ -36,9 +36,9 @@ const DECODER_MIN: usize = 8;
 pub struct DpcConfig {
     /// (H, 2H), H a power of two from 32.
     pub size: [usize; 2],
-    /// The stem's channels (dpc.md: 64; the tests' tiny network: 8).
+    /// The stem's channels (docs/networks/dpc.md: 64; the tests' tiny network: 8).
     pub base: usize,
-    /// The transformer's feed-forward width (dpc.md: 2048).
+    /// The transformer's feed-forward width (docs/networks/dpc.md: 2048).
     pub ff: usize,
 }
 
@@ -194,18 +194,9 @@ impl Network for Dpc {
     }
 }
 
+network_calls!(Dpc);
+
 impl Dpc {
-    pub fn size(&self) -> [usize; 2] {
-        self.size
-    }
-
-    /// The compiled graph (inputs `rgb`, `sparse`; one output: `output`, or
-    /// `gravity:output` for a tilted camera), e.g. to run it with the outputs left on
-    /// the device.
-    pub fn executable(&self) -> &Executable {
-        &self.exe
-    }
-
     /// Depth in metres `[H, W]` from `rgb` `[1, 3, H, W]` in [0, 1] and `sparse`
     /// `[1, 1, H, W]` in metres (0 = no sample; all zeros = pure prediction).
     pub fn predict(&self, rgb: &HostTensor, sparse: &HostTensor) -> Result<HostTensor> {

@@ -2,6 +2,59 @@
 //! weights, its graph built through a [`WeightSource`] (a file, or seeded random
 //! weights of the shapes it asks for), and its parts for the benchmark.
 
+/// What every network answers without importing [`Network`]: its constructors, its
+/// input size, its compiled graph and the handle of its output on the device. The
+/// networks hold their graph in `exe` and their input size in `size`.
+macro_rules! network_calls {
+    ($net:ty) => {
+        impl $net {
+            /// Loads weights (safetensors, the authors' key names) and compiles the
+            /// network in the configuration they hold, for a level camera
+            /// ([`Network::load`](crate::models::Network::load)).
+            pub fn load(gpu: &crate::Gpu, path: &std::path::Path) -> crate::Result<Self> {
+                <Self as crate::models::Network>::load(gpu, path)
+            }
+
+            /// Compiles the network in `config` with the weights of `source`, for a
+            /// camera under `tilt` ([`Network::new`](crate::models::Network::new)).
+            pub fn new(
+                gpu: &crate::Gpu,
+                source: &crate::WeightSource,
+                config: &<Self as crate::models::Network>::Config,
+                tilt: crate::geometry::gravity::Tilt,
+            ) -> crate::Result<Self> {
+                <Self as crate::models::Network>::new(gpu, source, config, tilt)
+            }
+
+            /// The configuration `w` holds
+            /// ([`Network::config_of`](crate::models::Network::config_of)).
+            pub fn config_of(
+                w: &crate::Weights,
+            ) -> crate::Result<<Self as crate::models::Network>::Config> {
+                <Self as crate::models::Network>::config_of(w)
+            }
+
+            /// The input size `[H, W]` the network was compiled for.
+            pub fn size(&self) -> [usize; 2] {
+                self.size
+            }
+
+            /// The compiled graph, e.g. to run it with its output left on the device
+            /// ([`crate::RunOptions::outputs_on_device`]).
+            pub fn executable(&self) -> &crate::Executable {
+                &self.exe
+            }
+
+            /// The network's output: the handle of its buffer on the device
+            /// ([`crate::Executable::buffer_of`]), which holds the last run's result
+            /// when the outputs stay on the device, whatever the camera's tilt.
+            pub fn output(&self) -> crate::TensorId {
+                self.exe.outputs()[0]
+            }
+        }
+    };
+}
+
 pub mod deep3dlayout;
 pub mod dpc;
 pub mod slicenet;
@@ -139,7 +192,7 @@ pub trait Network {
         Ok(Self::compiled(exe, config))
     }
 
-    /// Loads weights (safetensors, the authors' key names; dpc.md's for DPC) and
+    /// Loads weights (safetensors, the authors' key names; docs/networks/dpc.md's for DPC) and
     /// compiles the network in the configuration they hold, for a level camera.
     fn load(gpu: &Gpu, path: &Path) -> Result<Self>
     where

@@ -1,4 +1,4 @@
-//! SliceNet (Pintore et al., CVPR 2021; ../shared/design/slicenet.md): a ResNet
+//! SliceNet (Pintore et al., CVPR 2021; docs/networks/slicenet.md): a ResNet
 //! encoder, asymmetric (2,1) slicing of each level widened to the image width, a
 //! 2-layer bidirectional LSTM over the columns, and a nearest-(2,1) upsampling
 //! decoder. Built from weights with the authors' state-dict names; a node is labelled
@@ -189,20 +189,13 @@ impl Network for SliceNet {
     }
 }
 
-impl SliceNet {
-    /// The input size (H, W) the network was compiled for.
-    pub fn size(&self) -> [usize; 2] {
-        self.size
-    }
+network_calls!(SliceNet);
 
+impl SliceNet {
     /// Depth in metres `[H, W]` of `rgb` `[1, 3, H, W]` in [0, 1].
     pub fn predict(&self, rgb: &HostTensor) -> Result<HostTensor> {
         let run = self.exe.run(&[("rgb", rgb)], &RunOptions::default())?;
         let depth = run.into_single_output();
         Ok(HostTensor::new(&[self.size[0], self.size[1]], depth.data))
-    }
-
-    pub fn executable(&self) -> &Executable {
-        &self.exe
     }
 }

@@ -1,7 +1,7 @@
 //! Anchoring a dense depth prediction to the sparse depth it was given.
 //!
 //! A network's depth is right in its shapes more often than in its distances: on the
-//! validation set session 17's DPC, given a 32-beam LiDAR, still drew the walls of
+//! validation set an earlier DPC, given a 32-beam LiDAR, still drew the walls of
 //! three rooms in nine a third too far or more (more than twice, in one). The samples
 //! are measurements, so the output should agree with them, and their correction should
 //! spread to the surfaces they lie on and no further.
@@ -26,9 +26,9 @@
 //! reweighted least squares: each round is a symmetric positive definite system,
 //! solved by conjugate gradients with a Jacobi preconditioner from the last round's
 //! solution. The first two constants were chosen on held-out synthetic rooms (20 of
-//! `synth --seed 1000019`, 32-beam LiDAR), not on the validation set. Re-checked for a
-//! later network (session 29), other held-out rooms preferred an edge constant of 1.6 by
-//! 0.002 delta1, which cost the shipped network 0.007 on validation, so 0.8 stayed. The
+//! `synth --seed 1000019`, 32-beam LiDAR), not on the validation set. Re-checked on
+//! other held-out rooms, an edge constant of 1.6 gained 0.002 delta1 there and cost the
+//! shipped network 0.007 on validation, so 0.8 stayed. The
 //! figures, and how the third was chosen, are in weights/dpc_synth_256x512.md.
 
 use crate::error::{Error, Result};

@@ -1,4 +1,4 @@
-//! Feature-point sparse depth (dpc.md: "depth kept only at image keypoints, as an SfM
+//! Feature-point sparse depth (docs/networks/dpc.md: "depth kept only at image keypoints, as an SfM
 //! pipeline would give"): a SIFT-style difference-of-Gaussians detector (Lowe 2004)
 //! with its contrast and edge tests, run on the panorama's luminance. Blurs wrap around
 //! the 360° seam and clamp at the poles. Detection only: an SfM pipeline triangulates

@@ -1,4 +1,4 @@
-//! Sparse-depth simulators (dpc.md, "Sparse depth patterns"): what a LiDAR or a
+//! Sparse-depth simulators (docs/networks/dpc.md, "Sparse depth patterns"): what a LiDAR or a
 //! random subsampling would give from a dense depth map. Deterministic for a seed
 //! (`rand`'s StdRng). A sparse map holds depths in metres and 0 where there is none.
 
@@ -42,7 +42,7 @@ pub fn bernoulli(depth: &DepthMap, p: f64, seed: u64) -> DepthMap {
 /// A spinning multi-beam LiDAR head, anywhere in the camera's frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LidarHead {
-    /// Number of beams (16..96 in dpc.md; 0 gives no depth at all).
+    /// Number of beams (16..96 in docs/networks/dpc.md; 0 gives no depth at all).
     pub beams: usize,
     /// Vertical aperture in degrees, centred on the head's horizon.
     pub vfov_deg: f32,

@@ -1,5 +1,6 @@
 //! The command line end to end, one module per command: on real panoramas
-//! (../shared/assets) with the tiny dumps' weights, the files each command writes hold
+//! (../shared/assets, beside the clone: the tests of `on_shared_data`, skipped where it
+//! is missing) with the tiny dumps' weights, the files each command writes hold
 //! what the library computes, and bad input is refused with the problem named, nothing
 //! overwritten.
 
@@ -17,16 +18,44 @@ mod run;
 #[path = "../support/scratch.rs"]
 mod scratch;
 
-mod batch;
+/// The folders beside the clone that the tests of [`on_shared_data`] read: real
+/// panoramas and depth maps.
+const SHARED: [&str; 1] = ["../shared/assets"];
+
+/// The first of [`SHARED`] missing beside this clone, if one is.
+fn missing_shared() -> Option<PathBuf> {
+    SHARED
+        .iter()
+        .map(|dir| Path::new(env!("CARGO_MANIFEST_DIR")).join(dir))
+        .find(|dir| !dir.is_dir())
+}
+
+/// Returns from the test, saying so on stderr past the harness's capture, where a
+/// folder of [`SHARED`] is missing (a clone on its own). CI checks that they are
+/// there before it runs the tests, so none is skipped there.
+macro_rules! require_shared {
+    () => {
+        if let Some(dir) = crate::missing_shared() {
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "skipped {}: {} is missing",
+                module_path!(),
+                dir.display()
+            );
+            return;
+        }
+    };
+}
+
 mod bench;
-mod complete;
-mod depth;
 mod eval;
-mod layout;
-mod markers;
-mod simulate;
+/// The commands on the real panoramas and validation data of ../shared; each test
+/// starts with `require_shared!()`.
+mod on_shared_data;
 mod synth;
 
+/// A file of ../shared/assets (see [`require_shared`]).
 pub(crate) fn asset(name: &str) -> PathBuf {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../shared/assets")

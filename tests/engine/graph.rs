@@ -2,7 +2,7 @@
 //! inputs, and host-owned devices.
 
 use pano_gpu::{
-    Activation, Conv2d, Error, Executable, Gpu, Graph, HostTensor, PadMode, RunOptions,
+    Activation, Conv2d, Error, Executable, Gpu, GpuOptions, Graph, HostTensor, PadMode, RunOptions,
 };
 
 use crate::common::{gpu, random};
@@ -47,20 +47,14 @@ fn buffers_are_reused_without_clobbering_live_tensors() {
 fn taps_read_back_intermediate_tensors() {
     let (g, x, [av, bv, cv, dv, _]) = chain();
     let exe = Executable::new(gpu(), g).unwrap();
-    let options = RunOptions {
-        taps: &["a", "b", "c", "d", "x"],
-        ..Default::default()
-    };
+    let options = RunOptions::default().taps(&["a", "b", "c", "d", "x"]);
     let out = exe.run(&[("x", &x)], &options).unwrap();
     assert_eq!(out.taps["a"].data, av);
     assert_eq!(out.taps["b"].data, bv);
     assert_eq!(out.taps["c"].data, cv);
     assert_eq!(out.taps["d"].data, dv);
     assert_eq!(out.taps["x"].data, x.data);
-    let bad = RunOptions {
-        taps: &["no.such.module"],
-        ..Default::default()
-    };
+    let bad = RunOptions::default().taps(&["no.such.module"]);
     assert!(
         matches!(exe.run(&[("x", &x)], &bad), Err(Error::UnknownTensor(n)) if n == "no.such.module")
     );
@@ -79,10 +73,7 @@ fn constant_tensors_feed_nodes_and_can_be_tapped() {
     g.output(y);
     let exe = Executable::new(gpu(), g).unwrap();
     let ones = HostTensor::new(&[2, 3], vec![1.0; 6]);
-    let options = RunOptions {
-        taps: &["pe"],
-        ..Default::default()
-    };
+    let options = RunOptions::default().taps(&["pe"]);
     let out = exe.run(&[("x", &ones)], &options).unwrap();
     assert_eq!(out.taps["pe"].data, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
     assert_eq!(out.outputs["y"].data, [2.0, 3.0, 4.0, 5.0, 6.0, 7.0]);
@@ -92,10 +83,7 @@ fn constant_tensors_feed_nodes_and_can_be_tapped() {
 fn profiling_times_every_node() {
     let (g, x, _) = chain();
     let exe = Executable::new(gpu(), g).unwrap();
-    let options = RunOptions {
-        profile: true,
-        ..Default::default()
-    };
+    let options = RunOptions::default().profile(true);
     let out = exe.run(&[("x", &x)], &options).unwrap();
     if gpu().has_timestamps() {
         let labels: Vec<&str> = out.node_times.iter().map(|t| t.label.as_str()).collect();
@@ -200,7 +188,7 @@ fn host_devices_are_checked_up_front() {
         ..wgpu::Limits::default()
     };
     let (device, queue) = request(small);
-    let err = Gpu::from_device(device, queue, info.clone())
+    let err = Gpu::from_device(device, queue, info.clone(), &GpuOptions::default())
         .err()
         .expect("refused");
     assert!(
@@ -209,7 +197,7 @@ fn host_devices_are_checked_up_front() {
     );
 
     let (device, queue) = request(adapter.limits());
-    let host = Gpu::from_device(device, queue, info).expect("accepted");
+    let host = Gpu::from_device(device, queue, info, &GpuOptions::default()).expect("accepted");
     let (g, x, [.., want]) = chain();
     let exe = Executable::new(&host, g).unwrap();
     let out = exe.run(&[("x", &x)], &RunOptions::default()).unwrap();
@@ -217,10 +205,7 @@ fn host_devices_are_checked_up_front() {
     let buffer = exe.buffer("e").expect("outputs stay on the device");
     assert!(buffer.size() >= (x.len() * 4) as u64);
     // Left on the device: nothing read back, the buffer holds the result.
-    let on_device = RunOptions {
-        outputs_on_device: true,
-        ..Default::default()
-    };
+    let on_device = RunOptions::default().outputs_on_device(true);
     let doubled = HostTensor::new(&x.shape, x.data.iter().map(|v| 2.0 * v).collect());
     let out = exe.run(&[("x", &doubled)], &on_device).unwrap();
     assert!(out.outputs.is_empty());

@@ -10,10 +10,10 @@ use std::path::{Path, PathBuf};
 use pano_gpu::WeightSource;
 use pano_gpu::checkpoint;
 use pano_gpu::geometry::gravity::Tilt;
+use pano_gpu::models::Model;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
-use pano_gpu::models::{Model, Network};
 use pano_gpu::{HostTensor, Weights};
 use sha2::Digest;
 

@@ -186,10 +186,7 @@ fn check_on(
     let exe = Executable::new(device, g).unwrap_or_else(|e| panic!("{name}: {e}"));
     let inputs: Vec<(&str, &HostTensor)> =
         names.iter().map(|n| (n.as_str(), dump.get(n))).collect();
-    let options = RunOptions {
-        taps: &taps,
-        ..Default::default()
-    };
+    let options = RunOptions::default().taps(&taps);
     let out = exe
         .run(&inputs, &options)
         .unwrap_or_else(|e| panic!("{name}: {e}"));

@@ -16,6 +16,9 @@ ran (``order``), PyTorch's own float32 rounding noise per output (``noise``: max
 |f32 - f64| against the same module run in float64), the seed and the torch version. Every parameter and buffer is
 randomised from the seed, batch-norm running statistics included.
 
+The networks follow docs/networks/ (slicenet.md, dpc.md, deep3dlayout.md) and the layer
+rules docs/pytorch-semantics.md; what the dumps are for: docs/testing.md.
+
 Usage:  python tests/reference/generate.py [--out DIR] [--seed N] [--only CASE ...]
 Writes tests/reference/dumps/ops/*.safetensors by default.
 """

@@ -119,15 +119,21 @@ fn published_networks_have_their_specs_parameter_counts() {
         let got = published_parameters::<SliceNet>(size);
         assert_eq!(
             got, params,
-            "SliceNet {size:?} (slicenet.md: 75.3 M / 79.5 M)"
+            "SliceNet {size:?} (docs/networks/slicenet.md: 75.3 M / 79.5 M)"
         );
     }
     for (size, params) in [([256, 512], 12_329_305), ([512, 1024], 22_295_897)] {
         let got = published_parameters::<Dpc>(size);
-        assert_eq!(got, params, "DPC {size:?} (dpc.md: 12.33 M / 22.30 M)");
+        assert_eq!(
+            got, params,
+            "DPC {size:?} (docs/networks/dpc.md: 12.33 M / 22.30 M)"
+        );
     }
     let got = published_parameters::<Deep3DLayout>([512, 1024]);
-    assert_eq!(got, 29_863_528, "Deep3DLayout (deep3dlayout.md)");
+    assert_eq!(
+        got, 29_863_528,
+        "Deep3DLayout (docs/networks/deep3dlayout.md)"
+    );
 }
 
 #[test]
@@ -143,7 +149,11 @@ fn slicenet_full_size_dumps() {
 #[ignore = "needs the full-size dumps: python tests/reference/generate.py --full"]
 fn deep3dlayout_full_size_dump() {
     let dump = Dump::load_from("full/deep3dlayout_512x1024");
-    assert_eq!(check_deep3dlayout(&dump), 29_863_528, "deep3dlayout.md");
+    assert_eq!(
+        check_deep3dlayout(&dump),
+        29_863_528,
+        "docs/networks/deep3dlayout.md"
+    );
 }
 
 #[test]
@@ -237,7 +247,7 @@ mod layer_by_layer {
 }
 
 /// DPC's depth must vary down the columns: the decoder starts from a map one row high,
-/// and only its zero padding along H (dpc.md, "Spherical padding") tells the rows apart.
+/// and only its zero padding along H (docs/networks/dpc.md, "Spherical padding") tells the rows apart.
 /// Under the earlier definition (reflection along H) every row was equal and both
 /// figures below were exactly 0.
 mod vertical {

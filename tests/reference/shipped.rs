@@ -11,7 +11,6 @@ use pano_gpu::geometry::fit::fit_to_depth;
 use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::io::{DepthMap, RgbImage};
 use pano_gpu::metrics::layout::{LayoutParams, layout_metrics};
-use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::models::slicenet::SliceNet;
@@ -68,9 +67,8 @@ fn the_default_network_predicts_the_example_room() {
     let rgb = RgbImage::read(&example).unwrap().to_tensor([256, 512]);
     let depth = net.predict(&rgb).unwrap();
     let (mae, delta1) = depth_scores(&depth.data, &scene.depth.metres);
-    // Measured 0.116 m and 0.971 (weights/slicenet_synth_256x512.md, part 7; part 6
-    // scored 0.118 m and 0.961, part 2 0.170 m and 0.948); the fixed box (`eval depth
-    // --box 4x4x2.6`) scores 0.525 m and 0.458 on this room.
+    // Measured 0.116 m and 0.971 (weights/slicenet_synth_256x512.md); the fixed box
+    // (`eval depth --box 4x4x2.6`) scores 0.525 m and 0.458 on this room.
     assert!(mae < 0.15 && delta1 > 0.945, "MAE {mae} m, delta1 {delta1}");
 }
 
@@ -130,9 +128,8 @@ fn the_default_layout_network_meshes_the_example_room() {
     let metrics = layout_metrics(&mesh, &scene.layout, &LayoutParams::default()).unwrap();
     let get = |name: &str| metrics.iter().find(|(n, _)| n == name).unwrap().1;
     let (iou3d, fscore) = (get("iou3d"), get("fscore_0.5"));
-    // Measured 0.850 and 0.994 on this room (weights/layout_synth_256x512.md, part 5;
-    // part 4 0.848 and 0.994, part 3 0.820 and 0.990); the fixed box (`eval layout
-    // --box 4x4x2.6`) scores 0.540 and 0.733.
+    // Measured 0.850 and 0.994 on this room (weights/layout_synth_256x512.md); the
+    // fixed box (`eval layout --box 4x4x2.6`) scores 0.540 and 0.733.
     assert!(
         iou3d > 0.81 && fscore > 0.96,
         "3D IoU {iou3d}, F-score@0.5 {fscore}"

@@ -6,8 +6,8 @@ use TF32 tensor cores).
     python3 tests/reference/torch_bench.py --model dpc --res 512x1024 --runs 3
     python3 tests/reference/torch_bench.py --device cuda --tf32 --res 2048x4096 --model dpc
 
-Prints one JSON line per model. Run it on the same machine in the same session as
-`pano-gpu bench` and quote the ratio.
+Prints one JSON line per model. Run it on the same machine, back to back with
+`pano-gpu bench`, and quote the ratio (docs/benchmarks.md).
 """
 import argparse
 import json

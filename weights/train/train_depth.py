@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Trains SliceNet (shared/design/slicenet.md, the default) or DPC (shared/design/dpc.md)
+"""Trains SliceNet (docs/networks/slicenet.md, the default) or DPC (docs/networks/dpc.md)
 from scratch on `pano-gpu synth` folders.
 
 The networks are the PyTorch reference's `SliceNet` and `DPC`
@@ -15,9 +15,9 @@ Models.
               blocks, and the checkpoint's `full_size` names one of the two).
     dpc       DPC(H, base=--base, ff=--ff), RGB + a sparse depth map drawn per sample
               (below). Sizes: W = 2H, H a power of two >= 256. Its decoder pads zeros
-              along the height (dpc.md, revised 2026-12-15: reflection there made every
-              prediction constant down the columns); the recipe still warns if the first
-              prediction is column-constant.
+              along the height (docs/networks/dpc.md: reflection there, as first
+              defined, made every prediction constant down the columns); the recipe
+              still warns if the first prediction is column-constant.
 
 Data. Each folder holds, per sample `STEM`: `STEM.png` (8-bit sRGB RGB panorama, 2:1)
 and `STEM_depth.exr` (float metres along each pixel's ray, channel Y, read with the
@@ -47,7 +47,7 @@ patterns"):
          in [-1, 1] deg (`--check-lidar PANO_GPU` checks this simulation against
          pano-gpu's). (Until 2026-12-17 each beam was one exact pixel row with range
          noise only, and the network trained so kept a quarter of its gain on exact
-         rows with `simulate`'s maps: on 10 held-out rooms, part 6's weights, MAE
+         rows with `simulate`'s maps: on 10 held-out rooms, MAE
          0.189 m without samples, 0.149 m with 32 exact rows, 0.179 m with `simulate
          --lidar beams=32,vfov=30,step=0.2,noise=0.01`.)
     25%  Bernoulli: each valid pixel kept with probability p, log-uniform in [1%, 25%].
@@ -73,7 +73,7 @@ to carry the ceiling and floor on where it sees nothing.
 
 Initialisation: --init WEIGHTS.safetensors (a `pano-gpu convert` file, such as the
 shipped default) starts from those weights with a new optimizer and schedule: how a
-long run continues from the shipped weights across sessions without optimizer
+long run continues from the shipped weights across runs without optimizer
 checkpoints in git. Otherwise the output starts at the training depths' scale (below).
 
 Loss, over valid ground-truth pixels only:
@@ -83,7 +83,7 @@ Loss, over valid ground-truth pixels only:
         mean with --object-weight W: W on the pixels of things in front of the room's
         layout (depth under 0.97 x the layout's depth), 1 elsewhere. Such pixels are
         some 9% of the synthetic rooms' and the network got them worst on Structured3D
-        (weights/slicenet_synth_256x512.md, part 5).
+        (CHANGELOG.md, 2026-12-18).
     SSIM of predicted against true depth, both divided by the sample's largest true
         depth, 3x3 box window on spherically padded maps (circular along the width,
         reflect along the height), C1 = 0.01^2, C2 = 0.03^2; invalid truth pixels are

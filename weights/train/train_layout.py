@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Trains Deep3DLayout (shared/design/deep3dlayout.md) from scratch on `pano-gpu synth`
+"""Trains Deep3DLayout (docs/networks/deep3dlayout.md) from scratch on `pano-gpu synth`
 folders.
 
 The network is the PyTorch reference's `Deep3DLayout` with its `ResNetEncoder`

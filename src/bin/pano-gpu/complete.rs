@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{Result, bail};
 
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
-use pano_gpu::models::Network;
 use pano_gpu::models::dpc::Dpc;
 use pano_gpu::{Gpu, WeightSource};
 
@@ -38,12 +37,12 @@ pub struct Args {
     /// (pano_gpu::sparse::anchor).
     #[arg(long, requires = "sparse")]
     no_anchor: bool,
-    /// DPC weights (safetensors, dpc.md's key names).
+    /// DPC weights (safetensors, docs/networks/dpc.md's key names).
     #[arg(long)]
     weights: PathBuf,
     #[command(flatten)]
     out: DepthOutputs,
-    /// Input size HxW, for weights made for another size than dpc.md's l = 2H.
+    /// Input size HxW, for weights made for another size than docs/networks/dpc.md's l = 2H.
     #[arg(long)]
     size: Option<String>,
     #[command(flatten)]

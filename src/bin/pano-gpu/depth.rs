@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use anyhow::Result;
 
 use pano_gpu::io::DepthMap;
-use pano_gpu::models::Network;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Gpu, WeightSource};
 

@@ -7,7 +7,6 @@ use anyhow::{Context, Result, bail};
 use pano_gpu::geometry::Axes;
 use pano_gpu::geometry::fit::fit_to_depth;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
-use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Gpu, WeightSource};

@@ -63,21 +63,9 @@ enum Command {
     Shaders(shaders::Args),
 }
 
-/// Mesa's Vulkan device-select layer connects to the desktop's Wayland display to
-/// order the GPUs, and libwayland prints "error: XDG_RUNTIME_DIR is invalid or not set"
-/// where there is none (headless machines, CI). pano-gpu picks its adapter itself, so
-/// without a desktop session the layer is turned off, unless the user asked for it
-/// (`MESA_VK_DEVICE_SELECT`) or said otherwise (`NODEVICE_SELECT`).
-fn quiet_headless_vulkan() {
-    let set = |k: &str| std::env::var_os(k).is_some();
-    if !set("XDG_RUNTIME_DIR") && !set("NODEVICE_SELECT") && !set("MESA_VK_DEVICE_SELECT") {
-        // SAFETY: first thing in main, before any other thread exists.
-        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
-    }
-}
-
 fn main() -> Result<()> {
-    quiet_headless_vulkan();
+    // SAFETY: first thing in main, before any other thread exists.
+    unsafe { pano_gpu::gpu::quiet_headless_vulkan() };
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     match Cli::parse().command {
         Command::Info => println!("{}", Gpu::from_env()?.describe()),

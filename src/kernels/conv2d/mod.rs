@@ -6,94 +6,28 @@
 //! kernel runs linear layers and matrix products as 1x1 convolutions over rows
 //! (`kernels::matmul`).
 
-mod plan;
+mod blocks;
+mod dense;
+mod depthwise;
+mod geometry;
+mod params;
+mod shaders;
+mod split;
+mod weights;
 
-use plan::fold_upsampled_rows;
-pub(crate) use plan::{
-    CO_GROUP, Combine, ConvBuffers, ConvGeometry, OutLayout, Split, channel_values, group_weights,
+pub(crate) use geometry::{Combine, ConvBuffers, ConvGeometry, OutLayout};
+pub(crate) use shaders::{
+    CONV2D, CONV2D_SPLIT_SUM, CONV2D_TILED, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_TILED,
 };
+pub(crate) use split::Split;
+use weights::fold_upsampled_rows;
+pub(crate) use weights::{CO_GROUP, channel_values, group_weights};
 
 use super::copy::{Strided, contiguous_strides};
-use super::{Activation, BROADCAST8, PadMode, VEC4_LOADS, Window2d, slide, wgsl};
+use super::{Activation, PadMode, Window2d, slide};
 use crate::error::{Error, Result};
-use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, Limits, Pass};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
-
-const PARAMS: &str = include_str!("../../../shaders/conv2d_params.wgsl");
-
-/// The cpu tier's convolution.
-pub(crate) static CONV2D: Shader = Shader {
-    name: "conv2d",
-    tiers: &[Tier::Cpu],
-    source: |subgroups| {
-        let variant: &[&str] = if subgroups {
-            &[
-                VEC4_LOADS,
-                PARAMS,
-                BROADCAST8,
-                include_str!("../../../shaders/conv2d_subgroup.wgsl"),
-            ]
-        } else {
-            &[
-                VEC4_LOADS,
-                PARAMS,
-                include_str!("../../../shaders/conv2d_without_subgroups.wgsl"),
-            ]
-        };
-        wgsl(variant, include_str!("../../../shaders/conv2d.wgsl"))
-    },
-};
-
-/// The gpu tier's convolution.
-pub(crate) static CONV2D_TILED: Shader = Shader {
-    name: "conv2d_tiled",
-    tiers: &[Tier::Gpu],
-    source: |_| {
-        wgsl(
-            &[VEC4_LOADS, PARAMS],
-            include_str!("../../../shaders/conv2d_tiled.wgsl"),
-        )
-    },
-};
-
-/// The gpu tier's sum of a split reduction's partial sums, through the epilogue.
-pub(crate) static CONV2D_SPLIT_SUM: Shader = Shader {
-    name: "conv2d_split_sum",
-    tiers: &[Tier::Gpu],
-    source: |_| {
-        wgsl(
-            &[VEC4_LOADS, PARAMS],
-            include_str!("../../../shaders/conv2d_split_sum.wgsl"),
-        )
-    },
-};
-
-/// The cpu tier's depthwise convolution; also the gpu tier's where the input of even a
-/// 2-row tile would not fit its workgroup memory (square kernels from 13 at stride 2,
-/// from 23 at stride 1).
-pub(crate) static DEPTHWISE_CONV2D: Shader = Shader {
-    name: "depthwise_conv2d",
-    tiers: &Tier::ALL,
-    source: |_| {
-        wgsl(
-            &[VEC4_LOADS],
-            include_str!("../../../shaders/depthwise_conv2d.wgsl"),
-        )
-    },
-};
-
-/// The gpu tier's depthwise convolution: input tiles staged in workgroup memory.
-pub(crate) static DEPTHWISE_CONV2D_TILED: Shader = Shader {
-    name: "depthwise_conv2d_tiled",
-    tiers: &[Tier::Gpu],
-    source: |_| {
-        wgsl(
-            &[],
-            include_str!("../../../shaders/depthwise_conv2d_tiled.wgsl"),
-        )
-    },
-};
 
 /// Batch norm in eval mode, folded into the preceding convolution when it is built.
 #[derive(Clone, Copy, Debug)]
@@ -155,9 +89,9 @@ impl Op for ConvNode {
             scratch: io.scratch,
         };
         if self.geometry.is_depthwise() {
-            plan::plan_depthwise(limits, node, &self.geometry, &bufs, &self.activation)
+            depthwise::plan_depthwise(limits, node, &self.geometry, &bufs, &self.activation)
         } else {
-            plan::plan(limits, node, &self.geometry, &bufs, &self.activation)
+            dense::plan(limits, node, &self.geometry, &bufs, &self.activation)
         }
     }
 
@@ -419,4 +353,91 @@ fn fold_batch_norm(
         b[co] = ((b0 - f64::from(bn.running_mean[co])) * g + f64::from(bn.bias[co])) as f32;
     }
     Ok((w, Some(b)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::dense::plan;
+    use super::depthwise::plan_depthwise;
+    use super::params::{Conv2dParams, EPILOGUE, INPUT_QUADS};
+    use super::*;
+    use crate::gpu::Tier;
+
+    /// Each pass's shader name and, for convolutions, its flags.
+    fn planned(passes: &[Pass]) -> Vec<(&'static str, u32)> {
+        passes
+            .iter()
+            .filter_map(|p| match p {
+                Pass::Dispatch { shader, params, .. } => {
+                    let flags = if shader.name.starts_with("conv2d") {
+                        bytemuck::pod_read_unaligned::<Conv2dParams>(params).flags
+                    } else {
+                        0
+                    };
+                    Some((shader.name, flags))
+                }
+                Pass::Copy { .. } => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_gpu_tier_plans_its_own_kernels() {
+        let bufs = ConvBuffers {
+            input: Buf::Tensor(0),
+            weights: Buf::Const(0),
+            weights_batch: 0,
+            channel: Buf::Const(1),
+            combine: None,
+            output: Buf::Tensor(1),
+            scratch: Buf::Scratch,
+        };
+        let limits = |tier| Limits {
+            max_binding: 128 << 20,
+            alignment: 256,
+            tier,
+        };
+        let act = Activation::Identity;
+        let window = |k: usize| Window2d {
+            kernel: [k, k],
+            stride: [1, 1],
+            pad: [k / 2; 2],
+            mode: [crate::kernels::PadMode::Zeros; 2],
+        };
+        let depthwise = ConvGeometry {
+            groups: 8,
+            h: 16,
+            w: 32,
+            out_h: 16,
+            out_w: 32,
+            window: window(3),
+            out_layout: OutLayout::Planar,
+            ..ConvGeometry::rows(1, 8, 1, 8)
+        };
+        let plan_dw =
+            |tier| planned(&plan_depthwise(&limits(tier), "dw", &depthwise, &bufs, &act).unwrap());
+        assert_eq!(plan_dw(Tier::Gpu), [("depthwise_conv2d_tiled", 0)]);
+        assert!(plan_dw(Tier::Cpu).iter().all(|p| p.0 == "depthwise_conv2d"));
+        // A 1x1 kernel over 64 rows (planes of 64 elements) reads vec4s on the gpu
+        // tier; over 63 rows, or with a 3x3 kernel, pixel by pixel.
+        let flags =
+            |tier, g: &ConvGeometry| planned(&plan(&limits(tier), "c", g, &bufs, &act).unwrap());
+        let linear = ConvGeometry::rows(1, 16, 64, 16);
+        assert_eq!(
+            flags(Tier::Gpu, &linear),
+            [("conv2d_tiled", EPILOGUE | INPUT_QUADS)]
+        );
+        assert!(
+            flags(Tier::Cpu, &linear)
+                .iter()
+                .all(|p| p.1 & INPUT_QUADS == 0)
+        );
+        let odd = ConvGeometry::rows(1, 16, 63, 16);
+        assert_eq!(flags(Tier::Gpu, &odd), [("conv2d_tiled", EPILOGUE)]);
+        let conv3 = ConvGeometry {
+            groups: 1,
+            ..depthwise
+        };
+        assert_eq!(flags(Tier::Gpu, &conv3), [("conv2d_tiled", EPILOGUE)]);
+    }
 }

@@ -3,7 +3,6 @@
 use std::path::Path;
 
 use pano_gpu::io::{DepthMap, RgbImage};
-use pano_gpu::models::Network;
 use pano_gpu::models::dpc::Dpc;
 
 use crate::device::gpu;
@@ -13,6 +12,7 @@ use crate::{asset, tiny_weights_of};
 
 #[test]
 fn complete_uses_the_sparse_depth_and_refuses_bad_maps() {
+    require_shared!();
     let scratch = scratch_dir("complete");
     let dir = scratch.path();
     let image = asset("pano3dlayout_apartment1.jpg");

@@ -7,7 +7,6 @@ use pano_gpu::geometry::fit::fit_to_depth;
 use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::geometry::mesh::TriangleMesh;
 use pano_gpu::io::{DepthMap, RgbImage};
-use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::slicenet::SliceNet;
 
@@ -60,6 +59,7 @@ fn obj_verts(text: &str) -> Vec<[f32; 3]> {
 
 #[test]
 fn layout_writes_the_mesh_the_library_predicts() {
+    require_shared!();
     let scratch = scratch_dir("layout");
     let dir = scratch.path();
     let image = asset("pano3dlayout_apartment1.jpg");
@@ -115,6 +115,7 @@ fn layout_writes_the_mesh_the_library_predicts() {
 /// depth input is refused with the problem named.
 #[test]
 fn layout_fits_the_mesh_to_the_depth_it_is_given() {
+    require_shared!();
     let scratch = scratch_dir("layout_fit");
     let dir = scratch.path();
     let mesh = library_mesh();

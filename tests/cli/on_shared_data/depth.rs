@@ -3,7 +3,6 @@
 
 use pano_gpu::WeightSource;
 use pano_gpu::io::{DepthMap, RgbImage};
-use pano_gpu::models::Network;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Error, Weights};
 
@@ -14,6 +13,7 @@ use crate::{asset, tiny_weights};
 
 #[test]
 fn depth_writes_what_the_library_computes() {
+    require_shared!();
     let scratch = scratch_dir("depth");
     let dir = scratch.path();
     let image = asset("matterport_UwV83HsGsw3_rgb16.png");
@@ -95,6 +95,7 @@ fn depth_writes_what_the_library_computes() {
 
 #[test]
 fn depth_refuses_bad_input_and_keeps_existing_files() {
+    require_shared!();
     let scratch = scratch_dir("refuse");
     let dir = scratch.path();
     let weights = tiny_weights();

@@ -3,7 +3,6 @@
 use std::process::Command;
 
 use pano_gpu::io::{DepthMap, RgbImage};
-use pano_gpu::models::Network;
 use pano_gpu::models::slicenet::SliceNet;
 
 use crate::device::gpu;
@@ -13,6 +12,7 @@ use crate::{asset, tiny_weights};
 
 #[test]
 fn batches_run_folders_and_globs_skipping_bad_inputs() {
+    require_shared!();
     let scratch = scratch_dir("batch");
     let dir = scratch.path();
     let inputs = dir.join("in");
@@ -95,6 +95,7 @@ fn batches_run_folders_and_globs_skipping_bad_inputs() {
 /// through a temporary file and a rename, the name appears when the encoder starts).
 #[test]
 fn a_killed_run_leaves_no_half_written_file() {
+    require_shared!();
     let scratch = scratch_dir("killed");
     let dir = scratch.path();
     let mut child = Command::new(env!("CARGO_BIN_EXE_pano-gpu"))

@@ -8,6 +8,7 @@ use crate::scratch::scratch_dir;
 
 #[test]
 fn simulate_samples_a_real_depth_map() {
+    require_shared!();
     let scratch = scratch_dir("simulate");
     let dir = scratch.path();
     let depth = asset("matterport_001ad2ad_depth.png");
@@ -42,6 +43,7 @@ fn simulate_samples_a_real_depth_map() {
 
 #[test]
 fn simulate_casts_offset_heads_at_a_mesh_and_keeps_feature_points() {
+    require_shared!();
     let scratch = scratch_dir("simulate-mesh");
     let dir = scratch.path();
     let room = dir.join("room.obj");

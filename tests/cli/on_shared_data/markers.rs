@@ -131,6 +131,7 @@ fn stderr(run: &std::process::Output) -> String {
 
 #[test]
 fn simulate_samples_no_marker_and_nothing_beyond_the_range() {
+    require_shared!();
     let scratch = scratch_dir("markers-simulate");
     let dir = scratch.path();
     for (value, marker) in &MARKERS {
@@ -190,6 +191,7 @@ fn simulate_samples_no_marker_and_nothing_beyond_the_range() {
 
 #[test]
 fn eval_leaves_the_markers_of_the_ground_truth_out() {
+    require_shared!();
     let scratch = scratch_dir("markers-eval");
     let dir = scratch.path();
     let pred = dir.join("pred.exr");
@@ -248,6 +250,7 @@ fn eval_leaves_the_markers_of_the_ground_truth_out() {
 
 #[test]
 fn layout_fits_to_the_valid_depth_only() {
+    require_shared!();
     let scratch = scratch_dir("markers-layout");
     let dir = scratch.path();
     let weights = tiny_weights_of("deep3dlayout_tiny");
@@ -309,6 +312,7 @@ fn layout_fits_to_the_valid_depth_only() {
 
 #[test]
 fn complete_refuses_samples_beyond_the_range_and_never_writes_them() {
+    require_shared!();
     let scratch = scratch_dir("markers-complete");
     let dir = scratch.path();
     let weights = tiny_weights_of("dpc_tiny");
@@ -396,6 +400,7 @@ fn complete_refuses_samples_beyond_the_range_and_never_writes_them() {
 /// nothing in the output beyond the range.
 #[test]
 fn simulated_lidar_on_a_marked_map_completes_within_the_range() {
+    require_shared!();
     let scratch = scratch_dir("markers-pipeline");
     let dir = scratch.path();
     let (_, path) = marked_map(dir, 1e10, &MARKERS[2].1);
@@ -437,11 +442,12 @@ fn panorama(path: &Path) {
 }
 
 /// `eval depth --pred DIR --gt DIR` pairs each prediction with its view's depth map in
-/// folders laid out as Structured3D (NAME.png beside NAME_depth.png: the real
+/// folders laid out as Structured3D (NAME.png beside NAME_depth.png, as the
 /// validation set), Stanford2D3D (X_rgb / X_depth) and 3D60
 /// (N_color_0_... / N_depth_0_...) lay them.
 #[test]
 fn eval_pairs_dataset_folders_by_view() {
+    require_shared!();
     let scratch = scratch_dir("markers-pairing");
     let dir = scratch.path();
     let eval = |pred: &Path, gt: &Path, unit: &str| {
@@ -471,34 +477,31 @@ fn eval_pairs_dataset_folders_by_view() {
             .collect::<Vec<_>>()
     };
 
-    // The Structured3D validation set itself: predictions equal to its truth.
-    let s3d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/s3d_validation");
-    assert!(s3d.is_dir(), "{} is missing", s3d.display());
-    let pred = dir.join("s3d_pred");
+    // Laid out as the Structured3D validation set: NAME.png (RGBA, 8 bits) beside
+    // NAME_depth.png (16-bit millimetres), predictions named NAME.
+    let (s3d, pred) = (dir.join("s3d"), dir.join("s3d_pred"));
+    std::fs::create_dir_all(&s3d).unwrap();
     std::fs::create_dir_all(&pred).unwrap();
-    let mut views = Vec::new();
-    for entry in std::fs::read_dir(&s3d).unwrap() {
-        let path = entry.unwrap().path();
-        let stem = path.file_stem().unwrap().to_string_lossy().into_owned();
-        if let Some(view) = stem.strip_suffix("_depth") {
-            DepthMap::read(&path, PngDepth::MILLIMETRES)
-                .unwrap()
-                .write_exr(&pred.join(format!("{view}.exr")))
-                .unwrap();
-            views.push(view.to_string());
-        }
+    let truth = room();
+    let views = ["scene_03262_3498", "scene_03262_581"];
+    for view in views {
+        let rgba = image::RgbaImage::from_pixel(128, 64, image::Rgba([90, 120, 150, 255]));
+        rgba.save(s3d.join(format!("{view}.png"))).unwrap();
+        let depth = s3d.join(format!("{view}_depth.png"));
+        truth.write_png16(&depth, PngDepth::MILLIMETRES).unwrap();
+        DepthMap::read(&depth, PngDepth::MILLIMETRES)
+            .unwrap()
+            .write_exr(&pred.join(format!("{view}.exr")))
+            .unwrap();
     }
-    views.sort();
-    assert_eq!(views.len(), 9);
     let scored = eval(&pred, &s3d, "structured3d");
     assert_eq!(
-        scored.iter().map(|s| s.0.clone()).collect::<Vec<_>>(),
-        views
+        scored,
+        views.map(|v| (v.to_string(), 0.0)).to_vec(),
+        "every view paired with its depth map"
     );
-    assert!(scored.iter().all(|s| s.1 == 0.0), "{scored:?}");
 
     // Stanford2D3D and 3D60 names, a panorama beside each depth map.
-    let truth = room();
     for (rgb, depth, unit) in [
         (
             "camera_1_office_1_frame_0_domain_rgb",
@@ -540,6 +543,7 @@ fn eval_pairs_dataset_folders_by_view() {
 /// panorama's map in the same folder.
 #[test]
 fn batches_leave_out_the_depth_maps_of_a_dataset_folder() {
+    require_shared!();
     let scratch = scratch_dir("markers-batch");
     let dir = scratch.path();
     let data = dir.join("data");

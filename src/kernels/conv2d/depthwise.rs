@@ -1,0 +1,200 @@
+//! The plan of a depthwise convolution (groups == channels): the gpu tier's tiles
+//! staged in workgroup memory where their input fits it, else the shared kernel's
+//! interior and border sweeps.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::blocks::sweeps;
+use super::geometry::{Combine, ConvBuffers, ConvGeometry};
+use super::params::Segments;
+use super::shaders::{DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_TILED};
+use crate::error::Result;
+use crate::gpu::Tier;
+use crate::graph::passes::{DUMMY, Limits, Pass, dispatch, plane_windows, whole};
+use crate::kernels::{Activation, WindowParams};
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub(crate) struct DepthwiseConv2dParams {
+    win: WindowParams,
+    cols: Segments,
+    in_base: u32,
+    in_h: u32,
+    in_w: u32,
+    in_plane: u32,
+    out_base: u32,
+    out_w: u32,
+    out_plane: u32,
+    rows: u32,
+    ch_base: u32,
+    alpha_base: u32,
+    act: u32,
+    elu_alpha: f32,
+    res_base: u32,
+    flags: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub(crate) struct DepthwiseTiledParams {
+    win: WindowParams,
+    in_base: u32,
+    in_h: u32,
+    in_w: u32,
+    in_plane: u32,
+    out_base: u32,
+    out_h: u32,
+    out_w: u32,
+    out_plane: u32,
+    tile_rows: u32,
+    tile_h: u32,
+    tile_w: u32,
+    ch_base: u32,
+    alpha_base: u32,
+    act: u32,
+    elu_alpha: f32,
+    res_base: u32,
+    flags: u32,
+}
+
+/// Output columns of a gpu-tier depthwise tile, and the input elements its workgroup
+/// memory holds (depthwise_conv2d_tiled.wgsl).
+const DW_TILE_COLS: usize = 64;
+const DW_TILE_ELEMS: usize = 2048;
+
+/// The gpu tier's depthwise tile for `g`: output rows per workgroup (8, 4 or 2, the
+/// most whose input footprint fits workgroup memory) and the footprint's rows and
+/// columns; `None` where even 2 rows do not fit.
+fn depthwise_tile(g: &ConvGeometry) -> Option<[usize; 3]> {
+    let ([kh, kw], [sh, sw]) = (g.window.kernel, g.window.stride);
+    let tile_w = (DW_TILE_COLS - 1) * sw + kw;
+    [8, 4, 2]
+        .into_iter()
+        .map(|rows| [rows, (rows - 1) * sh + kh, tile_w])
+        .find(|&[_, h, w]| h * w <= DW_TILE_ELEMS)
+}
+
+/// Plans a depthwise convolution: weights `(C, 1, kH, kW)` as given by PyTorch.
+pub(crate) fn plan_depthwise(
+    limits: &Limits,
+    node: &str,
+    g: &ConvGeometry,
+    bufs: &ConvBuffers,
+    act: &Activation,
+) -> Result<Vec<Pass>> {
+    let out_plane = (g.out_h * g.out_w) as u64;
+    let slopes = !act.slopes(g.cout, node)?.is_empty();
+    let channel = whole(bufs.channel, g.cout * if slopes { 2 } else { 1 });
+    let weights = whole(bufs.weights, g.cout * g.window.taps());
+    // Tiles are workgroups x (columns) and y (rows): at most 65535 each, else the
+    // shared kernel, which spreads its lanes over both.
+    let tile = depthwise_tile(g).filter(|&[rows, ..]| {
+        limits.tier == Tier::Gpu
+            && g.out_w.div_ceil(DW_TILE_COLS) <= 65535
+            && g.out_h.div_ceil(rows) <= 65535
+    });
+    let windows = plane_windows(
+        limits,
+        node,
+        (bufs.input, bufs.output, bufs.combine.map(Combine::buf)),
+        g.batch,
+        g.cin,
+        g.h * g.w,
+        g.out_h * g.out_w,
+    )?;
+    let sweeps = sweeps(g);
+    let mut passes = Vec::new();
+    for win in windows {
+        let (res_bind, res_base) = win.like_output.unwrap_or((DUMMY, 0));
+        let bindings = vec![win.input, weights, channel, res_bind, win.output];
+        if let Some([tile_rows, tile_h, tile_w]) = tile {
+            let params = DepthwiseTiledParams {
+                win: g.window.params(),
+                in_base: win.in_base,
+                in_h: g.h as u32,
+                in_w: g.w as u32,
+                in_plane: (g.h * g.w) as u32,
+                out_base: win.out_base,
+                out_h: g.out_h as u32,
+                out_w: g.out_w as u32,
+                out_plane: out_plane as u32,
+                tile_rows: tile_rows as u32,
+                tile_h: tile_h as u32,
+                tile_w: tile_w as u32,
+                ch_base: win.first as u32,
+                alpha_base: if slopes { g.cout as u32 } else { 0 },
+                act: act.code(),
+                elu_alpha: act.elu_alpha(),
+                res_base,
+                flags: Combine::flag(bufs.combine),
+            };
+            let tiles = [g.out_w.div_ceil(DW_TILE_COLS), g.out_h.div_ceil(tile_rows)];
+            passes.push(dispatch(
+                &DEPTHWISE_CONV2D_TILED,
+                &params,
+                bindings,
+                [tiles[0] as u32, tiles[1] as u32, win.channels as u32],
+            ));
+            continue;
+        }
+        for &cols in &sweeps {
+            let [wx, wy] = cols.workgroups(g.out_h, node)?;
+            let params = DepthwiseConv2dParams {
+                win: g.window.params(),
+                cols,
+                in_base: win.in_base,
+                in_h: g.h as u32,
+                in_w: g.w as u32,
+                in_plane: (g.h * g.w) as u32,
+                out_base: win.out_base,
+                out_w: g.out_w as u32,
+                out_plane: out_plane as u32,
+                rows: g.out_h as u32,
+                ch_base: win.first as u32,
+                alpha_base: if slopes { g.cout as u32 } else { 0 },
+                act: act.code(),
+                elu_alpha: act.elu_alpha(),
+                res_base,
+                flags: Combine::flag(bufs.combine),
+            };
+            passes.push(dispatch(
+                &DEPTHWISE_CONV2D,
+                &params,
+                bindings.clone(),
+                [wx, wy, win.channels as u32],
+            ));
+        }
+    }
+    Ok(passes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::Window2d;
+
+    #[test]
+    fn depthwise_tiles_fit_workgroup_memory() {
+        let geometry = |k: usize, stride: [usize; 2]| ConvGeometry {
+            groups: 8,
+            cin: 8,
+            cout: 8,
+            window: Window2d {
+                kernel: [k, k],
+                stride,
+                pad: [k / 2; 2],
+                mode: [crate::kernels::PadMode::Zeros; 2],
+            },
+            ..ConvGeometry::rows(1, 8, 64, 8)
+        };
+        // 3x3: 8 rows of 64 read 10 x 66 inputs; at stride (2, 1), 17 x 66.
+        assert_eq!(depthwise_tile(&geometry(3, [1, 1])), Some([8, 10, 66]));
+        assert_eq!(depthwise_tile(&geometry(3, [2, 1])), Some([8, 17, 66]));
+        // 7x7 stride 2: 8 rows would read 21 x 133 > 2048, 4 rows read 13 x 133.
+        assert_eq!(depthwise_tile(&geometry(7, [2, 2])), Some([4, 13, 133]));
+        assert_eq!(depthwise_tile(&geometry(12, [2, 2])), Some([2, 14, 138]));
+        assert_eq!(depthwise_tile(&geometry(13, [2, 2])), None);
+        assert_eq!(depthwise_tile(&geometry(22, [1, 1])), Some([2, 23, 85]));
+        assert_eq!(depthwise_tile(&geometry(23, [1, 1])), None);
+    }
+}
