@@ -162,6 +162,10 @@ pub struct GpuOptions {
     /// The kernel tier; `None`: the adapter's ([`Tier::for_adapter`]; the cpu tier
     /// where a GPU lacks the gpu tier's limits).
     pub tier: Option<Tier>,
+    /// The `n`th discrete GPU (from 0) in PCI bus order, as `nvidia-smi` numbers them
+    /// and as schedulers hand them out (`CUDA_VISIBLE_DEVICES`, Ray's
+    /// `ray.get_gpu_ids()`), which Vulkan ignores. Used where `adapter` is `None`.
+    pub gpu: Option<usize>,
 }
 
 impl GpuOptions {
@@ -177,7 +181,32 @@ impl GpuOptions {
         Ok(Self {
             adapter: std::env::var("WGPU_ADAPTER_NAME").ok(),
             tier,
+            gpu: std::env::var("CUDA_VISIBLE_DEVICES")
+                .ok()
+                .map(|ids| Self::first_gpu_id(&ids))
+                .transpose()?
+                .flatten(),
         })
+    }
+
+    /// The first of a scheduler's GPU ids (`CUDA_VISIBLE_DEVICES`: `2,3` gives 2; none
+    /// for an empty list, which schedulers give a task without GPUs).
+    pub fn first_gpu_id(ids: &str) -> Result<Option<usize>> {
+        let Some(first) = ids.split(',').map(str::trim).find(|id| !id.is_empty()) else {
+            return Ok(None);
+        };
+        first.parse().map(Some).map_err(|_| {
+            Error::NoAdapter(format!(
+                " for GPU id {first:?} (CUDA_VISIBLE_DEVICES={ids:?}): pano-gpu maps numeric ids \
+                 to discrete GPUs; name the adapter instead (WGPU_ADAPTER_NAME)"
+            ))
+        })
+    }
+
+    /// These options on the `n`th discrete GPU ([`GpuOptions::gpu`]).
+    pub fn gpu(mut self, n: usize) -> Self {
+        self.gpu = Some(n);
+        self
     }
 
     /// These options with the adapter whose name contains `name`.
@@ -247,6 +276,32 @@ impl Gpu {
                             names.join(", ")
                         ))
                     })?
+            }
+            None if options.gpu.is_some() => {
+                let n = options.gpu.expect("matched");
+                let mut discrete: Vec<wgpu::Adapter> = Vec::new();
+                for a in adapters {
+                    let info = a.get_info();
+                    // One adapter per device where several backends show it.
+                    let seen = discrete.iter().any(|d| {
+                        let d = d.get_info();
+                        (d.vendor, d.device, &d.device_pci_bus_id)
+                            == (info.vendor, info.device, &info.device_pci_bus_id)
+                    });
+                    if info.device_type == wgpu::DeviceType::DiscreteGpu && !seen {
+                        discrete.push(a);
+                    }
+                }
+                discrete.sort_by_key(|a| a.get_info().device_pci_bus_id);
+                let count = discrete.len();
+                let adapter = discrete.into_iter().nth(n).ok_or_else(|| {
+                    Error::NoAdapter(format!(
+                        ": GPU {n} asked for, {count} discrete GPUs found; adapters: [{}]",
+                        names.join(", ")
+                    ))
+                })?;
+                log::info!("GPU {n}: {}", adapter.get_info().name);
+                adapter
             }
             None => instance
                 .request_adapter(&wgpu::RequestAdapterOptions {
@@ -562,5 +617,16 @@ mod tests {
         );
         assert_eq!(Tier::Gpu.missing(&wgpu::Limits::default()), None);
         assert_eq!(Tier::Cpu.missing(&small), None);
+    }
+
+    #[test]
+    fn schedulers_gpu_ids_map_to_the_first_numeric_one() {
+        assert_eq!(GpuOptions::first_gpu_id("2,3").unwrap(), Some(2));
+        assert_eq!(GpuOptions::first_gpu_id(" 1 ").unwrap(), Some(1));
+        assert_eq!(GpuOptions::first_gpu_id("").unwrap(), None);
+        let err = GpuOptions::first_gpu_id("GPU-5a1b")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("WGPU_ADAPTER_NAME"), "{err}");
     }
 }
