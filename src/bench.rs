@@ -20,7 +20,9 @@ use crate::weights::WeightSource;
 /// One measured kernel.
 #[derive(Clone, Debug)]
 pub struct KernelBench {
+    /// The kernel and its shape, e.g. `conv2d 3x3 256->256 at 64x128`.
     pub name: String,
+    /// Floating-point operations of one run (multiply-adds count two).
     pub flops: u64,
     /// Median seconds per run of the measured node.
     pub seconds: f64,
@@ -215,26 +217,40 @@ fn random_network<N: Network>(
 /// GPU time and work of one part of a model.
 #[derive(Clone, Debug)]
 pub struct PartTime {
+    /// The part, as the network names it ([`Network::PARTS`]).
     pub name: String,
+    /// GPU seconds of its nodes in one run (wall clock is not split into parts: 0
+    /// without timestamps).
     pub seconds: f64,
+    /// Floating-point operations of its nodes (multiply-adds count two).
     pub flops: u64,
 }
 
 /// One model benchmark: end-to-end GPU time and its split into parts.
 #[derive(Clone, Debug)]
 pub struct ModelBench {
+    /// The network's CLI name ([`Model::name`]).
     pub name: String,
+    /// The input panorama's `[height, width]` in pixels.
     pub size: [usize; 2],
+    /// Floating-point operations of one run (multiply-adds count two).
     pub flops: u64,
     /// The parts of the median run, in graph order.
     pub parts: Vec<PartTime>,
+    /// Median seconds of a run on the GPU: the sum of the parts' GPU times, or the
+    /// wall clock where the adapter has no timestamps.
     pub seconds: f64,
     /// Wall-clock seconds of a whole run (upload, submission, read-back), median.
     pub wall_seconds: f64,
     /// Seconds to build the graph and upload the weights.
     pub build_seconds: f64,
+    /// Bytes of the shared activation buffers: the peak the memory plan needs
+    /// ([`crate::MemoryReport::activation_bytes`]).
     pub peak_activation_bytes: u64,
+    /// Bytes of weights and other constants on the device.
     pub weight_bytes: u64,
+    /// Bytes of the nodes' shared working memory
+    /// ([`crate::MemoryReport::scratch_bytes`]).
     pub scratch_bytes: u64,
     /// The nodes of the median run, slowest first.
     pub slowest: Vec<crate::graph::NodeTime>,

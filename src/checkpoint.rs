@@ -31,6 +31,8 @@ pub struct Checkpoint {
     pub source: String,
     /// SHA-256 of the file, lower-case hex.
     pub sha256: String,
+    /// The state dict's tensors by key (DataParallel's `module.` prefix removed), as
+    /// f32 (f16 and bf16 widened, f64 rounded).
     pub tensors: HashMap<String, HostTensor>,
     /// The authors' `kwargs` (e.g. SliceNet's `{'backbone': 'resnet50', 'full_size': True}`).
     pub kwargs: Option<serde_json::Value>,
@@ -42,6 +44,7 @@ pub struct Checkpoint {
 /// What a checkpoint holds, as [`identify`] finds it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Identity {
+    /// The network the keys belong to.
     pub model: Model,
     /// The encoder's torchvision name, for the models built on one.
     pub backbone: Option<String>,
@@ -381,9 +384,13 @@ fn with_metadata<'a>(
 
 /// The outcome of [`convert`].
 pub struct Conversion {
+    /// What the checkpoint was found to hold.
     pub identity: Identity,
+    /// How many tensors were written.
     pub tensors: usize,
+    /// How many values those tensors hold in all.
     pub parameters: usize,
+    /// The entries left out ([`Checkpoint::dropped`]).
     pub dropped: Vec<String>,
 }
 

@@ -36,11 +36,15 @@ fn required_limits() -> wgpu::Limits {
 /// per thread, within a GPU's register file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Tier {
+    /// For CPU drivers: many outputs per lane in registers, no workgroup memory.
     Cpu,
+    /// For GPUs: tiles staged through workgroup memory, a few outputs per thread
+    /// (workgroups of up to 128 threads and 8 KiB of workgroup memory).
     Gpu,
 }
 
 impl Tier {
+    /// Every tier, the cpu tier first.
     pub const ALL: [Tier; 2] = [Tier::Cpu, Tier::Gpu];
 
     /// `cpu` or `gpu`.
@@ -51,6 +55,7 @@ impl Tier {
         }
     }
 
+    /// The tier of a [`Tier::name`] (`cpu` or `gpu`, exactly); `None` for any other.
     pub fn parse(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|t| t.name() == name)
     }
@@ -438,18 +443,22 @@ impl Gpu {
         &self.health
     }
 
+    /// The wgpu device, for a host's own buffers and kernels.
     pub fn device(&self) -> &wgpu::Device {
         &self.device
     }
 
+    /// The queue runs are submitted to.
     pub fn queue(&self) -> &wgpu::Queue {
         &self.queue
     }
 
+    /// The adapter the device is on (name, backend, device type, driver).
     pub fn info(&self) -> &wgpu::AdapterInfo {
         &self.info
     }
 
+    /// The device's limits (for a headless device: the adapter's own).
     pub fn limits(&self) -> wgpu::Limits {
         self.device.limits()
     }
@@ -562,9 +571,12 @@ fn check_limits(have: &wgpu::Limits) -> Result<()> {
 /// device that may share loads through subgroups or may not.
 #[derive(Debug)]
 pub struct Shader {
+    /// The shader's name: its pipeline's label and key in a [`Gpu`]'s cache.
     pub name: &'static str,
     /// The tiers that dispatch it.
     pub tiers: &'static [Tier],
+    /// Assembles the WGSL text (preludes included), with subgroup operations where
+    /// `subgroups` is true ([`Gpu::subgroups`]).
     pub source: fn(subgroups: bool) -> String,
 }
 

@@ -49,6 +49,8 @@
 //! implies `synth`, the procedural room generator (`pano_gpu::synth`); `default-features =
 //! false` is the library alone.
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod checkpoint;
 pub mod error;

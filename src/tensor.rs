@@ -3,17 +3,24 @@
 /// A dense row-major f32 tensor in host memory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HostTensor {
+    /// The size of each dimension, outermost first (images are `[1, C, H, W]`).
     pub shape: Vec<usize>,
+    /// The values in row-major order (last dimension fastest), as many as the
+    /// product of `shape`.
     pub data: Vec<f32>,
 }
 
 impl HostTensor {
+    /// A tensor of `shape` holding `data`.
+    ///
     /// Panics if `data` does not hold exactly the elements of `shape`: a programming
     /// error, not an input error (use [`HostTensor::try_new`] for data from outside).
     pub fn new(shape: &[usize], data: Vec<f32>) -> Self {
         Self::try_new(shape, data).expect("data length matches shape")
     }
 
+    /// A tensor of `shape` holding `data`, or a message saying how many values the
+    /// shape needs where `data` holds another number.
     pub fn try_new(shape: &[usize], data: Vec<f32>) -> Result<Self, String> {
         let n: usize = shape.iter().product();
         if n != data.len() {
@@ -28,6 +35,7 @@ impl HostTensor {
         })
     }
 
+    /// A tensor of `shape` filled with zeros.
     pub fn zeros(shape: &[usize]) -> Self {
         Self::new(shape, vec![0.0; shape.iter().product()])
     }
@@ -37,10 +45,12 @@ impl HostTensor {
         Self::new(shape, self.data)
     }
 
+    /// The number of elements.
     pub fn len(&self) -> usize {
         self.data.len()
     }
 
+    /// Whether it holds no elements (a dimension of size 0).
     pub fn is_empty(&self) -> bool {
         self.data.is_empty()
     }

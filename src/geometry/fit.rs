@@ -47,13 +47,19 @@ use crate::geometry::mesh::TriangleMesh;
 use crate::geometry::raycast::Scene;
 use crate::geometry::{blur, pixel_ray};
 
-/// A column's ceiling height is the median height of its pixels between these
-/// latitudes, degrees.
+/// A column's ceiling height is the median height of its pixels between this latitude
+/// and [`CEILING_TO_DEGREES`], degrees.
 pub const CEILING_FROM_DEGREES: f32 = 60.0;
+/// The upper latitude of the band that gives a column's ceiling height
+/// ([`CEILING_FROM_DEGREES`]), degrees.
 pub const CEILING_TO_DEGREES: f32 = 85.0;
-/// Pixels above the horizon and below this latitude, no lower than this fraction of
-/// the column's ceiling height below it, are the ceiling and the top of the walls.
+/// Pixels above the horizon and below this latitude, degrees, whose height lies within
+/// [`CEILING_TOLERANCE`] of the column's ceiling height, are the ceiling and the top of
+/// the walls.
 pub const WALL_TOP_DEGREES: f32 = 80.0;
+/// How far a pixel's height may lie from its column's ceiling height, as a fraction of
+/// it, to count as the ceiling or the top of a wall: those higher are passed over, the
+/// first lower one ends the run ([`WALL_TOP_DEGREES`]).
 pub const CEILING_TOLERANCE: f32 = 0.25;
 /// Standard deviation of the smoothing of the wall scale along the longitude, degrees.
 pub const SMOOTHING_DEGREES: f32 = 11.25;

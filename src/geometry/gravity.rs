@@ -10,11 +10,14 @@ use glam::Mat3;
 /// roll first, as for the LiDAR heads in [`crate::sparse`].
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Tilt {
+    /// Rotation about Y, degrees.
     pub roll_deg: f32,
+    /// Rotation about X, degrees.
     pub pitch_deg: f32,
 }
 
 impl Tilt {
+    /// Whether both angles are exactly 0: the graph then levels nothing.
     pub fn is_level(&self) -> bool {
         self.roll_deg == 0.0 && self.pitch_deg == 0.0
     }

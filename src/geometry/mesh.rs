@@ -6,9 +6,14 @@ use std::collections::HashMap;
 
 use glam::Vec3;
 
+/// An indexed triangle mesh, in the crate's frame ([`crate::geometry`]: camera at the
+/// origin, Z up) and, for rooms, in metres.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TriangleMesh {
+    /// Vertex positions `[x, y, z]`.
     pub verts: Vec<[f32; 3]>,
+    /// Triangles, three indices into `verts` each; a closed mesh's are consistently
+    /// wound ([`TriangleMesh::closedness_problem`]).
     pub faces: Vec<[u32; 3]>,
 }
 
@@ -183,11 +188,14 @@ impl TriangleMesh {
 pub struct SparseRows {
     /// `rows + 1` offsets into `sources` and `weights`.
     pub offsets: Vec<u32>,
+    /// The source index of each entry, row after row.
     pub sources: Vec<u32>,
+    /// The weight of each entry, beside `sources`.
     pub weights: Vec<f32>,
 }
 
 impl SparseRows {
+    /// The number of rows (one less than the offsets).
     pub fn rows(&self) -> usize {
         self.offsets.len().saturating_sub(1)
     }

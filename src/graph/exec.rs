@@ -17,8 +17,11 @@ use crate::tensor::HostTensor;
 /// GPU time of one node, from timestamp queries.
 #[derive(Clone, Debug)]
 pub struct NodeTime {
+    /// The node's label (e.g. a module path such as `feature_extractor.encoder.conv1.1`).
     pub label: String,
+    /// GPU seconds between the start and the end of the node's compute pass.
     pub seconds: f64,
+    /// The node's floating-point operations (multiply-adds count two).
     pub flops: u64,
 }
 
@@ -57,9 +60,13 @@ impl<'a> RunOptions<'a> {
     }
 }
 
+/// What [`Executable::run`] read back.
 #[derive(Clone, Debug, Default)]
 pub struct RunOutput {
+    /// The graph's outputs by tensor name (a node's label); empty where
+    /// [`RunOptions::outputs_on_device`] was set.
     pub outputs: HashMap<String, HostTensor>,
+    /// The tapped tensors ([`RunOptions::taps`]), by the names they were asked by.
     pub taps: HashMap<String, HostTensor>,
     /// Empty unless profiling was asked and the adapter supports it.
     pub node_times: Vec<NodeTime>,
@@ -147,10 +154,12 @@ impl Executable {
         })
     }
 
+    /// The bytes the compiled graph holds on the device, as the memory plan decided.
     pub fn memory(&self) -> MemoryReport {
         self.memory
     }
 
+    /// The graph it was compiled from (its weights no longer on the host).
     pub fn graph(&self) -> &Graph {
         &self.graph
     }

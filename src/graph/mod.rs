@@ -43,7 +43,9 @@ impl TensorInfo {
 
 /// What a node computes, as the kernels that run it see it: one per op, in the op's
 /// module under `kernels/`.
-pub(crate) trait Op: std::fmt::Debug {
+/// `Send + Sync`: a compiled network moves to and is shared between threads (a
+/// host's worker threads, Python's).
+pub(crate) trait Op: std::fmt::Debug + Send + Sync {
     /// The node's passes on a device with `limits`; `node` names it in errors.
     fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>>;
 
@@ -95,6 +97,7 @@ pub struct Graph {
 }
 
 impl Graph {
+    /// An empty graph: no tensors, inputs or outputs yet.
     pub fn new() -> Self {
         Self::default()
     }

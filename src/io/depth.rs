@@ -15,11 +15,14 @@ use crate::tensor::HostTensor;
 /// reading" besides 0 (the datasets' conventions).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PngDepth {
+    /// Metres per step of the 16-bit value (0.001: millimetres).
     pub metres_per_step: f32,
+    /// A value besides 0 that means "no reading" (Stanford2D3D's 65535), if any.
     pub invalid: Option<u16>,
 }
 
 impl PngDepth {
+    /// Millimetres, 0 for "no reading" (Structured3D's convention).
     pub const MILLIMETRES: PngDepth = PngDepth {
         metres_per_step: 0.001,
         invalid: None,
@@ -118,8 +121,12 @@ impl std::fmt::Display for InvalidDepth {
 /// A depth map in metres, row-major `[height, width]`.
 #[derive(Clone, Debug)]
 pub struct DepthMap {
+    /// Columns (pixels).
     pub width: usize,
+    /// Rows (pixels).
     pub height: usize,
+    /// Range along each pixel's ray ([`crate::geometry`]), metres, row after row;
+    /// 0 (or any value [`is_valid_depth`] refuses) where there is no depth.
     pub metres: Vec<f32>,
 }
 
@@ -133,6 +140,8 @@ impl DepthMap {
         }
     }
 
+    /// The map in a network's output tensor, whose last two axes are `[H, W]`
+    /// (`[1, 1, H, W]` or `[1, H, W]`); the values are copied as they are, metres.
     pub fn from_tensor(t: &HostTensor) -> Self {
         let [h, w] = [t.shape[t.shape.len() - 2], t.shape[t.shape.len() - 1]];
         Self {
@@ -356,10 +365,8 @@ impl DepthMap {
         })
     }
 
-    /// 16-bit grey PNG, `unit` metres per step (e.g. 0.001 for millimetres); depths that
-    /// are not finite or not positive are written as 0 (no reading), larger ones clamp.
     /// 16-bit grey PNG encoded as `png` says; no depth (not positive or not finite)
-    /// is written as its "no reading" value.
+    /// is written as its "no reading" value, depths past the largest step clamp to it.
     pub fn write_png16(&self, path: &Path, png: PngDepth) -> Result<()> {
         let top = png.invalid.map_or(u16::MAX, |v| v.saturating_sub(1));
         let raw: Vec<u16> = self

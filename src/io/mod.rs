@@ -145,7 +145,9 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) ->
 
 /// An RGB image as floats in [0, 1], any bit depth the file has (8 or 16 bits).
 pub struct RgbImage {
+    /// Columns (pixels).
     pub width: usize,
+    /// Rows (pixels).
     pub height: usize,
     /// Row-major RGB triples.
     pixels: image::Rgb32FImage,

@@ -82,11 +82,13 @@ impl Graph {
         self.add_node(label, op, inputs, shape, 0)
     }
 
+    /// `a + b`, element by element (node `label`); the shapes must be equal.
     pub fn add(&mut self, label: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
         self.same_shape(label, a, b)?;
         self.elementwise(label, a, ElementwiseOp::Add(Buf::Tensor(b.0)), Some(b))
     }
 
+    /// `a * b`, element by element (node `label`); the shapes must be equal.
     pub fn mul(&mut self, label: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
         self.same_shape(label, a, b)?;
         self.elementwise(label, a, ElementwiseOp::Mul(Buf::Tensor(b.0)), Some(b))

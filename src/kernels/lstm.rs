@@ -93,10 +93,15 @@ pub(crate) fn cell_elems(hidden: usize) -> usize {
 /// `bias_ih_*`, `bias_hh_*` `(4H)`, gates in PyTorch's order i, f, g, o.
 #[derive(Clone, Copy, Debug)]
 pub struct LstmLayer<'a> {
+    /// Hidden units per direction, H.
     pub hidden: usize,
+    /// Input weights `[4H, in]`, row-major: forward, reverse.
     pub weight_ih: [&'a [f32]; 2],
+    /// Recurrent weights `[4H, H]`, row-major: forward, reverse.
     pub weight_hh: [&'a [f32]; 2],
+    /// Input biases `[4H]`: forward, reverse.
     pub bias_ih: [&'a [f32]; 2],
+    /// Recurrent biases `[4H]`: forward, reverse.
     pub bias_hh: [&'a [f32]; 2],
 }
 

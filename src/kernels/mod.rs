@@ -168,15 +168,21 @@ impl Window2d {
 /// Activation fused into a kernel's epilogue.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub enum Activation {
+    /// None: `x`.
     #[default]
     Identity,
+    /// `max(x, 0)`.
     Relu,
     /// PReLU with one slope per channel, or one slope shared by all channels.
     Prelu(Vec<f32>),
+    /// `x` above 0, else `alpha * (exp(x) - 1)`.
     Elu {
+        /// The scale of the negative side (PyTorch's default: 1).
         alpha: f32,
     },
+    /// `1 / (1 + exp(-x))`, in (0, 1).
     Sigmoid,
+    /// `tanh(x)`, in (-1, 1).
     Tanh,
 }
 

@@ -34,8 +34,15 @@ pub(crate) struct ResizeParams {
 /// Interpolation mode of [`crate::graph::Graph::resize`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ResizeMode {
+    /// PyTorch's `nearest`: output pixel `o` takes source pixel `floor(o * scale)`,
+    /// `scale` being in / out (or 1 / `scale_factor`).
     Nearest,
-    Bilinear { align_corners: bool },
+    /// PyTorch's `bilinear`.
+    Bilinear {
+        /// PyTorch's `align_corners`: corner pixels' centres map onto each other
+        /// (`true`), or the pixels' outer edges do (`false`, the default).
+        align_corners: bool,
+    },
 }
 
 /// Geometry of one resize over NCHW.

@@ -14,15 +14,21 @@ pub const LR_PAD: [PadMode; 2] = [PadMode::Zeros, PadMode::Circular];
 /// `bias`, padding k/2 on both sides of each axis in `modes`.
 #[derive(Clone)]
 pub struct Conv<'a> {
+    /// Output channels.
     pub out: usize,
+    /// The kernel's size along both axes, k.
     pub kernel: usize,
+    /// Per-axis stride (H, W).
     pub stride: [usize; 2],
     /// 1, or the input's channels (depthwise).
     pub groups: usize,
+    /// Whether the module has a `bias` tensor.
     pub bias: bool,
+    /// How each axis (H, W) is padded.
     pub modes: [PadMode; 2],
     /// A `BatchNorm2d` module after the conv, folded into it.
     pub batch_norm: Option<Vars<'a>>,
+    /// Fused after bias, batch norm and `residual`.
     pub activation: Activation,
     /// Added before the activation (ResNet's identity).
     pub residual: Option<TensorId>,
@@ -50,14 +56,18 @@ impl<'a> Conv<'a> {
         }
     }
 
+    /// This conv with `stride` per axis (H, W).
     pub fn stride(self, stride: [usize; 2]) -> Self {
         Self { stride, ..self }
     }
 
+    /// This conv with a bias (`{module}.bias`, `[out]`).
     pub fn with_bias(self) -> Self {
         Self { bias: true, ..self }
     }
 
+    /// This conv depthwise: one group per output channel (the input must have
+    /// `out` channels).
     pub fn depthwise(self) -> Self {
         Self {
             groups: self.out,
@@ -65,6 +75,8 @@ impl<'a> Conv<'a> {
         }
     }
 
+    /// This conv followed by the `BatchNorm2d` module `bn` (eval mode, eps 1e-5),
+    /// folded into it.
     pub fn batch_norm(self, bn: Vars<'a>) -> Self {
         Self {
             batch_norm: Some(bn),
@@ -72,10 +84,12 @@ impl<'a> Conv<'a> {
         }
     }
 
+    /// This conv with `activation` fused.
     pub fn activation(self, activation: Activation) -> Self {
         Self { activation, ..self }
     }
 
+    /// This conv adding `residual` (of the output's shape) before the activation.
     pub fn residual(self, residual: TensorId) -> Self {
         Self {
             residual: Some(residual),
@@ -83,6 +97,7 @@ impl<'a> Conv<'a> {
         }
     }
 
+    /// This conv multiplying its activated output by `gate` (of the output's shape).
     pub fn gate(self, gate: TensorId) -> Self {
         Self {
             gate: Some(gate),
@@ -90,6 +105,8 @@ impl<'a> Conv<'a> {
         }
     }
 
+    /// This conv on its input upsampled x2 along H (nearest), folded in: see
+    /// [`Graph::conv2d_upsampled_rows`] for the kernels it takes.
     pub fn upsample_rows(self) -> Self {
         Self {
             upsample_rows: true,

@@ -24,17 +24,20 @@ pub fn normalize(g: &mut Graph, rgb: TensorId) -> Result<TensorId> {
 pub struct ResNetConfig {
     /// Bottleneck blocks (ResNet-50 and up), else BasicBlock.
     pub bottleneck: bool,
+    /// Residual blocks in each of layer1-4 (ResNet-18: `[2, 2, 2, 2]`).
     pub blocks: [usize; 4],
     /// The stem's channels (torchvision: 64; the tests' tiny networks: 8).
     pub base: usize,
 }
 
 impl ResNetConfig {
+    /// torchvision's ResNet-18 (Deep3DLayout's published encoder).
     pub const RESNET18: Self = Self {
         bottleneck: false,
         blocks: [2, 2, 2, 2],
         base: 64,
     };
+    /// torchvision's ResNet-50 (SliceNet's published encoder).
     pub const RESNET50: Self = Self {
         bottleneck: true,
         blocks: [3, 4, 6, 3],

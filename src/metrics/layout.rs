@@ -19,6 +19,8 @@ pub struct LayoutParams {
     pub voxels: usize,
     /// Points sampled on each surface for Chamfer and F-scores.
     pub samples: usize,
+    /// Seed of the surface sampling (the same for both meshes, so a mesh compared with
+    /// itself gets the same points).
     pub seed: u64,
 }
 

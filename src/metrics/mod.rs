@@ -22,6 +22,7 @@ pub enum Protocol {
 }
 
 impl Protocol {
+    /// `standard` or `slicenet`; `None` for any other name.
     pub fn parse(name: &str) -> Option<Self> {
         match name {
             "standard" => Some(Protocol::Standard),
@@ -56,6 +57,7 @@ pub enum Region {
 pub const REGION_TOLERANCE: f32 = 0.03;
 
 impl Region {
+    /// `room` or `objects` ([`Region::name`]); `None` for any other name.
     pub fn parse(name: &str) -> Option<Self> {
         match name {
             "room" => Some(Region::Room),
@@ -64,6 +66,7 @@ impl Region {
         }
     }
 
+    /// `room` or `objects`.
     pub fn name(self) -> &'static str {
         match self {
             Region::Room => "room",

@@ -35,6 +35,7 @@ pub struct LayoutConfig {
     pub size: [usize; 2],
     /// The icosphere's level (the output mesh is one level finer).
     pub level: usize,
+    /// The ResNet under `feature_extractor.encoder` (published: ResNet-18).
     pub encoder: ResNetConfig,
     /// The graph convolutions' width (published: 128).
     pub hidden: usize,

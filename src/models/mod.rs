@@ -71,12 +71,16 @@ use crate::weights::{Vars, WeightSource, Weights};
 /// converted checkpoint's metadata give them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Model {
+    /// [`SliceNet`](crate::SliceNet): RGB to depth.
     SliceNet,
+    /// [`Dpc`](crate::Dpc): RGB and optional sparse depth to depth.
     Dpc,
+    /// [`Deep3DLayout`](crate::Deep3DLayout): RGB to a closed room mesh.
     Layout,
 }
 
 impl Model {
+    /// Every network.
     pub const ALL: [Model; 3] = [Model::SliceNet, Model::Dpc, Model::Layout];
 
     /// `slicenet`, `dpc` or `layout`.
@@ -84,6 +88,8 @@ impl Model {
         Self::ALL.into_iter().find(|m| m.key() == name)
     }
 
+    /// The lower-case name the CLI and checkpoint metadata use: `slicenet`, `dpc` or
+    /// `layout` ([`Model::parse`] reads it back).
     pub fn key(self) -> &'static str {
         match self {
             Model::SliceNet => "slicenet",
@@ -92,6 +98,8 @@ impl Model {
         }
     }
 
+    /// The published name, for messages and reports: `SliceNet`, `DPC` or
+    /// `Deep3DLayout`.
     pub fn name(self) -> &'static str {
         match self {
             Model::SliceNet => "SliceNet",
@@ -104,7 +112,9 @@ impl Model {
 /// A graph input of a network.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Input {
+    /// The name a run gives it by ([`Executable::run`]): `rgb` or `sparse`.
     pub name: &'static str,
+    /// Its shape, e.g. `[1, 3, H, W]`.
     pub shape: Vec<usize>,
     /// A depth map: levelled for a tilted camera by nearest samples (no blending across
     /// edges; sparse samples stay single), not bilinearly.
@@ -149,8 +159,11 @@ pub trait Network {
     /// Everything that fixes the network's tensor shapes: input size, widths, depths.
     type Config: Clone + std::fmt::Debug + PartialEq;
 
+    /// Which of the three networks this is.
     const MODEL: Model;
 
+    /// What its output is (a depth map or mesh vertices), to return it to a tilted
+    /// camera's frame.
     const OUTPUT: Output;
 
     /// The parts a run is split into, in graph order; a node whose label starts with

@@ -26,6 +26,7 @@ pub const PUBLISHED_SIZES: [[usize; 2]; 2] = [[256, 512], [512, 1024]];
 pub struct SliceNetConfig {
     /// (H, W): H = 2^(decoder blocks); any W the levels' widths divide.
     pub size: [usize; 2],
+    /// The ResNet under `feature_extractor.encoder` (published: ResNet-50).
     pub encoder: ResNetConfig,
     /// LSTM units per direction (published: 512).
     pub hidden: usize,

@@ -39,7 +39,9 @@ impl Default for FeatureParams {
 /// A detected keypoint in the input image's pixel coordinates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Keypoint {
+    /// Column, pixels (sub-pixel, pixel centres at integers).
     pub x: f32,
+    /// Row, pixels (sub-pixel, pixel centres at integers).
     pub y: f32,
     /// Blur scale in input pixels.
     pub sigma: f32,

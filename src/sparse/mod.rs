@@ -52,7 +52,9 @@ pub struct LidarHead {
     pub position: glam::Vec3,
     /// Orientation of the head (degrees): yaw about Z, pitch about X, roll about Y.
     pub yaw_deg: f32,
+    /// Pitch of the head about X, degrees ([`LidarHead::yaw_deg`]).
     pub pitch_deg: f32,
+    /// Roll of the head about Y, degrees ([`LidarHead::yaw_deg`]).
     pub roll_deg: f32,
     /// Standard deviation of the isotropic 3D noise on each return, metres per axis.
     pub noise_m: f32,

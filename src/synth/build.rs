@@ -16,8 +16,11 @@ use crate::synth::room::{
 /// A mesh under construction, a material per face.
 #[derive(Default)]
 pub struct Builder {
+    /// Vertex positions, room frame (floor at z = 0, metres).
     pub verts: Vec<Vec3>,
+    /// Triangles as indices into `verts`, counter-clockwise seen from the side they face.
     pub faces: Vec<[u32; 3]>,
+    /// Each face's material: an index into [`Room::materials`].
     pub materials: Vec<usize>,
 }
 
@@ -117,6 +120,8 @@ impl Builder {
         }
     }
 
+    /// The finished mesh with every vertex moved by `transform` (e.g. into the camera
+    /// frame); the materials are dropped.
     pub fn into_mesh(self, transform: impl Fn(Vec3) -> Vec3) -> TriangleMesh {
         TriangleMesh {
             verts: self

@@ -32,13 +32,18 @@ use crate::synth::room::{Cavity, OpeningKind, Room};
 
 /// One synthetic scene.
 pub struct Sample {
+    /// Columns of the panorama and the depth map (twice `height`).
     pub width: usize,
+    /// Rows of the panorama and the depth map.
     pub height: usize,
     /// 8-bit sRGB triples, row-major.
     pub rgb: Vec<u8>,
+    /// Range along each pixel's ray from the camera, metres; 0 through windows.
     pub depth: DepthMap,
     /// The room's bounding surfaces, closed, outward, camera frame (network axes).
     pub layout: TriangleMesh,
+    /// The scene's parameters (seed, footprint, ceiling, openings, items, materials,
+    /// lights, camera), as written to its `.json` file.
     pub params: Value,
 }
 

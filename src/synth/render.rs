@@ -333,6 +333,7 @@ pub struct Camera {
     pub vignetting: f32,
     /// Lenses around the rig; the first is centred at longitude `lens_phase` (radians).
     pub lenses: u32,
+    /// The longitude of the first lens's centre, radians.
     pub lens_phase: f32,
     /// Gaussian blur, standard deviation in pixels (0: none): focus and stitching.
     pub blur: f32,

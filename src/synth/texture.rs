@@ -2,8 +2,11 @@
 
 use glam::{Vec2, Vec3};
 
+/// How a [`Material`]'s albedo varies over a surface: `colour`, `second` and `scale`
+/// are the material's.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Pattern {
+    /// `colour` with faint, smooth unevenness.
     Plain,
     /// Painted plaster: broad, faint unevenness and a fine grain.
     Plaster,
@@ -26,6 +29,7 @@ pub enum Pattern {
 }
 
 impl Pattern {
+    /// The lower-case name the scene's parameters record (`plain`, `planks`, ...).
     pub fn name(self) -> &'static str {
         match self {
             Pattern::Plain => "plain",
@@ -42,11 +46,16 @@ impl Pattern {
     }
 }
 
+/// A surface's look: its albedo pattern, the light it gives off, and its gloss.
 #[derive(Clone, Debug)]
 pub struct Material {
+    /// How the albedo varies over the surface.
     pub pattern: Pattern,
+    /// The main albedo, linear RGB in [0, 1].
     pub colour: Vec3,
+    /// The pattern's second albedo (grout, other boards, the other stripe), linear RGB.
     pub second: Vec3,
+    /// The pattern's size, metres (a plank's width, a tile's side).
     pub scale: f32,
     /// Radiance of a light source (lamps); zero for surfaces that only reflect.
     pub emission: Vec3,
@@ -91,6 +100,7 @@ pub fn fbm(p: Vec2, seed: u64) -> f32 {
 }
 
 impl Material {
+    /// A matt material that gives off no light.
     pub fn new(pattern: Pattern, colour: Vec3, second: Vec3, scale: f32) -> Self {
         Self {
             pattern,
@@ -107,6 +117,7 @@ impl Material {
         Self { gloss, ..self }
     }
 
+    /// A light source (a lamp's shade) of radiance `emission`, white and plain.
     pub fn emissive(emission: Vec3) -> Self {
         Self {
             emission,

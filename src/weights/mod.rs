@@ -159,6 +159,8 @@ impl Weights {
         }
     }
 
+    /// Whether a floating-point tensor is stored under `key` (set-aside integer and
+    /// boolean tensors do not count).
     pub fn contains(&self, key: &str) -> bool {
         self.tensors.contains_key(key)
     }
@@ -168,6 +170,7 @@ impl Weights {
         self.metadata.get(key).map(String::as_str)
     }
 
+    /// The names of the floating-point tensors, in no particular order.
     pub fn keys(&self) -> impl Iterator<Item = &str> {
         self.tensors.keys().map(String::as_str)
     }

@@ -32,10 +32,15 @@ use crate::graph::{Graph, NodeIo, Op, TensorId};
 /// Batch norm in eval mode, folded into the preceding convolution when it is built.
 #[derive(Clone, Copy, Debug)]
 pub struct BatchNorm<'a> {
+    /// The scale γ, one per output channel.
     pub weight: &'a [f32],
+    /// The shift β, one per output channel.
     pub bias: &'a [f32],
+    /// The running mean, one per output channel.
     pub running_mean: &'a [f32],
+    /// The running variance, one per output channel.
     pub running_var: &'a [f32],
+    /// Added to the variance before its square root (PyTorch's default: 1e-5).
     pub eps: f32,
 }
 
@@ -44,14 +49,21 @@ pub struct BatchNorm<'a> {
 pub struct Conv2d<'a> {
     /// `(Cout, Cin/groups, kH, kW)`, row-major.
     pub weight: &'a [f32],
+    /// The shape of `weight`: `[Cout, Cin/groups, kH, kW]`.
     pub weight_shape: [usize; 4],
+    /// One value per output channel, if the layer has a bias.
     pub bias: Option<&'a [f32]>,
+    /// Batch norm applied to the output, folded into the weights and bias.
     pub batch_norm: Option<BatchNorm<'a>>,
+    /// Per-axis stride (H, W); 0 counts as 1.
     pub stride: [usize; 2],
     /// Per-axis padding (H, W), applied on both sides.
     pub padding: [usize; 2],
+    /// How each axis (H, W) is padded.
     pub pad_mode: [PadMode; 2],
+    /// Channel groups, as `nn.Conv2d`'s `groups`; 0 counts as 1.
     pub groups: usize,
+    /// Applied after bias, batch norm and `residual`, before `gate`.
     pub activation: Activation,
     /// Added after bias and batch norm, before the activation (ResNet's identity).
     pub residual: Option<TensorId>,

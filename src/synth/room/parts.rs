@@ -23,6 +23,7 @@ pub enum Shape {
 }
 
 impl Shape {
+    /// The lower-case name the scene's parameters record (`box`, `manhattan`, ...).
     pub fn name(self) -> &'static str {
         match self {
             Shape::Box => "box",
@@ -36,11 +37,14 @@ impl Shape {
 /// A planar ceiling `z = height + slope . p`.
 #[derive(Clone, Copy, Debug)]
 pub struct Ceiling {
+    /// Its height over the room's origin, metres above the floor.
     pub height: f32,
+    /// Metres of rise per metre along x and y (zero: a flat ceiling).
     pub slope: Vec2,
 }
 
 impl Ceiling {
+    /// The ceiling's height over floor point `p`, metres.
     pub fn at(&self, p: Vec2) -> f32 {
         self.height + self.slope.dot(p)
     }
@@ -50,11 +54,20 @@ impl Ceiling {
 #[derive(Clone, Debug)]
 pub enum Cavity {
     /// A raised rectangular section (a stepped ceiling): its outline, counter-clockwise.
-    Step { outline: Vec<Vec2>, rise: f32 },
+    Step {
+        /// The section's corners on the floor plane, metres.
+        outline: Vec<Vec2>,
+        /// How far its flat top lies above the ceiling's highest point over the
+        /// outline, metres.
+        rise: f32,
+    },
     /// A dome over a circular opening.
     Dome {
+        /// The opening's centre on the floor plane, metres.
         centre: Vec2,
+        /// The opening's radius, metres.
         radius: f32,
+        /// The apex's height above the ceiling at `centre`, metres.
         rise: f32,
     },
 }
@@ -74,17 +87,27 @@ pub enum OpeningKind {
 /// reaches `depth` behind it, `height` high: the neighbouring room or the outdoors.
 #[derive(Clone, Debug)]
 pub struct Opening {
+    /// A doorway or a window.
     pub kind: OpeningKind,
+    /// The wall: the edge from footprint vertex `wall` to the next.
     pub wall: usize,
+    /// Where the opening starts along the wall, metres from its first vertex.
     pub u0: f32,
+    /// Where it ends along the wall, metres from its first vertex.
     pub u1: f32,
+    /// Its lower edge above the floor, metres (0 for a doorway).
     pub bottom: f32,
+    /// Its upper edge above the floor, metres.
     pub top: f32,
+    /// Where the volume behind starts and ends along the wall, metres.
     pub span: [f32; 2],
+    /// How far the volume reaches behind the wall, metres.
     pub depth: f32,
+    /// The height of the volume's ceiling above the floor, metres.
     pub height: f32,
 }
 
+/// What a [`Decal`] on a wall is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DecalKind {
     /// A closed door, standing on the floor.
@@ -97,14 +120,23 @@ pub enum DecalKind {
 /// door or a picture, its own material inside a frame `frame` wide.
 #[derive(Clone, Debug)]
 pub struct Decal {
+    /// A door or a picture.
     pub kind: DecalKind,
+    /// The wall: the edge from footprint vertex `wall` to the next.
     pub wall: usize,
+    /// Where it starts along the wall, metres from its first vertex.
     pub u0: f32,
+    /// Where it ends along the wall, metres from its first vertex.
     pub u1: f32,
+    /// Its lower edge above the floor, metres (0 for a door).
     pub z0: f32,
+    /// Its upper edge above the floor, metres.
     pub z1: f32,
+    /// The width of its frame, metres.
     pub frame: f32,
+    /// Its material inside the frame: an index into [`Room::materials`].
     pub material: usize,
+    /// The frame's material: an index into [`Room::materials`].
     pub frame_material: usize,
 }
 
@@ -112,18 +144,28 @@ pub struct Decal {
 /// radiance.
 #[derive(Clone, Copy, Debug)]
 pub struct Sky {
+    /// Radiance straight up, linear RGB.
     pub zenith: Vec3,
+    /// Radiance at the horizon, linear RGB (also the daylight's colour).
     pub horizon: Vec3,
+    /// Radiance of the ground, linear RGB.
     pub ground: Vec3,
 }
 
+/// What an [`Item`] is; each kind has its own shape in the mesh.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ItemKind {
+    /// A box standing on the floor.
     Cabinet,
+    /// A top on four legs.
     Table,
+    /// A round pillar standing on the floor.
     Column,
+    /// Open shelving: two sides, a back and boards about 0.4 m apart.
     Shelf,
+    /// A seat with a back against the wall (local -y).
     Sofa,
+    /// A mattress with a headboard against the wall (local -y).
     Bed,
     /// A potted plant: a pot and a bush of leaves above it.
     Plant,
@@ -141,6 +183,8 @@ pub enum ItemKind {
 }
 
 impl ItemKind {
+    /// The lower-case name the scene's parameters record (`cabinet`, `wall cabinet`,
+    /// ...).
     pub fn name(self) -> &'static str {
         match self {
             ItemKind::Cabinet => "cabinet",
@@ -163,11 +207,19 @@ impl ItemKind {
 /// `yaw`, from `bottom` (0 for what stands on the floor) up to `size.z`.
 #[derive(Clone, Debug)]
 pub struct Item {
+    /// What it is.
     pub kind: ItemKind,
+    /// The footprint's centre on the floor plane, metres.
     pub centre: Vec2,
+    /// The footprint's extents along its own x and y, and the height of its top above
+    /// the floor, metres.
     pub size: Vec3,
+    /// The height of its underside above the floor, metres (0: it stands on the floor).
     pub bottom: f32,
+    /// Its turn about Z, radians, counter-clockwise seen from above.
     pub yaw: f32,
+    /// Its material: an index into [`Room::materials`] (a plant's leaves take the next
+    /// one).
     pub material: usize,
 }
 
@@ -182,11 +234,17 @@ impl Item {
 /// `material` inside a border `border` wide of `border_material`.
 #[derive(Clone, Debug)]
 pub struct Rug {
+    /// Its centre on the floor, metres.
     pub centre: Vec2,
+    /// Half its extents along its own x and y, metres.
     pub half: Vec2,
+    /// Its turn about Z, radians, counter-clockwise seen from above.
     pub yaw: f32,
+    /// The border's width, metres.
     pub border: f32,
+    /// The field's material: an index into [`Room::materials`].
     pub material: usize,
+    /// The border's material: an index into [`Room::materials`].
     pub border_material: usize,
 }
 
@@ -202,8 +260,11 @@ impl Rug {
 /// surfaces it sees through a window.
 #[derive(Clone, Copy, Debug)]
 pub struct Sun {
+    /// Unit vector towards the sun.
     pub direction: Vec3,
+    /// Its colour, linear RGB: a warm white, red 1.
     pub colour: Vec3,
+    /// The irradiance it gives a surface facing it, times `colour`.
     pub power: f32,
 }
 
@@ -211,19 +272,32 @@ pub struct Sun {
 /// window (daylight, every way).
 #[derive(Clone, Copy, Debug)]
 pub struct Light {
+    /// Where it is, metres.
     pub position: Vec3,
+    /// Its colour, linear RGB.
     pub colour: Vec3,
+    /// Its intensity: a surface facing it at distance d gets `power / d²` times
+    /// `colour` (before a ceiling lamp's downward lobe).
     pub power: f32,
+    /// A ceiling lamp, shining mostly downwards; else a window's daylight, shining
+    /// every way.
     pub ceiling_lamp: bool,
 }
 
-/// Materials by role; items index further into [`Room::materials`].
+/// The floor's material. This and the constants after it index [`Room::materials`] by
+/// role; decals, items and rugs index further into it.
 pub const FLOOR: usize = 0;
+/// The walls' material.
 pub const WALL: usize = 1;
+/// The ceiling's material (cavities included).
 pub const CEILING: usize = 2;
+/// The lamps' emissive material.
 pub const LAMP: usize = 3;
+/// The floor of the rooms behind doorways.
 pub const NEIGHBOUR_FLOOR: usize = 4;
+/// The walls of the rooms behind doorways.
 pub const NEIGHBOUR_WALL: usize = 5;
+/// The ceiling of the rooms behind doorways.
 pub const NEIGHBOUR_CEILING: usize = 6;
 /// The outdoors behind windows: its radiance comes from [`Room::sky`].
 pub const OUTDOORS: usize = 7;
@@ -235,17 +309,28 @@ pub const WORKTOP: usize = 9;
 /// Everything a scene is made of, in the room's frame.
 #[derive(Clone, Debug)]
 pub struct Room {
+    /// The footprint's family.
     pub shape: Shape,
-    /// Counter-clockwise seen from above.
+    /// The floor polygon's corners, metres, counter-clockwise seen from above.
     pub footprint: Vec<Vec2>,
+    /// The ceiling plane.
     pub ceiling: Ceiling,
+    /// Recesses cut into the ceiling.
     pub cavities: Vec<Cavity>,
+    /// Doorways and windows.
     pub openings: Vec<Opening>,
+    /// Closed doors and pictures on the walls.
     pub decals: Vec<Decal>,
+    /// Furniture, curtains, columns and bulkheads.
     pub items: Vec<Item>,
+    /// Rugs on the floor.
     pub rugs: Vec<Rug>,
+    /// Ceiling lamps and windows' daylight.
     pub lights: Vec<Light>,
+    /// Sunlight through a window, on a clear day.
     pub sun: Option<Sun>,
+    /// Every material of the scene: first by role ([`FLOOR`] .. [`WORKTOP`]), then
+    /// those of decals, items and rugs.
     pub materials: Vec<Material>,
     /// The camera's position (its height above the floor in z).
     pub camera: Vec3,
@@ -253,6 +338,7 @@ pub struct Room {
     pub yaw: f32,
     /// Height of the baseboards (0: none).
     pub baseboard: f32,
+    /// The outdoors seen through the windows.
     pub sky: Sky,
     /// Light reaching every surface from beyond the room (before occlusion).
     pub ambient: f32,
