@@ -216,3 +216,16 @@ def test_the_ray_example_equals_the_cli(tmp_path):
     table = pq.read_table(out / "stats").to_pandas()
     assert sorted(Path(p).stem for p in table["path"]) == [p.stem for p in panoramas]
     assert (table["mean_m"] > 0).all()
+
+
+def test_convert_equals_the_cli(tmp_path):
+    checkpoint = ROOT / "tests/reference/dumps/checkpoints/dpc_tiny_dataparallel.pth"
+    cli_out, py_out = tmp_path / "cli.safetensors", tmp_path / "py.safetensors"
+    cli("convert", checkpoint, "-o", cli_out)
+    summary = pano_gpu.convert(checkpoint, py_out)
+    assert py_out.read_bytes() == cli_out.read_bytes()
+    assert summary["tensors"] > 0 and "DPC" in summary["model"]
+    with pytest.raises(FileExistsError):
+        pano_gpu.convert(checkpoint, py_out)
+    with pytest.raises(pano_gpu.PanoGpuError):
+        pano_gpu.convert(EXAMPLE, tmp_path / "image.safetensors")
