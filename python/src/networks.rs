@@ -10,10 +10,9 @@ use pyo3::exceptions::PyFileExistsError;
 use pyo3::prelude::*;
 
 use pano_gpu::geometry::fit::fit_to_depth;
-use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::geometry::mesh::TriangleMesh;
 use pano_gpu::io::{DEFAULT_MAX_RANGE, DepthMap};
-use pano_gpu::{Deep3DLayout, Dpc, Error, SliceNet, WeightSource, Weights};
+use pano_gpu::{Deep3DLayout, Dpc, Error, SliceNet};
 
 use crate::arrays::{array2, check_range, dense_depth_of, depth_of, one_or_many, rgb_of};
 use crate::{device, options, py_error, value_error};
@@ -43,11 +42,7 @@ impl Depth {
     ) -> PyResult<Self> {
         let gpu = device(py, options(adapter, tier)?)?;
         let net = py
-            .detach(|| -> pano_gpu::Result<SliceNet> {
-                let w = Weights::load(&weights)?;
-                let config = SliceNet::config_of(&w)?;
-                SliceNet::new(&gpu, &WeightSource::file(&w), &config, Tilt::default())
-            })
+            .detach(|| SliceNet::load(&gpu, &weights))
             .map_err(py_error)?;
         Ok(Self {
             size: net.size(),
@@ -107,13 +102,7 @@ impl Complete {
         tier: Option<&str>,
     ) -> PyResult<Self> {
         let gpu = device(py, options(adapter, tier)?)?;
-        let net = py
-            .detach(|| -> pano_gpu::Result<Dpc> {
-                let w = Weights::load(&weights)?;
-                let config = Dpc::config_of(&w)?;
-                Dpc::new(&gpu, &WeightSource::file(&w), &config, Tilt::default())
-            })
-            .map_err(py_error)?;
+        let net = py.detach(|| Dpc::load(&gpu, &weights)).map_err(py_error)?;
         Ok(Self {
             size: net.size(),
             net: Mutex::new(net),
@@ -286,21 +275,9 @@ impl Layout {
         let gpu = device(py, options(adapter, tier)?)?;
         let (net, depth_net) = py
             .detach(|| -> pano_gpu::Result<_> {
-                let w = Weights::load(&weights)?;
-                let config = Deep3DLayout::config_of(&w)?;
-                let net =
-                    Deep3DLayout::new(&gpu, &WeightSource::file(&w), &config, Tilt::default())?;
+                let net = Deep3DLayout::load(&gpu, &weights)?;
                 let depth_net = match &depth_weights {
-                    Some(path) => {
-                        let w = Weights::load(path)?;
-                        let config = SliceNet::config_of(&w)?;
-                        Some(SliceNet::new(
-                            &gpu,
-                            &WeightSource::file(&w),
-                            &config,
-                            Tilt::default(),
-                        )?)
-                    }
+                    Some(path) => Some(SliceNet::load(&gpu, path)?),
                     None => None,
                 };
                 Ok((net, depth_net))

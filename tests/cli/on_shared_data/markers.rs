@@ -125,6 +125,34 @@ fn count_line(marker: &Marker) -> String {
     )
 }
 
+/// `pano-gpu COMMAND` on the apartment panorama with a tiny dump's weights and a depth
+/// map (`flags`: the map's flag and its unit's), `extra` arguments, writing `out`.
+fn on_apartment(
+    command: &str,
+    dump: &str,
+    [map_flag, unit_flag]: [&str; 2],
+    map: &Path,
+    unit: &str,
+    extra: &[&str],
+    out: &Path,
+) -> std::process::Output {
+    let (image, weights) = (asset("pano3dlayout_apartment1.jpg"), tiny_weights_of(dump));
+    let mut args = vec![
+        command,
+        image.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        map_flag,
+        map.to_str().unwrap(),
+        unit_flag,
+        unit,
+        "-o",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    pano_gpu(&args)
+}
+
 fn stderr(run: &std::process::Output) -> String {
     String::from_utf8_lossy(&run.stderr).into_owned()
 }
@@ -253,23 +281,16 @@ fn layout_fits_to_the_valid_depth_only() {
     require_shared!();
     let scratch = scratch_dir("markers-layout");
     let dir = scratch.path();
-    let weights = tiny_weights_of("deep3dlayout_tiny");
-    let image = asset("pano3dlayout_apartment1.jpg");
     let layout = |depth: &Path, unit: &str, out: &Path| {
-        pano_gpu(&[
+        on_apartment(
             "layout",
-            image.to_str().unwrap(),
-            "--weights",
-            weights.to_str().unwrap(),
-            "--config",
-            "128x256:2",
-            "--depth",
-            depth.to_str().unwrap(),
-            "--depth-unit",
+            "deep3dlayout_tiny",
+            ["--depth", "--depth-unit"],
+            depth,
             unit,
-            "-o",
-            out.to_str().unwrap(),
-        ])
+            &["--config", "128x256:2"],
+            out,
+        )
     };
     // The reference: the same map with its marked columns left at 0 ("no depth").
     let (_, zeros) = marked_map(dir, 0.0, &MARKERS[0].1);
@@ -315,23 +336,16 @@ fn complete_refuses_samples_beyond_the_range_and_never_writes_them() {
     require_shared!();
     let scratch = scratch_dir("markers-complete");
     let dir = scratch.path();
-    let weights = tiny_weights_of("dpc_tiny");
-    let image = asset("pano3dlayout_apartment1.jpg");
     let complete = |sparse: &Path, unit: &str, out: &Path| {
-        pano_gpu(&[
+        on_apartment(
             "complete",
-            image.to_str().unwrap(),
-            "--sparse",
-            sparse.to_str().unwrap(),
-            "--sparse-unit",
+            "dpc_tiny",
+            ["--sparse", "--sparse-unit"],
+            sparse,
             unit,
-            "--weights",
-            weights.to_str().unwrap(),
-            "--size",
-            "256x512",
-            "-o",
-            out.to_str().unwrap(),
-        ])
+            &["--size", "256x512"],
+            out,
+        )
     };
     for (value, marker) in &MARKERS {
         // As a sparse map: every 41st pixel a sample of the room, the marked columns
