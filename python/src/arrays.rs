@@ -95,12 +95,7 @@ pub(crate) fn dense_depth_of(
     max_range: f32,
 ) -> PyResult<DepthMap> {
     let mut map = depth_of(array, what)?;
-    let invalid = map.keep_valid(max_range);
-    if invalid.count() == invalid.pixels {
-        return Err(value_error(format!(
-            "{what}: no pixel holds a valid depth: {invalid} (check the unit and max_range)"
-        )));
-    }
+    map.hold_to_range(max_range, what).map_err(py_error)?;
     Ok(map)
 }
 

@@ -7,7 +7,7 @@ use super::{
     MAX_EXR_CHANNELS, RgbImage, check_pixels, decode_image, io_error, write_atomically,
     write_error, write_file, write_image,
 };
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::geometry::{Axes, pixel_ray};
 use crate::tensor::HostTensor;
 
@@ -149,6 +149,22 @@ impl DepthMap {
             height: h,
             metres: t.data.clone(),
         }
+    }
+
+    /// [`DepthMap::keep_valid`], as every reader of a dense map holds it: a map in which
+    /// no pixel holds a valid depth is an error naming `what` (a unit or a range that
+    /// does not fit the file, most often).
+    pub fn hold_to_range(&mut self, max_range: f32, what: &str) -> Result<InvalidDepth> {
+        let invalid = self.keep_valid(max_range);
+        if invalid.count() == invalid.pixels {
+            return Err(Error::Input {
+                name: what.to_string(),
+                message: format!(
+                    "no pixel holds a valid depth: {invalid} (check the depth unit and --max-range)"
+                ),
+            });
+        }
+        Ok(invalid)
     }
 
     /// Sets every pixel without a valid depth ([`is_valid_depth`]) to 0, "no depth", and

@@ -145,12 +145,7 @@ fn parse_max_range(s: &str) -> Result<f32, String> {
 /// share of those is said on stderr, and a map with no valid depth at all is an error.
 pub fn read_dense_depth(path: &Path, png: PngDepth, max_range: f32) -> Result<DepthMap> {
     let mut map = DepthMap::read(path, png)?;
-    let invalid = map.keep_valid(max_range);
-    anyhow::ensure!(
-        invalid.count() < invalid.pixels,
-        "{}: no pixel holds a valid depth: {invalid} (check the depth unit and --max-range)",
-        path.display()
-    );
+    let invalid = map.hold_to_range(max_range, &path.display().to_string())?;
     if invalid.count() > 0 {
         eprintln!("{}: {invalid}", path.display());
     }
