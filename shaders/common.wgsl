@@ -44,6 +44,7 @@ const ACT_PRELU: u32 = 2u;
 const ACT_ELU: u32 = 3u;
 const ACT_SIGMOID: u32 = 4u;
 const ACT_TANH: u32 = 5u;
+const ACT_RELU6: u32 = 6u;
 
 // exp(-|x|) never overflows, so both forms stay finite for any x.
 fn stable_sigmoid(x: f32) -> f32 {
@@ -64,6 +65,7 @@ fn activate(x: f32, act: u32, alpha: f32) -> f32 {
         case 3u: { return select(alpha * (exp(x) - 1.0), x, x > 0.0); }
         case 4u: { return stable_sigmoid(x); }
         case 5u: { return stable_tanh(x); }
+        case 6u: { return clamp(x, 0.0, 6.0); }
         default: { return x; }
     }
 }

@@ -115,6 +115,7 @@ pub fn kernels(gpu: &Gpu, runs: usize, mut progress: impl FnMut(&str)) -> Result
             stride: [s.stride; 2],
             groups: s.groups,
             padding: [s.k / 2; 2],
+            padding_end: None,
             pad_mode: [PadMode::Zeros, PadMode::Circular],
             activation: Activation::Relu,
             ..Default::default()

@@ -230,6 +230,12 @@ pub fn identify(w: &Weights, kwargs: Option<&serde_json::Value>) -> Result<Ident
         .find(|(_, key)| w.contains(key))
         .map(|(m, _)| m)
     else {
+        if w.contains("_conv_stem.weight") && w.contains("_fc.weight") {
+            return Err(w.error(
+                "is an EfficientNet-Lite ImageNet classifier: an encoder to fine-tune a network from \
+                 (weights/train/train_depth.py --backbone efficientnet_lite0), not a network pano-gpu runs",
+            ));
+        }
         let mut keys: Vec<&str> = w.keys().collect();
         keys.sort_unstable();
         let expected: Vec<String> = SIGNATURES

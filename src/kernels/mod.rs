@@ -92,8 +92,11 @@ impl PadMode {
 pub(crate) struct Window2d {
     pub kernel: [usize; 2],
     pub stride: [usize; 2],
-    /// Padding on both sides of each axis.
+    /// Padding before the first row / column of each axis (the shaders' offset).
     pub pad: [usize; 2],
+    /// Padding after the last row / column: `pad`, or one more where TensorFlow's SAME
+    /// padding puts the odd one there.
+    pub pad_end: [usize; 2],
     pub mode: [PadMode; 2],
 }
 
@@ -103,21 +106,25 @@ pub(crate) struct Window2d {
 pub(crate) fn slide(label: &str, [h, w]: [usize; 2], window: &Window2d) -> Result<[usize; 2]> {
     let mut out = [0; 2];
     for (axis, size) in [h, w].into_iter().enumerate() {
-        let (p, k, s) = (window.pad[axis], window.kernel[axis], window.stride[axis]);
+        let (k, s) = (window.kernel[axis], window.stride[axis]);
+        let (p, p_end) = (window.pad[axis], window.pad_end[axis]);
         let mode = window.mode[axis];
         let fits = match mode {
             PadMode::Zeros => true,
-            PadMode::Circular => p <= size,
-            PadMode::Reflect => p < size,
+            PadMode::Circular => p.max(p_end) <= size,
+            PadMode::Reflect => p.max(p_end) < size,
         };
         let name = ["height", "width"][axis];
         if !fits {
             return Err(Error::shape(
                 label,
-                format!("{mode:?} padding of {p} needs a larger {name} than {size}"),
+                format!(
+                    "{mode:?} padding of {} needs a larger {name} than {size}",
+                    p.max(p_end)
+                ),
             ));
         }
-        out[axis] = (size + 2 * p)
+        out[axis] = (size + p + p_end)
             .checked_sub(k)
             .map(|span| span / s + 1)
             .ok_or_else(|| {
@@ -184,6 +191,8 @@ pub enum Activation {
     Sigmoid,
     /// `tanh(x)`, in (-1, 1).
     Tanh,
+    /// `min(max(x, 0), 6)` (EfficientNet-Lite).
+    Relu6,
 }
 
 impl Activation {
@@ -195,6 +204,7 @@ impl Activation {
             Activation::Elu { .. } => 3,
             Activation::Sigmoid => 4,
             Activation::Tanh => 5,
+            Activation::Relu6 => 6,
         }
     }
 

@@ -62,6 +62,7 @@ impl Graph {
             kernel,
             stride: stride.map(|s| s.max(1)),
             pad: padding,
+            pad_end: padding,
             mode: pad_mode,
         };
         let [out_h, out_w] = slide(label, [h, w], &window)?;

@@ -1,5 +1,6 @@
 //! `nn.Conv2d` read from its module, padding k/2 per axis in a given mode (spherical
-//! padding: circular along W), with batch norm folded and the epilogue fused.
+//! padding: circular along W) or as TensorFlow's SAME, with batch norm folded and the
+//! epilogue fused.
 
 use crate::error::Result;
 use crate::graph::{Graph, TensorId};
@@ -11,7 +12,7 @@ use crate::weights::{Init, Vars};
 pub const LR_PAD: [PadMode; 2] = [PadMode::Zeros, PadMode::Circular];
 
 /// A square convolution module: weight `(out, in / groups, k, k)`, bias `(out)` if
-/// `bias`, padding k/2 on both sides of each axis in `modes`.
+/// `bias`, padding k/2 on both sides of each axis in `modes` (or TensorFlow's SAME).
 #[derive(Clone)]
 pub struct Conv<'a> {
     /// Output channels.
@@ -28,6 +29,11 @@ pub struct Conv<'a> {
     pub modes: [PadMode; 2],
     /// A `BatchNorm2d` module after the conv, folded into it.
     pub batch_norm: Option<Vars<'a>>,
+    /// That batch norm's eps (PyTorch's default 1e-5; TensorFlow's checkpoints 1e-3).
+    pub batch_norm_eps: f32,
+    /// TensorFlow's SAME padding instead of k/2 on both sides: `ceil(n / stride)`
+    /// outputs, the padding split with the odd one after (EfficientNet-Lite).
+    pub same_padding: bool,
     /// Fused after bias, batch norm and `residual`.
     pub activation: Activation,
     /// Added before the activation (ResNet's identity).
@@ -49,6 +55,8 @@ impl<'a> Conv<'a> {
             bias: false,
             modes,
             batch_norm: None,
+            batch_norm_eps: 1e-5,
+            same_padding: false,
             activation: Activation::Identity,
             residual: None,
             gate: None,
@@ -80,6 +88,16 @@ impl<'a> Conv<'a> {
     pub fn batch_norm(self, bn: Vars<'a>) -> Self {
         Self {
             batch_norm: Some(bn),
+            ..self
+        }
+    }
+
+    /// This conv with TensorFlow's batch norm eps, 1e-3, and its SAME padding (the
+    /// checkpoints converted from TensorFlow).
+    pub fn tensorflow(self) -> Self {
+        Self {
+            batch_norm_eps: 1e-3,
+            same_padding: true,
             ..self
         }
     }
@@ -116,7 +134,10 @@ impl<'a> Conv<'a> {
 
     /// The conv of module `vs` on `x`, node `label`.
     pub fn build(&self, g: &mut Graph, vs: &Vars, label: &str, x: TensorId) -> Result<TensorId> {
-        let cin = g.shape(x).get(1).copied().unwrap_or(0);
+        let (cin, size) = match *g.shape(x) {
+            [_, c, h, w] => (c, [h, w]),
+            _ => (0, [0, 0]),
+        };
         let groups = self.groups.max(1);
         let (k, per_group) = (self.kernel, cin / groups);
         let fan_in = per_group * k * k;
@@ -138,6 +159,16 @@ impl<'a> Conv<'a> {
             }
             None => None,
         };
+        let (padding, padding_end) = if self.same_padding {
+            let total = |axis: usize| {
+                let (n, s) = (size[axis], self.stride[axis].max(1));
+                ((n.div_ceil(s).max(1) - 1) * s + k).saturating_sub(n)
+            };
+            let [th, tw] = [total(0), total(1)];
+            ([th / 2, tw / 2], Some([th - th / 2, tw - tw / 2]))
+        } else {
+            ([k / 2; 2], None)
+        };
         let conv = Conv2d {
             weight: &weight.data,
             weight_shape: [self.out, per_group, k, k],
@@ -147,10 +178,11 @@ impl<'a> Conv<'a> {
                 bias: &bias.data,
                 running_mean: &mean.data,
                 running_var: &var.data,
-                eps: 1e-5,
+                eps: self.batch_norm_eps,
             }),
             stride: self.stride,
-            padding: [k / 2, k / 2],
+            padding,
+            padding_end,
             pad_mode: self.modes,
             groups,
             activation: self.activation.clone(),

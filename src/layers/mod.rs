@@ -5,6 +5,8 @@
 
 pub mod attention;
 pub mod conv;
+pub mod efficientnet;
+pub mod encoder;
 pub mod gated;
 pub mod graph_conv;
 pub mod resnet;

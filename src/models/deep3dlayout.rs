@@ -11,8 +11,9 @@ use crate::geometry::mesh::TriangleMesh;
 use crate::graph::{Executable, Graph, RunOptions, TensorId};
 use crate::kernels::Activation;
 use crate::layers::conv::{Conv, LR_PAD};
+use crate::layers::encoder::Encoder;
 use crate::layers::graph_conv::graph_conv;
-use crate::layers::resnet::{self, ResNetConfig};
+use crate::layers::resnet::ResNetConfig;
 use crate::layers::{attention, linear};
 use crate::models::{Input, Network, Output, Part, check_model, stated_size, width_of};
 use crate::tensor::HostTensor;
@@ -35,8 +36,8 @@ pub struct LayoutConfig {
     pub size: [usize; 2],
     /// The icosphere's level (the output mesh is one level finer).
     pub level: usize,
-    /// The ResNet under `feature_extractor.encoder` (published: ResNet-18).
-    pub encoder: ResNetConfig,
+    /// The encoder under `feature_extractor.encoder` (published: ResNet-18).
+    pub encoder: Encoder,
     /// The graph convolutions' width (published: 128).
     pub hidden: usize,
     /// The transformers' feed-forward width (published: 2048).
@@ -81,7 +82,7 @@ impl Network for Deep3DLayout {
         Ok(LayoutConfig {
             size: stated_size(w)?.unwrap_or(Self::SIZE),
             level,
-            encoder: ResNetConfig::of(w, ENCODER)?,
+            encoder: Encoder::of(w, ENCODER)?,
             hidden: width_of(w, "p2m.stages.0.bottleneck.weight")?,
             ff: width_of(w, &format!("p2m.stages.0.{TRANSFORMER}.linear1.weight"))?,
         })
@@ -91,7 +92,7 @@ impl Network for Deep3DLayout {
         Ok(LayoutConfig {
             size,
             level: LEVEL,
-            encoder: ResNetConfig::RESNET18,
+            encoder: Encoder::ResNet(ResNetConfig::RESNET18),
             hidden: 128,
             ff: 2048,
         })
@@ -140,8 +141,8 @@ fn gravity_aligned_features(
     config: &LayoutConfig,
     rgb: TensorId,
 ) -> Result<[TensorId; 4]> {
-    let x = resnet::normalize(g, rgb)?;
-    let levels = config.encoder.encoder(g, &vs.pp(ENCODER), x)?;
+    let x = config.encoder.normalize(g, rgb)?;
+    let levels = config.encoder.features(g, &vs.pp(ENCODER), x)?;
     let mut maps = levels;
     for (i, level) in levels.into_iter().enumerate() {
         let module = vs.pp("slicing_module").pp("slc_lst").pp(i);

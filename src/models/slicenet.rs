@@ -7,7 +7,8 @@
 
 use crate::error::{Error, Result};
 use crate::graph::{Executable, Graph, RunOptions, TensorId};
-use crate::layers::resnet::{self, ResNetConfig};
+use crate::layers::encoder::Encoder;
+use crate::layers::resnet::ResNetConfig;
 use crate::layers::slicing::{self, conv_bn_prelu, widen};
 use crate::layers::{self};
 use crate::models::{
@@ -26,8 +27,8 @@ pub const PUBLISHED_SIZES: [[usize; 2]; 2] = [[256, 512], [512, 1024]];
 pub struct SliceNetConfig {
     /// (H, W): H = 2^(decoder blocks); any W the levels' widths divide.
     pub size: [usize; 2],
-    /// The ResNet under `feature_extractor.encoder` (published: ResNet-50).
-    pub encoder: ResNetConfig,
+    /// The encoder under `feature_extractor.encoder` (published: ResNet-50).
+    pub encoder: Encoder,
     /// LSTM units per direction (published: 512).
     pub hidden: usize,
     /// Output channels of each decoder block (the last: 1).
@@ -93,7 +94,7 @@ impl Network for SliceNet {
         let size = stated_size(w)?.unwrap_or(own);
         let config = SliceNetConfig {
             size: own,
-            encoder: ResNetConfig::of(w, ENCODER)?,
+            encoder: Encoder::of(w, ENCODER)?,
             hidden: w
                 .shape_of("bi_rnn.weight_hh_l0")?
                 .get(1)
@@ -120,7 +121,7 @@ impl Network for SliceNet {
         decoder.push(1);
         Ok(SliceNetConfig {
             size,
-            encoder: ResNetConfig::RESNET50,
+            encoder: Encoder::ResNet(ResNetConfig::RESNET50),
             hidden,
             decoder,
         })
@@ -160,8 +161,8 @@ impl Network for SliceNet {
                 ),
             ));
         }
-        let x = resnet::normalize(g, rgb)?;
-        let levels = config.encoder.encoder(g, &vs.pp(ENCODER), x)?;
+        let x = config.encoder.normalize(g, rgb)?;
+        let levels = config.encoder.features(g, &vs.pp(ENCODER), x)?;
         let slicing = vs.pp("slicing_module");
         let mut sliced = Vec::new();
         for (i, level) in levels.into_iter().enumerate() {

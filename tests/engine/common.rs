@@ -120,5 +120,6 @@ pub fn activate(x: f64, act: &Activation, c: usize) -> f64 {
         }
         Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
         Activation::Tanh => x.tanh(),
+        Activation::Relu6 => x.clamp(0.0, 6.0),
     }
 }

@@ -25,6 +25,8 @@ struct ConvCase {
     kernel: [usize; 2],
     stride: [usize; 2],
     padding: [usize; 2],
+    /// Padding after the last row / column where it differs (TensorFlow's SAME).
+    padding_end: Option<[usize; 2]>,
     mode: [PadMode; 2],
     groups: usize,
     activation: Activation,
@@ -44,6 +46,7 @@ impl Default for ConvCase {
             kernel: [3, 3],
             stride: [1, 1],
             padding: [1, 1],
+            padding_end: None,
             mode: [PadMode::Zeros; 2],
             groups: 1,
             activation: Activation::Identity,
@@ -65,8 +68,9 @@ fn conv_cpu(
 ) -> (Vec<f32>, [usize; 4]) {
     let [n, cin, h, wd] = c.shape;
     let [kh, kw] = c.kernel;
-    let oh = (h + 2 * c.padding[0] - kh) / c.stride[0] + 1;
-    let ow = (wd + 2 * c.padding[1] - kw) / c.stride[1] + 1;
+    let end = c.padding_end.unwrap_or(c.padding);
+    let oh = (h + c.padding[0] + end[0] - kh) / c.stride[0] + 1;
+    let ow = (wd + c.padding[1] + end[1] - kw) / c.stride[1] + 1;
     let (cin_g, cout_g) = (cin / c.groups, c.cout / c.groups);
     let mut out = vec![0.0f32; n * c.cout * oh * ow];
     for b_ in 0..n {
@@ -194,6 +198,7 @@ fn check_conv_on(name: &str, c: ConvCase, pairs: &[[&Gpu; 2]]) -> bool {
                 bias,
                 stride: c.stride,
                 padding: c.padding,
+                padding_end: c.padding_end,
                 pad_mode: c.mode,
                 groups: c.groups,
                 activation: c.activation.clone(),
@@ -456,6 +461,48 @@ fn conv_7x7_stride_2_stem() {
             ..Default::default()
         },
     );
+}
+
+/// EfficientNet-Lite's convolutions: TensorFlow's SAME padding at stride 2 pads one
+/// more after than before (3x3: 0 and 1; 5x5: 1 and 2), here circular along W, with
+/// ReLU6; dense (the stem) and depthwise, on even and odd sizes.
+#[test]
+fn conv_tensorflow_same_padding() {
+    let modes = [PadMode::Zeros, PadMode::Circular];
+    check_conv(
+        "stem 3x3 stride 2, padding 0 before and 1 after, circular W, ReLU6",
+        ConvCase {
+            shape: [1, 3, 10, 20],
+            cout: 9,
+            stride: [2, 2],
+            padding: [0, 0],
+            padding_end: Some([1, 1]),
+            mode: modes,
+            activation: Activation::Relu6,
+            ..Default::default()
+        },
+    );
+    for (k, shape) in [(3, [1, 6, 8, 16]), (5, [2, 5, 12, 38]), (5, [1, 3, 7, 9])] {
+        // ceil(n / 2) outputs: padding (k - 1 - n % 2) split with the odd one after.
+        let end = |n: usize| k - 1 - n % 2 - (k - 1 - n % 2) / 2;
+        let before = |n: usize| (k - 1 - n % 2) / 2;
+        check_conv(
+            &format!("depthwise {k}x{k} stride 2 SAME on {shape:?}, circular W, ReLU6"),
+            ConvCase {
+                shape,
+                cout: shape[1],
+                kernel: [k, k],
+                stride: [2, 2],
+                padding: [before(shape[2]), before(shape[3])],
+                padding_end: Some([end(shape[2]), end(shape[3])]),
+                mode: modes,
+                groups: shape[1],
+                activation: Activation::Relu6,
+                bias: false,
+                ..Default::default()
+            },
+        );
+    }
 }
 
 #[test]

@@ -144,6 +144,7 @@ fn sizes_a_graph_cannot_take_fail_when_it_is_built() {
     );
     let reflect = Conv2d {
         padding: [2, 1],
+        padding_end: None,
         pad_mode: [PadMode::Reflect, PadMode::Circular],
         ..conv.clone()
     };

@@ -7,6 +7,8 @@ use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::geometry::mesh::TriangleMesh;
 use pano_gpu::geometry::pixel_ray;
 use pano_gpu::geometry::raycast::Scene;
+use pano_gpu::layers::encoder::Encoder;
+use pano_gpu::layers::resnet::ResNetConfig;
 use pano_gpu::models::Network;
 use pano_gpu::models::deep3dlayout::Deep3DLayout;
 use pano_gpu::models::dpc::Dpc;
@@ -152,7 +154,10 @@ fn networks_for_a_tilted_camera_level_inside_their_graphs() {
     assert_ne!(got.data, untilted.data, "the tilt changes the depth");
 
     let mut config = Deep3DLayout::published(size).unwrap();
-    config.encoder.base = 8;
+    config.encoder = Encoder::ResNet(ResNetConfig {
+        base: 8,
+        ..ResNetConfig::RESNET18
+    });
     (config.hidden, config.ff, config.level) = (16, 64, 2);
     let tilted = Deep3DLayout::new(gpu(), &source, &config, tilt).unwrap();
     let level = Deep3DLayout::new(gpu(), &source, &config, Tilt::default()).unwrap();

@@ -28,6 +28,7 @@ fn conv_and_pool_beyond_one_binding() {
         bias: Some(&bias),
         stride: [1, 1],
         padding: [1, 1],
+        padding_end: None,
         pad_mode: [PadMode::Zeros, PadMode::Circular],
         activation: Activation::Relu,
         ..Default::default()

@@ -76,6 +76,7 @@ fn conv_case(case: &str, module: &str, groups: usize) {
             bias: bias.map(|b| b.data.as_slice()),
             stride: pair(dump.config_usizes("stride")),
             padding: pair(dump.config_usizes("padding")),
+            padding_end: None,
             pad_mode: pad_modes(&dump),
             groups,
             ..Default::default()
@@ -129,6 +130,7 @@ fn conv_batch_norm_prelu_fused() {
             }),
             stride: [1, 1],
             padding: pair(dump.config_usizes("padding")),
+            padding_end: None,
             activation: Activation::Prelu(dump.get("block.2.weight").data.clone()),
             ..Default::default()
         };
@@ -314,6 +316,7 @@ fn a_diverging_layer_is_reported_with_its_neighbours() {
                 bias: Some(&dump.get("conv.bias").data),
                 stride: [1, 1],
                 padding: [1, 1],
+                padding_end: None,
                 pad_mode: [PadMode::Zeros, PadMode::Circular],
                 ..Default::default()
             };

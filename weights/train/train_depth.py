@@ -8,8 +8,11 @@ contract with `pano-gpu convert` and are saved unchanged. Runs on CPU (the defau
 there is no GPU) or CUDA (`--device cuda`).
 
 Models.
-    slicenet  SliceNet(resnet_encoder(--backbone), H, hidden=--hidden): a torchvision
-              ResNet (no pretrained weights: nothing is downloaded), RGB only. Defaults
+    slicenet  SliceNet(encoder(--backbone), H, hidden=--hidden), RGB only: a torchvision
+              ResNet (no pretrained weights: nothing is downloaded) or EfficientNet-Lite
+              0-2 (docs/networks/efficientnet.md), whose encoder starts from its ImageNet
+              weights (training.py, imagenet_checkpoint: a pip package, recorded as the
+              checkpoint's `pretrained`) unless --init or --resume gives weights. Defaults
               resnet18 and hidden 128: 14.4 M parameters at 256x512 (28.8 MB in f16).
               Sizes: the published 256x512 and 512x1024 only (the decoder has log2 H
               blocks, and the checkpoint's `full_size` names one of the two).
@@ -142,7 +145,7 @@ import torch.nn.functional as F
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
-from training import (PHOTOMETRIC, atomic_save, device_shims, load_init, log, lr_at,  # noqa: E402
+from training import (PHOTOMETRIC, atomic_save, device_shims, load_imagenet_encoder, load_init, log, lr_at,  # noqa: E402
                       make_optimizer, missing_caps, photometric, restore)
 import generate as reference  # noqa: E402  (the SliceNet and DPC definitions)
 
@@ -547,7 +550,7 @@ def ssim_term(pred, gt, mask):
 
 def build_model(name, cfg):
     if name == "slicenet":
-        return reference.SliceNet(reference.resnet_encoder(cfg["backbone"]), cfg["height"], hidden=cfg["hidden"])
+        return reference.SliceNet(reference.encoder(cfg["backbone"]), cfg["height"], hidden=cfg["hidden"])
     return reference.DPC(cfg["height"], base=cfg["base"], ff=cfg["ff"])
 
 
@@ -581,6 +584,8 @@ def checkpoint_kwargs(name, cfg, step, elapsed, data):
                   "height": h, "width": w}
     else:
         kwargs = {"height": h, "width": w, "base": int(cfg["base"]), "ff": int(cfg["ff"])}
+    if "pretrained" in cfg:
+        kwargs["pretrained"] = cfg["pretrained"]
     kwargs.update({"steps": int(step), "minutes": round(float(elapsed) / 60, 2), "recipe": RECIPE, "data": data})
     return kwargs
 
@@ -609,6 +614,8 @@ def resolve_config(args):
     cfg = dict(DEFAULTS[name])
     if resumed:
         cfg.update({k: resumed["kwargs"][k] for k in cfg})
+        if "pretrained" in resumed["kwargs"]:
+            cfg["pretrained"] = resumed["kwargs"]["pretrained"]
     options = {"slicenet": ("backbone", "hidden"), "dpc": ("base", "ff")}
     for other, keys in options.items():
         for key in keys:
@@ -637,7 +644,9 @@ def main(argv=None):
     ap.add_argument("--model", choices=MODELS, default=None, help="slicenet (default) or dpc")
     ap.add_argument("--data", nargs="+", help="synth folder(s)")
     ap.add_argument("--size", default=None, help="HxW (default 256x512, or the resumed checkpoint's)")
-    ap.add_argument("--backbone", default=None, help="SliceNet: torchvision ResNet name (default resnet18)")
+    ap.add_argument("--backbone", default=None,
+                    help="SliceNet: a torchvision ResNet name (default resnet18) or efficientnet_lite0..2 "
+                         "(starts from ImageNet weights)")
     ap.add_argument("--hidden", type=int, default=None, help="SliceNet: LSTM width (default 128; published 512)")
     ap.add_argument("--base", type=int, default=None, help="DPC: encoder width (default 64; smaller only for tests)")
     ap.add_argument("--ff", type=int, default=None, help="DPC: attention feed-forward width (default 2048)")
@@ -733,6 +742,8 @@ def main(argv=None):
         load_init(model, args.init)
     else:
         init_output_scale(name, model, data.median_depth, data.std_depth)
+        if name == "slicenet" and cfg["backbone"].startswith("efficientnet_lite"):
+            cfg["pretrained"] = load_imagenet_encoder(model.feature_extractor.encoder, cfg["backbone"])
     model.to(device).train()
     opt = make_optimizer(model, args.lr)
     step, elapsed_before = restore(opt, rng, resumed, sidecar, args.resume)

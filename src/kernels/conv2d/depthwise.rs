@@ -183,6 +183,7 @@ mod tests {
                 kernel: [k, k],
                 stride,
                 pad: [k / 2; 2],
+                pad_end: [k / 2; 2],
                 mode: [crate::kernels::PadMode::Zeros; 2],
             },
             ..ConvGeometry::rows(1, 8, 64, 8)

@@ -49,6 +49,7 @@ impl ConvGeometry {
                 kernel: [1, 1],
                 stride: [1, 1],
                 pad: [0, 0],
+                pad_end: [0, 0],
                 mode: [crate::kernels::PadMode::Zeros; 2],
             },
             out_h: 1,

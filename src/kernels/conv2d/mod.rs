@@ -57,8 +57,12 @@ pub struct Conv2d<'a> {
     pub batch_norm: Option<BatchNorm<'a>>,
     /// Per-axis stride (H, W); 0 counts as 1.
     pub stride: [usize; 2],
-    /// Per-axis padding (H, W), applied on both sides.
+    /// Per-axis padding (H, W), before the first row / column and, unless
+    /// `padding_end` says otherwise, after the last.
     pub padding: [usize; 2],
+    /// Per-axis padding after the last row / column where it differs from `padding`
+    /// (TensorFlow's SAME padding: the odd one after).
+    pub padding_end: Option<[usize; 2]>,
     /// How each axis (H, W) is padded.
     pub pad_mode: [PadMode; 2],
     /// Channel groups, as `nn.Conv2d`'s `groups`; 0 counts as 1.
@@ -132,6 +136,7 @@ impl Graph {
         if conv.stride[0].max(1) != 1
             || kh % 2 == 0
             || conv.padding[0] != kh / 2
+            || conv.padding_end.is_some_and(|end| end != conv.padding)
             || conv.pad_mode[0] != PadMode::Zeros
             || conv.groups.max(1) != 1
         {
@@ -183,6 +188,7 @@ impl Graph {
             kernel: [kh, kw],
             stride: conv.stride.map(|s| s.max(1)),
             pad: conv.padding,
+            pad_end: conv.padding_end.unwrap_or(conv.padding),
             mode: conv.pad_mode,
         };
         let rows_in = if upsample_rows { 2 * h } else { h };
@@ -196,6 +202,7 @@ impl Graph {
         let depthwise = groups > 1 && groups == c && groups == cout;
         let (x, w, window) = if window.mode[1] == PadMode::Circular
             && pw > 0
+            && window.pad_end[1] == pw
             && !depthwise
             && cout >= w
             && n * c * h * (w + 2 * pw) <= WRAP_MAX_ELEMS
@@ -203,6 +210,7 @@ impl Graph {
             let wrapped = self.wrap_columns(&format!("{label}:wrapped"), x, pw)?;
             let mut unpadded = window;
             unpadded.pad[1] = 0;
+            unpadded.pad_end[1] = 0;
             (wrapped, w + 2 * pw, unpadded)
         } else {
             (x, w, window)
@@ -414,6 +422,7 @@ mod tests {
             kernel: [k, k],
             stride: [1, 1],
             pad: [k / 2; 2],
+            pad_end: [k / 2; 2],
             mode: [crate::kernels::PadMode::Zeros; 2],
         };
         let depthwise = ConvGeometry {
