@@ -58,6 +58,7 @@ macro_rules! network_calls {
 pub mod deep3dlayout;
 pub mod dpc;
 pub mod slicenet;
+pub mod tta;
 
 use std::path::Path;
 

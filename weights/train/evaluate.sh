@@ -6,6 +6,7 @@
 #   weights/train/evaluate.sh depth|layout WEIGHTS.safetensors|box TEST_DIR OUT_DIR [PANO_GPU [FIT_DEPTH]]
 #   weights/train/evaluate.sh dpc DPC_WEIGHTS TEST_DIR OUT_DIR [PANO_GPU]
 #   weights/train/evaluate.sh validation OUT_DIR [PANO_GPU]
+#   weights/train/evaluate.sh real OUT_DIR [PANO_GPU]
 #
 # TEST_DIR is a `pano-gpu synth` folder (truth STEM_depth.exr, STEM_layout.obj) or the
 # Structured3D validation set's (../shared/data/s3d_validation: STEM_depth.png in mm,
@@ -26,7 +27,15 @@
 # (simulated from the truth with `pano-gpu simulate`, seed 7; OUT_DIR/sparse/<input>/),
 # the network's own depth (OUT_DIR/<input>/metrics.json) and, given samples, the depth
 # anchored to them (`complete`'s default; OUT_DIR/<input>_anchored/), and the shipped
-# SliceNet on the same rooms, and prints the table. PANO_GPU defaults to the release build.
+# SliceNet on the same rooms, and prints the table. `real` scores the defaults on the
+# real captures (../shared/data/real_validation, REAL_DIR): SliceNet and DPC without
+# samples on each depth map (`--gt-unit m --max-depth 10`), Deep3DLayout alone and
+# fitted to SliceNet's depth on each corner label (`--corner-image` the image's size),
+# and the box beside each, one row per model with the number of images and each
+# image's score (OUT_DIR/scores.tsv); SLICENET_WEIGHTS, DPC_WEIGHTS, LAYOUT_WEIGHTS
+# score others, TTA=N with `--tta N`. `validation` ends with the `real` table
+# (OUT_DIR/real/): renders and real captures in rows of their own, never blended.
+# PANO_GPU defaults to the release build.
 set -euo pipefail
 here=$(dirname "$(realpath "$0")")
 repo=$(dirname "$(dirname "$here")")
@@ -118,6 +127,67 @@ PY
     exit 0
 fi
 
+if [ "${1:-}" = real ]; then
+    out=$2
+    pano_gpu=${3:-target/release/pano-gpu}
+    real=${REAL_DIR:-$repo/../shared/data/real_validation}
+    slicenet=${SLICENET_WEIGHTS:-$repo/weights/slicenet_synth_256x512.safetensors}
+    dpc=${DPC_WEIGHTS:-$repo/weights/dpc_synth_256x512.safetensors}
+    layout=${LAYOUT_WEIGHTS:-$repo/weights/layout_synth_256x512.safetensors}
+    tta=(--tta "${TTA:-0}")
+    mkdir -p "$out"
+    : > "$out/scores.tsv"
+    # score TASK MODEL FILE EVAL_OPTIONS...: one row of OUT_DIR/scores.tsv.
+    score() {
+        local task=$1 model=$2 file=$3
+        shift 3
+        "$pano_gpu" eval "$task" "$@" --json > "$out/last.json"
+        python3 -c 'import json, sys; m = json.load(open(sys.argv[1]))["mean"]; print("\t".join([*sys.argv[2:], json.dumps(m)]))' \
+            "$out/last.json" "$task" "$model" "$file" >> "$out/scores.tsv"
+    }
+    for gt in "$real"/*_depth.exr; do
+        s=$(basename "$gt" _depth.exr) image=${gt%_depth.exr}.png
+        opts=(--gt "$gt" --gt-unit m --max-depth 10)
+        "$pano_gpu" depth "$image" --weights "$slicenet" "${tta[@]}" --resize-back -o "$out/$s.slicenet.exr" --overwrite
+        score depth slicenet "$s" --pred "$out/$s.slicenet.exr" "${opts[@]}"
+        "$pano_gpu" complete "$image" --weights "$dpc" "${tta[@]}" --resize-back -o "$out/$s.dpc.exr" --overwrite
+        score depth "dpc, none" "$s" --pred "$out/$s.dpc.exr" "${opts[@]}"
+        score depth box "$s" --box $box --camera-height $camera_height "${opts[@]}"
+    done
+    for label in "$real"/*.txt; do
+        s=$(basename "$label" .txt)
+        image=$(compgen -G "$real/$s.[pj][np]g" | head -n 1)
+        # Corner labels are in the image's own pixels.
+        size=$(python3 -c 'import sys; from PIL import Image; w, h = Image.open(sys.argv[1]).size; print(f"{h}x{w}")' "$image")
+        opts=(--gt "$label" --corner-image "$size" --camera-height $camera_height)
+        "$pano_gpu" layout "$image" --weights "$layout" -o "$out/$s.alone.obj" --overwrite
+        score layout deep3dlayout "$s" --pred "$out/$s.alone.obj" "${opts[@]}"
+        "$pano_gpu" layout "$image" --weights "$layout" --depth-weights "$slicenet" -o "$out/$s.fitted.obj" --overwrite
+        score layout "deep3dlayout, fitted to SliceNet's depth" "$s" --pred "$out/$s.fitted.obj" "${opts[@]}"
+        score layout box "$s" --box $box "${opts[@]}"
+    done
+    rm -f "$out/last.json"
+    python3 - "$out/scores.tsv" <<'PY'
+import json, sys
+rows = {}
+for line in open(sys.argv[1]):
+    task, model, file, metrics = line.rstrip("\n").split("\t")
+    rows.setdefault((task, model), []).append((file, json.loads(metrics)))
+print("| task | model | images | " + " | ".join(["MAE (m)", "AbsRel", "delta1", "3D IoU", "2D IoU", "per image"]) + " |")
+print("|---|---|---|---|---|---|---|---|---|")
+for (task, model), scored in rows.items():
+    keys = ("mae", "abs_rel", "delta1", "iou3d", "iou2d")
+    cells = []
+    for k in keys:
+        values = [m[k] for _, m in scored if m.get(k) is not None]
+        cells.append(f"{sum(values) / len(values):.3f}" if values and len(values) == len(scored) else "")
+    main = "delta1" if task == "depth" else "iou3d"
+    each = " / ".join(f"{m[main]:.3f}" for _, m in scored)
+    print(f"| {task} | {model} | {len(scored)} | " + " | ".join(cells) + f" | {each} |")
+PY
+    exit 0
+fi
+
 if [ "${1:-}" = validation ]; then
     out=$2
     pano_gpu=${3:-target/release/pano-gpu}
@@ -159,6 +229,9 @@ for task, model, folder in rows:
     cells += [m.get(k) for k in ("iou3d", "iou2d")]
     print(f"| {task} | {model} | " + " | ".join("" if c is None else f"{c:.3f}" for c in cells) + " |")
 PY
+    echo
+    echo "Real captures (../shared/data/real_validation):"
+    "$0" real "$out/real" "$pano_gpu" 2> "$out/real.log"
     exit 0
 fi
 

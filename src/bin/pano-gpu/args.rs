@@ -5,9 +5,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 
+use pano_gpu::HostTensor;
 use pano_gpu::geometry::Axes;
 use pano_gpu::geometry::gravity::Tilt;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
+use pano_gpu::models::tta::{YawView, yaw_averaged_depth};
 
 use crate::batch;
 
@@ -60,6 +62,55 @@ pub struct GravityArgs {
     /// Pitch, degrees: rotation about the axis through the image's right quarter.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pitch: f32,
+}
+
+/// Test-time yaw averaging for `depth` and `complete`.
+#[derive(clap::Args)]
+pub struct TtaArgs {
+    /// Run the network on N evenly spaced turns of the panorama about the vertical
+    /// axis and on their mirror images (2N runs), and average the depth turned back, in
+    /// log space; 0: one run. Not with --roll / --pitch (the turns are about the
+    /// camera's axis, not gravity's).
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    tta: usize,
+}
+
+impl TtaArgs {
+    /// The views to run at `width` columns: the image alone without --tta.
+    pub fn views(&self, width: usize, tilt: Tilt) -> Result<Vec<YawView>> {
+        if self.tta == 0 {
+            return Ok(vec![YawView {
+                shift: 0,
+                mirror: false,
+            }]);
+        }
+        if !tilt.is_level() {
+            bail!(
+                "--tta turns the panorama about the camera's vertical axis: give it a level one, without --roll / --pitch"
+            );
+        }
+        Ok(YawView::views(self.tta, width)?)
+    }
+
+    /// `predict` on `inputs` over `views`, averaged; one view runs as it is.
+    pub fn depth(
+        views: &[YawView],
+        inputs: &[&HostTensor],
+        mut predict: impl FnMut(&[&HostTensor]) -> pano_gpu::Result<HostTensor>,
+    ) -> Result<HostTensor> {
+        if let [
+            YawView {
+                shift: 0,
+                mirror: false,
+            },
+        ] = views
+        {
+            return Ok(predict(inputs)?);
+        }
+        Ok(yaw_averaged_depth(views, inputs, |seen| {
+            predict(&seen.iter().collect::<Vec<_>>())
+        })?)
+    }
 }
 
 impl GravityArgs {

@@ -9,7 +9,7 @@ use pano_gpu::models::dpc::Dpc;
 use pano_gpu::{Gpu, WeightSource};
 
 use crate::args::{
-    DepthOutputs, GravityArgs, MaxRange, Panoramas, parse_size, parse_unit, read_panorama,
+    DepthOutputs, GravityArgs, MaxRange, Panoramas, TtaArgs, parse_size, parse_unit, read_panorama,
 };
 use crate::batch;
 
@@ -47,6 +47,8 @@ pub struct Args {
     size: Option<String>,
     #[command(flatten)]
     gravity: GravityArgs,
+    #[command(flatten)]
+    tta: TtaArgs,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -60,6 +62,7 @@ pub fn run(args: Args) -> Result<()> {
         out,
         size,
         gravity,
+        tta,
     } = args;
     let jobs = out.jobs(&images)?;
     let sparse_png = parse_unit(&sparse_unit)?;
@@ -73,6 +76,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let size = config.size;
     let gpu = Gpu::from_env()?;
+    let views = tta.views(size[1], gravity.tilt())?;
     let net = Dpc::new(&gpu, &WeightSource::file(&w), &config, gravity.tilt())?;
     batch::run(
         &jobs,
@@ -90,7 +94,11 @@ pub fn run(args: Args) -> Result<()> {
             Ok((rgb, sparse_tensor))
         },
         |(rgb, sparse_tensor)| {
-            let depth = DepthMap::from_tensor(&net.predict(&rgb.to_tensor(size), &sparse_tensor)?);
+            let rgb_tensor = rgb.to_tensor(size);
+            let depth = TtaArgs::depth(&views, &[&rgb_tensor, &sparse_tensor], |x| {
+                net.predict(x[0], x[1])
+            })?;
+            let depth = DepthMap::from_tensor(&depth);
             let samples =
                 (sparse.is_some() && !no_anchor).then(|| DepthMap::from_tensor(&sparse_tensor));
             Ok((rgb, depth, samples))

@@ -8,7 +8,7 @@ use pano_gpu::io::DepthMap;
 use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Gpu, WeightSource};
 
-use crate::args::{DepthOutputs, GravityArgs, Panoramas, parse_size, read_panorama};
+use crate::args::{DepthOutputs, GravityArgs, Panoramas, TtaArgs, parse_size, read_panorama};
 use crate::batch;
 
 /// Dense depth (metres) from equirectangular panoramas with SliceNet.
@@ -29,6 +29,8 @@ pub struct Args {
     size: Option<String>,
     #[command(flatten)]
     gravity: GravityArgs,
+    #[command(flatten)]
+    tta: TtaArgs,
 }
 
 pub fn run(args: Args) -> Result<()> {
@@ -39,6 +41,7 @@ pub fn run(args: Args) -> Result<()> {
         any_aspect,
         size,
         gravity,
+        tta,
     } = args;
     let jobs = out.jobs(&images)?;
     let gpu = Gpu::from_env()?;
@@ -61,7 +64,8 @@ pub fn run(args: Args) -> Result<()> {
             }
             let net = net.as_ref().expect("built above");
             let [h, w] = net.size();
-            let depth = net.predict(&rgb.to_tensor([h, w]))?;
+            let views = tta.views(w, tilt)?;
+            let depth = TtaArgs::depth(&views, &[&rgb.to_tensor([h, w])], |x| net.predict(x[0]))?;
             Ok((rgb, DepthMap::from_tensor(&depth)))
         },
         |job, (rgb, depth)| out.write(depth, &rgb, job),

@@ -93,6 +93,93 @@ fn depth_writes_what_the_library_computes() {
     assert_ne!(got.metres, want.data, "the tilt changes the result");
 }
 
+/// `--tta 2`: the geometric mean of the network on the image, its half turn and both
+/// mirrored, each turned back, computed here column by column from the library's
+/// single runs; refused with a tilt.
+#[test]
+fn depth_tta_averages_turned_and_mirrored_runs() {
+    require_shared!();
+    let scratch = scratch_dir("tta");
+    let dir = scratch.path();
+    let image = asset("matterport_UwV83HsGsw3_rgb16.png");
+    let weights = tiny_weights();
+    let exr = dir.join("tta.exr");
+    let args = |extra: &[&str]| {
+        let mut a = vec![
+            "depth",
+            image.to_str().unwrap(),
+            "--weights",
+            weights.to_str().unwrap(),
+            "--size",
+            "64x128",
+            "--tta",
+            "2",
+            "-o",
+            exr.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        a.into_iter().map(str::to_string).collect::<Vec<_>>()
+    };
+    let run = |extra: &[&str]| {
+        let a = args(extra);
+        pano_gpu(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    succeeded(&run(&[]));
+
+    let net = SliceNet::load(gpu(), &weights).unwrap();
+    let x = RgbImage::read(&image).unwrap().to_tensor([64, 128]);
+    let (h, w) = (64, 128);
+    // Column `c` of a view shows column source(c) of the image.
+    let source =
+        |shift: usize, mirror: bool, c: usize| (if mirror { w - 1 - c } else { c } + shift) % w;
+    // Per pixel: the sum of the logs of the positive depths, and their count.
+    let mut logs = vec![(0.0f64, 0u32); h * w];
+    for (shift, mirror) in [(0, false), (0, true), (64, false), (64, true)] {
+        let mut view = x.clone();
+        for plane in 0..3 {
+            for y in 0..h {
+                for c in 0..w {
+                    view.data[(plane * h + y) * w + c] =
+                        x.data[(plane * h + y) * w + source(shift, mirror, c)];
+                }
+            }
+        }
+        let depth = net.predict(&view).unwrap();
+        for y in 0..h {
+            for c in 0..w {
+                let d = depth.data[y * w + c];
+                if d > 0.0 {
+                    let acc = &mut logs[y * w + source(shift, mirror, c)];
+                    (acc.0, acc.1) = (acc.0 + f64::from(d).ln(), acc.1 + 1);
+                }
+            }
+        }
+    }
+    let got = DepthMap::read_exr(&exr).unwrap();
+    let single = net.predict(&x).unwrap();
+    // The tiny network's random weights give negative depths too: no depth, left out.
+    assert!(logs.iter().any(|l| l.1 == 4) && logs.iter().any(|l| l.1 < 4));
+    for (i, (&g, &(l, n))) in got.metres.iter().zip(&logs).enumerate() {
+        let want = if n == 0 {
+            0.0
+        } else {
+            (l / f64::from(n)).exp() as f32
+        };
+        assert!(
+            (g - want).abs() <= 1e-6 * want,
+            "pixel {i}: {g} against {want}"
+        );
+    }
+    assert_ne!(
+        got.metres, single.data,
+        "the network is not equivariant: the views differ"
+    );
+
+    let out = run(&["--roll", "5", "--overwrite"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--tta turns the panorama"));
+}
+
 #[test]
 fn depth_refuses_bad_input_and_keeps_existing_files() {
     require_shared!();

@@ -1,0 +1,208 @@
+//! Test-time yaw averaging: a panorama turned about the vertical axis is a circular
+//! shift of its columns, and seen in a mirror a flip of them, so a network can be run
+//! on several such views of one image and its results turned back and averaged. The
+//! networks are not equivariant to either (SliceNet's LSTM starts its sweep at the
+//! first column; strided convolutions see other pixel phases), which is where the
+//! gain comes from.
+
+use crate::error::{Error, Result};
+use crate::tensor::HostTensor;
+
+/// One view of a panorama: its columns shifted left by `shift`, then, if `mirror`,
+/// flipped left to right.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct YawView {
+    /// Columns the panorama is turned by (a circular shift to the left).
+    pub shift: usize,
+    /// Whether the turned panorama is then mirrored.
+    pub mirror: bool,
+}
+
+impl YawView {
+    /// The `turns` evenly spaced turns of a panorama `width` columns wide, each also
+    /// mirrored: `2 * turns` views, the image itself first. `turns` 0 is refused.
+    pub fn views(turns: usize, width: usize) -> Result<Vec<YawView>> {
+        if turns == 0 || turns > width {
+            return Err(Error::Input {
+                name: "tta".into(),
+                message: format!(
+                    "takes 1 to {width} turns of a {width}-column panorama, not {turns}"
+                ),
+            });
+        }
+        Ok((0..turns)
+            .flat_map(|k| {
+                let shift = (k * width + turns / 2) / turns;
+                [false, true].map(|mirror| YawView { shift, mirror })
+            })
+            .collect())
+    }
+
+    /// The column of the original that column `x` of this view shows.
+    fn source_column(&self, x: usize, width: usize) -> usize {
+        let x = if self.mirror { width - 1 - x } else { x };
+        (x + self.shift) % width
+    }
+
+    /// This view of `t` (`[..., H, W]`: an image, a depth map or sparse samples).
+    pub fn apply(&self, t: &HostTensor) -> HostTensor {
+        let width = *t.shape.last().expect("a tensor has axes");
+        let mut out = t.data.clone();
+        for (row_out, row_in) in out.chunks_mut(width).zip(t.data.chunks(width)) {
+            for (x, v) in row_out.iter_mut().enumerate() {
+                *v = row_in[self.source_column(x, width)];
+            }
+        }
+        HostTensor::new(&t.shape, out)
+    }
+
+    /// `t` (`[..., H, W]`, seen in this view) back in the original's columns.
+    pub fn undo(&self, t: &HostTensor) -> HostTensor {
+        let width = *t.shape.last().expect("a tensor has axes");
+        let mut out = t.data.clone();
+        for (row_out, row_in) in out.chunks_mut(width).zip(t.data.chunks(width)) {
+            for (x, &v) in row_in.iter().enumerate() {
+                row_out[self.source_column(x, width)] = v;
+            }
+        }
+        HostTensor::new(&t.shape, out)
+    }
+}
+
+/// The geometric mean over `views` of `predict` on each view of `inputs`, turned back
+/// (depth averaged in log space, so that a view twice as far counts as much as one
+/// half as far), per pixel over the views that give it a positive depth; 0 (no depth)
+/// where none does. `predict` maps the views of the inputs (all `[..., H, W]` of one
+/// width) to a depth map `[..., H, W]` of that width.
+pub fn yaw_averaged_depth(
+    views: &[YawView],
+    inputs: &[&HostTensor],
+    mut predict: impl FnMut(&[HostTensor]) -> Result<HostTensor>,
+) -> Result<HostTensor> {
+    let mut sum: Option<(Vec<(f64, u32)>, Vec<usize>)> = None;
+    for view in views {
+        let seen: Vec<HostTensor> = inputs.iter().map(|t| view.apply(t)).collect();
+        let depth = view.undo(&predict(&seen)?);
+        let (logs, shape) =
+            sum.get_or_insert_with(|| (vec![(0.0, 0); depth.len()], depth.shape.clone()));
+        if *shape != depth.shape {
+            return Err(Error::shape(
+                "tta",
+                format!(
+                    "the views' depth maps differ in shape: {shape:?} and {:?}",
+                    depth.shape
+                ),
+            ));
+        }
+        for ((log_sum, n), &d) in logs.iter_mut().zip(&depth.data) {
+            if d > 0.0 {
+                *log_sum += f64::from(d).ln();
+                *n += 1;
+            }
+        }
+    }
+    let (logs, shape) = sum.ok_or_else(|| Error::Input {
+        name: "tta".into(),
+        message: "no views to average".into(),
+    })?;
+    let mean = |&(log_sum, n): &(f64, u32)| {
+        if n == 0 {
+            0.0
+        } else {
+            (log_sum / f64::from(n)).exp() as f32
+        }
+    };
+    Ok(HostTensor::new(&shape, logs.iter().map(mean).collect()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ramp(h: usize, w: usize) -> HostTensor {
+        HostTensor::new(&[1, h, w], (0..h * w).map(|i| 1.0 + i as f32).collect())
+    }
+
+    #[test]
+    fn every_view_turns_back_to_the_original() {
+        let t = ramp(3, 10);
+        for view in YawView::views(4, 10).unwrap() {
+            assert_eq!(view.undo(&view.apply(&t)), t, "{view:?}");
+        }
+        let shifted = YawView {
+            shift: 3,
+            mirror: false,
+        }
+        .apply(&t);
+        assert_eq!(&shifted.data[..3], &[4.0, 5.0, 6.0]);
+        let mirrored = YawView {
+            shift: 0,
+            mirror: true,
+        }
+        .apply(&t);
+        assert_eq!(&mirrored.data[..2], &[10.0, 9.0]);
+    }
+
+    #[test]
+    fn views_are_evenly_spaced_turns_and_their_mirrors() {
+        let shifts: Vec<(usize, bool)> = YawView::views(3, 512)
+            .unwrap()
+            .iter()
+            .map(|v| (v.shift, v.mirror))
+            .collect();
+        assert_eq!(
+            shifts,
+            [
+                (0, false),
+                (0, true),
+                (171, false),
+                (171, true),
+                (341, false),
+                (341, true)
+            ]
+        );
+        assert!(YawView::views(0, 512).is_err());
+        assert!(YawView::views(513, 512).is_err());
+    }
+
+    /// A network that sees the turn: the average of its turned-back maps is their
+    /// geometric mean, and an equivariant one comes back unchanged.
+    #[test]
+    fn depth_is_averaged_in_log_space() {
+        let t = ramp(2, 8);
+        let views = YawView::views(2, 8).unwrap();
+        let same = yaw_averaged_depth(&views, &[&t], |v| Ok(v[0].clone())).unwrap();
+        for (a, b) in same.data.iter().zip(&t.data) {
+            assert!((a - b).abs() < 1e-4 * b, "{a} {b}");
+        }
+        let mut k = 0;
+        let scaled = yaw_averaged_depth(&views, &[&t], |v| {
+            k += 1;
+            let s = if k % 2 == 0 { 4.0 } else { 1.0 };
+            Ok(HostTensor::new(
+                &v[0].shape,
+                v[0].data.iter().map(|x| x * s).collect(),
+            ))
+        })
+        .unwrap();
+        for (a, b) in scaled.data.iter().zip(&t.data) {
+            assert!((a - 2.0 * b).abs() < 1e-4 * b, "{a} {b}");
+        }
+        // A pixel no view sees at a positive depth has none; one that some views do
+        // averages those.
+        let mut k = 0;
+        let partial = yaw_averaged_depth(&views, &[&t], |v| {
+            k += 1;
+            let s = if k == 1 { 1.0 } else { -1.0 };
+            Ok(HostTensor::new(
+                &v[0].shape,
+                v[0].data.iter().map(|x| x * s).collect(),
+            ))
+        })
+        .unwrap();
+        assert_eq!(partial.data, t.data);
+        let none =
+            yaw_averaged_depth(&views, &[&t], |v| Ok(HostTensor::zeros(&v[0].shape))).unwrap();
+        assert!(none.data.iter().all(|&d| d == 0.0));
+    }
+}
