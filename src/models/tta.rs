@@ -79,21 +79,23 @@ pub fn yaw_averaged_depth(
     inputs: &[&HostTensor],
     mut predict: impl FnMut(&[HostTensor]) -> Result<HostTensor>,
 ) -> Result<HostTensor> {
-    let mut sum: Option<(Vec<(f64, u32)>, Vec<usize>)> = None;
+    // Per pixel: the sum of the logs of the positive depths, and how many there were.
+    let mut logs: Vec<(f64, u32)> = Vec::new();
+    let mut shape: Option<Vec<usize>> = None;
     for view in views {
         let seen: Vec<HostTensor> = inputs.iter().map(|t| view.apply(t)).collect();
         let depth = view.undo(&predict(&seen)?);
-        let (logs, shape) =
-            sum.get_or_insert_with(|| (vec![(0.0, 0); depth.len()], depth.shape.clone()));
-        if *shape != depth.shape {
+        let first = shape.get_or_insert_with(|| depth.shape.clone());
+        if *first != depth.shape {
             return Err(Error::shape(
                 "tta",
                 format!(
-                    "the views' depth maps differ in shape: {shape:?} and {:?}",
+                    "the views' depth maps differ in shape: {first:?} and {:?}",
                     depth.shape
                 ),
             ));
         }
+        logs.resize(depth.len(), (0.0, 0));
         for ((log_sum, n), &d) in logs.iter_mut().zip(&depth.data) {
             if d > 0.0 {
                 *log_sum += f64::from(d).ln();
@@ -101,7 +103,7 @@ pub fn yaw_averaged_depth(
             }
         }
     }
-    let (logs, shape) = sum.ok_or_else(|| Error::Input {
+    let shape = shape.ok_or_else(|| Error::Input {
         name: "tta".into(),
         message: "no views to average".into(),
     })?;
