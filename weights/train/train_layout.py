@@ -17,7 +17,9 @@ Model. Deep3DLayout(ResNetEncoder(BasicBlock, [2, 2, 2, 2], base=--base),
     defaults, except the graph convolutions (He-uniform / 7, zero bias: their features
     stay of order 1 through the 12 layers, where the defaults grow them ~4000x) and the
     vertex offsets (zero, as in the authors' model: the untrained network returns the
-    sphere).
+    sphere). --backbone efficientnet_lite0 (1, 2) takes EfficientNet-Lite instead
+    (docs/networks/efficientnet.md), its encoder from its ImageNet weights (training.py,
+    imagenet_checkpoint; recorded as the checkpoint's `pretrained`).
 
 Data. Each folder holds, per sample `STEM`: `STEM.png` (8-bit sRGB panorama, 2:1,
 resized to --size if it differs) and `STEM_layout.obj` (the room's closed bounding
@@ -123,12 +125,12 @@ from PIL import Image
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPO = os.path.dirname(os.path.dirname(HERE))
 sys.path.insert(0, os.path.join(REPO, "tests", "reference"))
-from training import (MISSING_CAPS, PHOTOMETRIC, atomic_save, device_shims, load_init,  # noqa: E402
-                      log, lr_at, make_optimizer, missing_caps, photometric, restore)
+from training import (MISSING_CAPS, PHOTOMETRIC, atomic_save, device_shims, load_imagenet_encoder,  # noqa: E402
+                      load_init, log, lr_at, make_optimizer, missing_caps, photometric, restore)
 import generate as reference  # noqa: E402  (the Deep3DLayout definition)
 
 RECIPE = "weights/train/train_layout.py"
-DEFAULTS = {"height": 256, "width": 512, "base": 32, "hidden": 128, "ff": 512, "level": 3}
+DEFAULTS = {"height": 256, "width": 512, "backbone": "resnet18", "base": 32, "hidden": 128, "ff": 512, "level": 3}
 HEADS = 4  # pano-gpu's Deep3DLayout has 4 attention heads (src/models/deep3dlayout.rs)
 F16_BUDGET_BYTES = 30e6
 
@@ -328,15 +330,25 @@ def mesh_losses(v, topo, gt):
 # --- model ---------------------------------------------------------------------------------
 
 
-def backbone_name(base):
-    """As pano-gpu names the encoder it finds in the weights (resnet.rs backbone_name)."""
-    return "resnet18" if base == 64 else f"resnet18-topology-base{base}"
+def lite(cfg):
+    return cfg.get("backbone", "resnet18").startswith("efficientnet_lite")
+
+
+def backbone_name(cfg):
+    """As pano-gpu names the encoder it finds in the weights (resnet.rs and
+    efficientnet.rs `name`)."""
+    if lite(cfg):
+        return cfg["backbone"]
+    return "resnet18" if cfg["base"] == 64 else f"resnet18-topology-base{cfg['base']}"
 
 
 def build_model(cfg):
     from torchvision.models.resnet import BasicBlock
 
-    encoder = reference.ResNetEncoder(BasicBlock, [2, 2, 2, 2], base=cfg["base"])
+    if lite(cfg):
+        encoder = reference.encoder(cfg["backbone"])
+    else:
+        encoder = reference.ResNetEncoder(BasicBlock, [2, 2, 2, 2], base=cfg["base"])
     return reference.Deep3DLayout(encoder, hidden=cfg["hidden"], heads=HEADS, ff=cfg["ff"], level=cfg["level"])
 
 
@@ -397,7 +409,8 @@ def to_input(images, device):
 
 
 def checkpoint_kwargs(cfg, step, elapsed, data):
-    return {"backbone": backbone_name(cfg["base"]), "input_size": [int(cfg["height"]), int(cfg["width"])],
+    extra = {"pretrained": cfg["pretrained"]} if "pretrained" in cfg else {}
+    return {**extra, "backbone": backbone_name(cfg), "input_size": [int(cfg["height"]), int(cfg["width"])],
             "icosphere_level": int(cfg["level"]), "hidden": int(cfg["hidden"]), "ff": int(cfg["ff"]),
             "heads": HEADS, "base": int(cfg["base"]), "steps": int(step),
             "minutes": round(float(elapsed) / 60, 2), "recipe": RECIPE, "data": data}
@@ -421,9 +434,14 @@ def resolve_config(args):
             raise SystemExit(f"--resume {args.resume}: not a Deep3DLayout checkpoint of this script")
         cfg.update({"height": k["input_size"][0], "width": k["input_size"][1], "base": k["base"],
                     "hidden": k["hidden"], "ff": k["ff"], "level": k["icosphere_level"]})
+        if k["backbone"].startswith("efficientnet_lite"):
+            cfg["backbone"] = k["backbone"]
+        if "pretrained" in k:
+            cfg["pretrained"] = k["pretrained"]
         if os.path.isfile(args.resume + ".resume"):
             sidecar = torch.load(args.resume + ".resume", map_location="cpu", weights_only=False)
-    options = {"base": args.base, "hidden": args.hidden, "ff": args.ff, "level": args.level}
+    options = {"backbone": args.backbone, "base": args.base, "hidden": args.hidden, "ff": args.ff,
+               "level": args.level}
     if args.size:
         options["height"], options["width"] = parse_size(args.size)
     for key, value in options.items():
@@ -433,7 +451,9 @@ def resolve_config(args):
             raise SystemExit(f"--{'size' if key in ('height', 'width') else key}: {args.resume} has "
                              f"{key} {cfg[key]}, not {value}")
         cfg[key] = value
-    if (15 * cfg["base"]) % HEADS:
+    if lite(cfg) and args.base is not None:
+        raise SystemExit(f"--base is the ResNet's width; {cfg['backbone']} has its own")
+    if not lite(cfg) and (15 * cfg["base"]) % HEADS:
         raise SystemExit(f"--base {cfg['base']}: the {15 * cfg['base']} vertex features must split into {HEADS} heads")
     return cfg, resumed, sidecar
 
@@ -591,7 +611,10 @@ def main(argv=None):
     ap.add_argument("--val-count", type=int, default=8, help="validation scenes (the first of --val)")
     ap.add_argument("--val-every", type=int, default=100, help="steps between validations")
     ap.add_argument("--size", default=None, help="HxW (default 256x512, or the resumed checkpoint's)")
-    ap.add_argument("--base", type=int, default=None, help="encoder width (default 32; published 64)")
+    ap.add_argument("--backbone", default=None,
+                    help="resnet18 (ResNet-18's topology at --base; the default) or efficientnet_lite0..2 "
+                         "(from its ImageNet weights)")
+    ap.add_argument("--base", type=int, default=None, help="ResNet encoder width (default 32; published 64)")
     ap.add_argument("--hidden", type=int, default=None, help="graph-convolution width (default 128)")
     ap.add_argument("--ff", type=int, default=None, help="transformer feed-forward width (default 512; published 2048)")
     ap.add_argument("--level", type=int, default=None, help="icosphere level (default 3)")
@@ -652,7 +675,7 @@ def main(argv=None):
     rng = np.random.default_rng(args.seed)
     model = build_model(cfg)
     n_params = sum(p.numel() for p in model.parameters())
-    log(f"Deep3DLayout {h}x{w} ({backbone_name(cfg['base'])}, hidden {cfg['hidden']}, ff {cfg['ff']}, "
+    log(f"Deep3DLayout {h}x{w} ({backbone_name(cfg)}, hidden {cfg['hidden']}, ff {cfg['ff']}, "
         f"level {cfg['level']}): {n_params / 1e6:.2f} M parameters ({2 * n_params / 1e6:.1f} MB in f16)")
     if 2 * n_params > F16_BUDGET_BYTES:
         log(f"WARNING: over the {F16_BUDGET_BYTES / 1e6:.0f} MB f16 budget; lower --base or --ff")
@@ -669,6 +692,8 @@ def main(argv=None):
         load_init(model, args.init)
     else:
         init_mesh_layers(model)
+        if lite(cfg):
+            cfg["pretrained"] = load_imagenet_encoder(model.feature_extractor.encoder, cfg["backbone"])
     set_dropout(model, args.dropout)
     model.to(device).train()
     sphere = Sphere(cfg["level"], device)
