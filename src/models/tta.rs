@@ -5,7 +5,12 @@
 //! first column; strided convolutions see other pixel phases), which is where the
 //! gain comes from.
 
+use glam::Vec3;
+
 use crate::error::{Error, Result};
+use crate::geometry::mesh::TriangleMesh;
+use crate::geometry::raycast::Scene;
+use crate::geometry::{pixel_at, ray_at};
 use crate::tensor::HostTensor;
 
 /// One view of a panorama: its columns shifted left by `shift`, then, if `mirror`,
@@ -54,6 +59,25 @@ impl YawView {
             }
         }
         HostTensor::new(&t.shape, out)
+    }
+
+    /// A point of the scene as seen in this view (network axes, the camera at the
+    /// origin), back in the original's frame: the turn and the mirror keep its range
+    /// and elevation and move its azimuth as they move the columns.
+    pub fn undo_point(&self, p: Vec3, width: usize) -> Vec3 {
+        let range = p.length();
+        if range == 0.0 {
+            return p;
+        }
+        // Any height serves: the elevation's row maps back to itself.
+        let height = width / 2;
+        let [x, y] = pixel_at(p, width, height);
+        let x = if self.mirror {
+            width as f32 - 1.0 - x
+        } else {
+            x
+        };
+        ray_at([x + self.shift as f32, y], width, height) * range
     }
 
     /// `t` (`[..., H, W]`, seen in this view) back in the original's columns.
@@ -117,6 +141,61 @@ pub fn yaw_averaged_depth(
     Ok(HostTensor::new(&shape, logs.iter().map(mean).collect()))
 }
 
+/// The room meshes `predict` gives for each of `views` of `rgb` (`[1, 3, H, W]`),
+/// turned back and averaged along the first view's vertex directions: each vertex of
+/// the first mesh moves to the geometric mean of its range there and the ranges at
+/// which the ray from the camera through it meets the other meshes (the networks'
+/// vertices are not the same points of the room in another view, so they are not
+/// averaged one by one). The faces are the first mesh's.
+pub fn yaw_averaged_mesh(
+    views: &[YawView],
+    rgb: &HostTensor,
+    mut predict: impl FnMut(&HostTensor) -> Result<TriangleMesh>,
+) -> Result<TriangleMesh> {
+    let width = *rgb.shape.last().expect("a tensor has axes");
+    let mut meshes = Vec::with_capacity(views.len());
+    for view in views {
+        let mut mesh = predict(&view.apply(rgb))?;
+        for v in &mut mesh.verts {
+            *v = view.undo_point(Vec3::from(*v), width).to_array();
+        }
+        meshes.push(mesh);
+    }
+    let Some((first, others)) = meshes.split_first() else {
+        return Err(Error::Input {
+            name: "tta".into(),
+            message: "no views to average".into(),
+        });
+    };
+    let scenes = others
+        .iter()
+        .map(Scene::from_mesh)
+        .collect::<Result<Vec<_>>>()?;
+    let verts = first
+        .verts
+        .iter()
+        .map(|&v| {
+            let p = Vec3::from(v);
+            let range = p.length();
+            if range == 0.0 {
+                return v;
+            }
+            let dir = p / range;
+            let (log_sum, n) = scenes
+                .iter()
+                .filter_map(|s| s.cast(Vec3::ZERO, dir))
+                .fold((f64::from(range).ln(), 1.0), |(l, n), t| {
+                    (l + f64::from(t).ln(), n + 1.0)
+                });
+            (dir * (log_sum / n).exp() as f32).to_array()
+        })
+        .collect();
+    Ok(TriangleMesh {
+        verts,
+        faces: first.faces.clone(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -165,6 +244,52 @@ mod tests {
         );
         assert!(YawView::views(0, 512).is_err());
         assert!(YawView::views(513, 512).is_err());
+    }
+
+    /// A network that sees a fixed room in every view, turned and mirrored with it:
+    /// turned back, every view's mesh is the room again, and so is their average.
+    #[test]
+    fn meshes_turn_back_into_the_room_they_show() {
+        let width = 64;
+        // Subdivided twice, so that most vertices lie inside the faces, off the edges.
+        let room = TriangleMesh::cuboid([-2.0, -1.4, -1.6], [2.3, 1.6, 1.0])
+            .subdivide()
+            .0
+            .subdivide()
+            .0;
+        let views = YawView::views(3, width).unwrap();
+        let rgb = HostTensor::zeros(&[1, 3, 32, width]);
+        let mut k = 0;
+        let averaged = yaw_averaged_mesh(&views, &rgb, |_| {
+            // The room as this view shows it: the inverse of undo_point.
+            let view = views[k];
+            k += 1;
+            let seen = |p: Vec3| {
+                let [x, y] = pixel_at(p, width, width / 2);
+                let x = x - view.shift as f32;
+                let x = if view.mirror {
+                    width as f32 - 1.0 - x
+                } else {
+                    x
+                };
+                ray_at([x, y], width, width / 2) * p.length()
+            };
+            Ok(TriangleMesh {
+                verts: room
+                    .verts
+                    .iter()
+                    .map(|&v| seen(Vec3::from(v)).to_array())
+                    .collect(),
+                faces: room.faces.clone(),
+            })
+        })
+        .unwrap();
+        for (a, b) in averaged.verts.iter().zip(&room.verts) {
+            assert!(
+                Vec3::from(*a).distance(Vec3::from(*b)) < 1e-4,
+                "{a:?} {b:?}"
+            );
+        }
     }
 
     /// A network that sees the turn: the average of its turned-back maps is their

@@ -8,8 +8,9 @@ use anyhow::{Context, Result, bail};
 use pano_gpu::HostTensor;
 use pano_gpu::geometry::Axes;
 use pano_gpu::geometry::gravity::Tilt;
+use pano_gpu::geometry::mesh::TriangleMesh;
 use pano_gpu::io::{DepthMap, PngDepth, RgbImage};
-use pano_gpu::models::tta::{YawView, yaw_averaged_depth};
+use pano_gpu::models::tta::{YawView, yaw_averaged_depth, yaw_averaged_mesh};
 
 use crate::batch;
 
@@ -64,13 +65,13 @@ pub struct GravityArgs {
     pitch: f32,
 }
 
-/// Test-time yaw averaging for `depth` and `complete`.
+/// Test-time yaw averaging for `depth`, `complete` and `layout`.
 #[derive(clap::Args)]
 pub struct TtaArgs {
     /// Run the network on N evenly spaced turns of the panorama about the vertical
-    /// axis and on their mirror images (2N runs), and average the depth turned back, in
-    /// log space; 0: one run. Not with --roll / --pitch (the turns are about the
-    /// camera's axis, not gravity's).
+    /// axis and on their mirror images (2N runs), and average the results turned back
+    /// (depth in log space; a mesh's ranges along its vertices' rays); 0: one run. Not
+    /// with --roll / --pitch (the turns are about the camera's axis, not gravity's).
     #[arg(long, default_value_t = 0, value_name = "N")]
     tta: usize,
 }
@@ -90,6 +91,25 @@ impl TtaArgs {
             );
         }
         Ok(YawView::views(self.tta, width)?)
+    }
+
+    /// The layout network's `predict` on `rgb` over `views`, averaged; one view runs as
+    /// it is.
+    pub fn mesh(
+        views: &[YawView],
+        rgb: &HostTensor,
+        mut predict: impl FnMut(&HostTensor) -> pano_gpu::Result<TriangleMesh>,
+    ) -> Result<TriangleMesh> {
+        if let [
+            YawView {
+                shift: 0,
+                mirror: false,
+            },
+        ] = views
+        {
+            return Ok(predict(rgb)?);
+        }
+        Ok(yaw_averaged_mesh(views, rgb, predict)?)
     }
 
     /// `predict` on `inputs` over `views`, averaged; one view runs as it is.

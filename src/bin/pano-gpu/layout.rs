@@ -12,8 +12,8 @@ use pano_gpu::models::slicenet::SliceNet;
 use pano_gpu::{Gpu, WeightSource};
 
 use crate::args::{
-    GravityArgs, MaxRange, Panoramas, parse_axes, parse_size, parse_unit, read_dense_depth,
-    read_panorama,
+    GravityArgs, MaxRange, Panoramas, TtaArgs, parse_axes, parse_size, parse_unit,
+    read_dense_depth, read_panorama,
 };
 use crate::batch;
 use crate::batch::extension;
@@ -71,6 +71,8 @@ pub struct Args {
     depth_weights: Option<PathBuf>,
     #[command(flatten)]
     gravity: GravityArgs,
+    #[command(flatten)]
+    tta: TtaArgs,
     /// Replace output files that exist.
     #[arg(long)]
     overwrite: bool,
@@ -91,6 +93,7 @@ pub fn run(args: Args) -> Result<()> {
         range: MaxRange { max_range },
         depth_weights,
         gravity,
+        tta,
         overwrite,
     } = args;
     const KINDS: [&str; 5] = ["obj", "ply", "glb", "exr", "png"];
@@ -123,6 +126,7 @@ pub fn run(args: Args) -> Result<()> {
         network.level = level.parse().context("--config: the level is a number")?;
     }
     let size = network.size;
+    let views = tta.views(size[1], gravity.tilt())?;
     let gpu = Gpu::from_env()?;
     let net = Deep3DLayout::new(&gpu, &WeightSource::file(&w), &network, gravity.tilt())?;
     let depth_net = match &depth_weights {
@@ -154,7 +158,7 @@ pub fn run(args: Args) -> Result<()> {
             Ok((rgb, given))
         },
         |(rgb, given)| {
-            let mesh = net.predict(&rgb.to_tensor(size))?;
+            let mesh = TtaArgs::mesh(&views, &rgb.to_tensor(size), |x| net.predict(x))?;
             if let Some(problem) = mesh.closedness_problem() {
                 bail!("the predicted mesh is not a closed surface: {problem}; nothing written");
             }
