@@ -923,7 +923,7 @@ def network_cases(gen, full):
 
 # Checkpoints written with torch.save beside the tiny dumps, for `pano-gpu convert`'s
 # tests: one per container format, in the two forms the networks are published in.
-# (Only two: the committed dumps stay under 25 MiB.)
+# (Only two: the committed dumps stay small, about 26 MiB in all.)
 CHECKPOINTS = {
     # The authors' form, {'kwargs', 'state_dict'}, in PyTorch <= 1.5's legacy format,
     # with the kwargs that state a Deep3DLayout's size and icosphere level (as
@@ -950,6 +950,13 @@ def save_checkpoint(out_dir, module, config, file, zip, prefix, kwargs):
 
 # Intermediate outputs larger than this are left out of the committed tiny dumps.
 TINY_MAX_ACTIVATION = 1 << 17
+# And, per case, those a test of the module path leaves out: for SliceNet on
+# EfficientNet, the encoder's blocks and the slicing's levels and decoder's blocks, not
+# every convolution and batch norm inside them (ResNet's are in slicenet_tiny; the
+# committed dumps stay about 26 MiB).
+TINY_KEEP = {"slicenet_efficientnet_tiny":
+             lambda path: path.count(".") == 3 if path.startswith("feature_extractor.encoder.")
+             else path.count(".") <= 2}
 
 
 class ImageNetEncoder(nn.Module):
@@ -1014,7 +1021,7 @@ def main(argv=None):
     for name, module, inputs, config in network_cases(gen, full=False):
         if not args.only or name in args.only:
             save_case(args.out, name, module, inputs, config, args.seed, case_generator(args.seed, name),
-                      max_activation=TINY_MAX_ACTIVATION)
+                      max_activation=TINY_MAX_ACTIVATION, keep=TINY_KEEP.get(name))
             if name in CHECKPOINTS:
                 save_checkpoint(os.path.join(args.out, "checkpoints"), module, config, **CHECKPOINTS[name])
     if not args.only or "efficientnet_lite0_imagenet" in args.only:
