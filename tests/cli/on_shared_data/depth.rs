@@ -104,26 +104,19 @@ fn depth_tta_averages_turned_and_mirrored_runs() {
     let image = asset("matterport_UwV83HsGsw3_rgb16.png");
     let weights = tiny_weights();
     let exr = dir.join("tta.exr");
-    let args = |extra: &[&str]| {
-        let mut a = vec![
-            "depth",
-            image.to_str().unwrap(),
-            "--weights",
-            weights.to_str().unwrap(),
-            "--size",
-            "64x128",
-            "--tta",
-            "2",
-            "-o",
-            exr.to_str().unwrap(),
-        ];
-        a.extend_from_slice(extra);
-        a.into_iter().map(str::to_string).collect::<Vec<_>>()
-    };
-    let run = |extra: &[&str]| {
-        let a = args(extra);
-        pano_gpu(&a.iter().map(String::as_str).collect::<Vec<_>>())
-    };
+    let args = [
+        "depth",
+        image.to_str().unwrap(),
+        "--weights",
+        weights.to_str().unwrap(),
+        "--size",
+        "64x128",
+        "--tta",
+        "2",
+        "-o",
+        exr.to_str().unwrap(),
+    ];
+    let run = |extra: &[&str]| pano_gpu(&[&args[..], extra].concat());
     succeeded(&run(&[]));
 
     let net = SliceNet::load(gpu(), &weights).unwrap();
