@@ -91,18 +91,10 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             }
         }
     }
-    let bias = channel[p.ch_base + c];
-    let alpha = select(p.elu_alpha, channel[p.alpha_base + p.ch_base + c], p.act == ACT_PRELU);
+    let bias = channel_bias(c);
+    let alpha = channel_alpha(c);
     let o = c * p.out_plane + oy * p.out_w + ox0;
     for (var i = live_from; i < live; i++) {
-        var v = select(lo[i % 4u], hi[i % 4u], i >= 4u) + bias;
-        if ((p.flags & 4u) != 0u) {
-            v += residual[p.res_base + o + i];
-        }
-        v = activate(v, p.act, alpha);
-        if ((p.flags & 8u) != 0u) {
-            v *= residual[p.res_base + o + i];
-        }
-        dst[p.out_base + o + i] = v;
+        finish_output(o + i, select(lo[i % 4u], hi[i % 4u], i >= 4u), bias, alpha);
     }
 }

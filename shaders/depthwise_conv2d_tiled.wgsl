@@ -9,33 +9,7 @@
 // reduction runs in the shared kernel's order (kernel row, kernel column) with padded
 // taps reading zero: the two tiers give the same bits.
 
-struct Params {
-    win: Window,
-    in_base: u32,    // element offset of the window's first channel in `src`
-    in_h: u32,
-    in_w: u32,
-    in_plane: u32,
-    out_base: u32,
-    out_h: u32,
-    out_w: u32,
-    out_plane: u32,
-    tile_rows: u32,  // output rows per workgroup
-    tile_h: u32,     // input footprint: (tile_rows - 1) * stride_h + k_h rows
-    tile_w: u32,     // and 63 * stride_w + k_w columns, at most TILE_ELEMS together
-    ch_base: u32,    // first channel of this pass (weights, bias, slopes)
-    alpha_base: u32,
-    act: u32,
-    elu_alpha: f32,
-    res_base: u32,
-    flags: u32,      // 4: add `residual` before the activation; 8: multiply by it after
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<f32>;
-@group(0) @binding(2) var<storage, read> weights: array<f32>;
-@group(0) @binding(3) var<storage, read> channel: array<f32>;
-@group(0) @binding(4) var<storage, read> residual: array<f32>;
-@group(0) @binding(5) var<storage, read_write> dst: array<f32>;
 
 const TILE_COLS: u32 = 64u;
 // 8 KiB, the gpu tier's workgroup-memory floor (`Tier::Gpu`); src/kernels/conv2d/plan.rs
@@ -91,22 +65,13 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
     if (ox >= p.out_w) {
         return;
     }
-    let bias = channel[p.ch_base + c];
-    let alpha = select(p.elu_alpha, channel[p.alpha_base + p.ch_base + c], p.act == ACT_PRELU);
+    let bias = channel_bias(c);
+    let alpha = channel_alpha(c);
     for (var i = 0u; i < rows_each; i++) {
         let oy = oy0 + row0 + i;
         if (oy >= p.out_h) {
             break;
         }
-        let o = c * p.out_plane + oy * p.out_w + ox;
-        var v = acc[i] + bias;
-        if ((p.flags & 4u) != 0u) {
-            v += residual[p.res_base + o];
-        }
-        v = activate(v, p.act, alpha);
-        if ((p.flags & 8u) != 0u) {
-            v *= residual[p.res_base + o];
-        }
-        dst[p.out_base + o] = v;
+        finish_output(c * p.out_plane + oy * p.out_w + ox, acc[i], bias, alpha);
     }
 }

@@ -18,7 +18,8 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gates_x: array<f32>;      // [T][2][4H]
-@group(0) @binding(2) var<storage, read> w_hh: array<vec4<f32>>;   // [2][4H][row_vec4s]
+// Binding 2, the recurrent weights W_hh [2][4H][row_vec4s] as vec4s, is each tier's
+// own: `w_hh_at(i)` reads vec4 i.
 @group(0) @binding(3) var<storage, read_write> cell: array<f32>;   // [2 parity][2][H]
 // Scalars, so that the lanes writing neighbouring units never write one vector (WGSL
 // lets a component's write touch the whole vector); read as vec4s through `seq4`.
@@ -52,8 +53,8 @@ fn gate_stride() -> u32 {
 
 // W_hh x for the four gate rows starting at vec4 `at`, `stride` vec4s apart.
 fn gate_dots(at: u32, stride: u32, x: vec4<f32>) -> vec4<f32> {
-    return vec4<f32>(dot(w_hh[at], x), dot(w_hh[at + stride], x),
-                     dot(w_hh[at + 2u * stride], x), dot(w_hh[at + 3u * stride], x));
+    return vec4<f32>(dot(w_hh_at(at), x), dot(w_hh_at(at + stride), x),
+                     dot(w_hh_at(at + 2u * stride), x), dot(w_hh_at(at + 3u * stride), x));
 }
 
 // The input projections of unit j's four gates at step t.

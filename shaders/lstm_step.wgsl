@@ -2,7 +2,15 @@
 // row updates hidden unit j. Each lane streams its four rows of W_hh (one per gate);
 // h_{t-1} is the same for every lane of a direction, so it is read eight vec4s at a time
 // through `load_h` (the variant prelude: one load per lane and subgroup broadcasts where
-// subgroups exist). Rows are padded with zeros to whole runs of eight vec4s.
+// subgroups exist). Rows are padded with zeros to whole runs of eight vec4s. W_hh is
+// read as texels (texels.wgsl): streaming it is the step's cost, and llvmpipe fetches
+// texels for eight lanes at once where it loads a storage buffer lane by lane.
+
+@group(0) @binding(2) var w_hh: texture_2d<f32>;
+
+fn w_hh_at(i: u32) -> vec4<f32> {
+    return texel(w_hh, i);
+}
 
 // The body of the entry point, which the variant prelude declares. Lanes past H
 // compute unit H-1 again (every lane takes part in the broadcasts) and write nothing.

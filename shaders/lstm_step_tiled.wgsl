@@ -9,6 +9,12 @@
 // workgroups, which WGSL lacks, and one workgroup per direction would stream all of
 // W_hh (4 MiB at H = 512) through one compute unit at every step.
 
+@group(0) @binding(2) var<storage, read> w_hh: array<vec4<f32>>;
+
+fn w_hh_at(i: u32) -> vec4<f32> {
+    return w_hh[i];
+}
+
 const UNITS: u32 = 8u;
 const LANES: u32 = 16u;
 

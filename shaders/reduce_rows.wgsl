@@ -9,7 +9,7 @@ struct Params {
     op: u32,       // 0 layer norm, 1 softmax
     eps: f32,
     has_affine: u32,
-    _pad: u32,
+    scale: f32,    // softmax of the row times scale
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -80,16 +80,16 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
     } else {
         var m = -bitcast<f32>(0x7f800000u);
         for (var i = lane; i < p.len; i += 64u) {
-            m = max(m, src[base_in + i]);
+            m = max(m, src[base_in + i] * p.scale);
         }
         let row_max = workgroup_max(m, lane);
         var s = 0.0;
         for (var i = lane; i < p.len; i += 64u) {
-            s += exp(src[base_in + i] - row_max);
+            s += exp(src[base_in + i] * p.scale - row_max);
         }
         let inv_sum = 1.0 / workgroup_sum(s, lane);
         for (var i = lane; i < p.len; i += 64u) {
-            dst[base_out + i] = exp(src[base_in + i] - row_max) * inv_sum;
+            dst[base_out + i] = exp(src[base_in + i] * p.scale - row_max) * inv_sum;
         }
     }
 }

@@ -1,6 +1,7 @@
-//! Kernel benchmarks (`pano-gpu bench --kernels`): GFLOP/s of the convolution and
-//! matrix kernels on the shapes that dominate the models, timed by GPU timestamps
-//! where the adapter has them, else by wall clock around submit-and-wait.
+//! Kernel benchmarks (`pano-gpu bench --kernels`): GFLOP/s and GB/s of the kernels on
+//! the shapes that dominate the models, beside the driver's own copy and FMA ceilings
+//! measured in the same run, timed by GPU timestamps where the adapter has them, else
+//! by wall clock around submit-and-wait.
 
 use std::time::Instant;
 
@@ -8,8 +9,11 @@ use crate::error::Result;
 use crate::geometry::gravity::Tilt;
 use crate::gpu::Gpu;
 use crate::graph::{Executable, Graph, RunOptions};
+use crate::kernels::ceiling::Ceiling;
 use crate::kernels::conv2d::Conv2d;
+use crate::kernels::lstm::LstmLayer;
 use crate::kernels::{Activation, PadMode};
+use crate::layers::attention;
 use crate::models::deep3dlayout::Deep3DLayout;
 use crate::models::dpc::Dpc;
 use crate::models::slicenet::SliceNet;
@@ -24,7 +28,10 @@ pub struct KernelBench {
     pub name: String,
     /// Floating-point operations of one run (multiply-adds count two).
     pub flops: u64,
-    /// Median seconds per run of the measured node.
+    /// Bytes one run must move at the least: every node's inputs read and output
+    /// written once, the weights read once.
+    pub bytes: u64,
+    /// Median seconds per run of the measured nodes.
     pub seconds: f64,
     /// Fastest run (the least disturbed by other load on the machine).
     pub best_seconds: f64,
@@ -42,6 +49,41 @@ impl KernelBench {
     pub fn best_gflops(&self) -> f64 {
         self.flops as f64 / self.best_seconds / 1e9
     }
+
+    /// GB/s moved by the median run.
+    pub fn gbps(&self) -> f64 {
+        self.bytes as f64 / self.seconds / 1e9
+    }
+
+    /// The median run's share of its roofline under `ceilings`: of the FMA ceiling or
+    /// of what the copy ceiling lets through at this kernel's FLOP per byte, whichever
+    /// is lower; for a kernel without FLOPs, its GB/s over the copy's.
+    pub fn roofline_share(&self, ceilings: &Ceilings) -> f64 {
+        if self.flops == 0 {
+            return self.gbps() / ceilings.copy_gbps;
+        }
+        let intensity = self.flops as f64 / self.bytes.max(1) as f64;
+        let bound = ceilings.fma_gflops.min(intensity * ceilings.copy_gbps);
+        self.gflops() / bound
+    }
+}
+
+/// The driver's ceilings, measured in the same run as the kernels.
+#[derive(Clone, Copy, Debug)]
+pub struct Ceilings {
+    /// GB/s of a vec4 copy (bytes read plus bytes written), median.
+    pub copy_gbps: f64,
+    /// GFLOP/s of register-only FMA chains, median.
+    pub fma_gflops: f64,
+}
+
+/// The kernel rows and the ceilings they are read against.
+#[derive(Clone, Debug)]
+pub struct KernelReport {
+    /// The driver's ceilings measured before the kernels.
+    pub ceilings: Ceilings,
+    /// The ceiling probes themselves first, then every kernel.
+    pub kernels: Vec<KernelBench>,
 }
 
 struct ConvShape {
@@ -55,7 +97,7 @@ struct ConvShape {
     groups: usize,
 }
 
-const CONV_SHAPES: [ConvShape; 4] = [
+const CONV_SHAPES: [ConvShape; 5] = [
     ConvShape {
         name: "conv2d 3x3 256->256 at 64x128",
         cin: 256,
@@ -97,13 +139,60 @@ const CONV_SHAPES: [ConvShape; 4] = [
         stride: 1,
         groups: 64,
     },
+    ConvShape {
+        name: "depthwise 7x7 64 channels at 256x512",
+        cin: 64,
+        cout: 64,
+        h: 256,
+        w: 512,
+        k: 7,
+        stride: 1,
+        groups: 64,
+    },
 ];
 
-/// Runs every kernel benchmark `runs` times after one warm-up run.
-pub fn kernels(gpu: &Gpu, runs: usize, mut progress: impl FnMut(&str)) -> Result<Vec<KernelBench>> {
-    let mut results = Vec::new();
-    for s in &CONV_SHAPES {
-        progress(s.name);
+/// Runs the ceiling probes, then every kernel benchmark whose name contains `only`
+/// (all without it), each `runs` times after one warm-up run; `progress` hears each
+/// name as it starts.
+pub fn kernels(
+    gpu: &Gpu,
+    runs: usize,
+    only: Option<&str>,
+    mut progress: impl FnMut(&str),
+) -> Result<KernelReport> {
+    let mut probes = Vec::new();
+    // 8 Mi floats (32 MiB) copied, the size of the depthwise rows' input and output,
+    // where a binding holds them.
+    let len = (8usize << 20).min(gpu.max_binding() as usize / 4 / 1024 * 1024);
+    for (name, ceiling, len) in [
+        ("ceiling: copy (vec4 loads and stores)", Ceiling::Copy, len),
+        (
+            "ceiling: FMA chains (4 vec4 chains a lane)",
+            Ceiling::Fma { iterations: 1024 },
+            1 << 18,
+        ),
+    ] {
+        progress(name);
+        let mut g = Graph::new();
+        let x = g.input("x", &[len])?;
+        let y = g.ceiling("probe", x, ceiling)?;
+        g.output(y);
+        let input = HostTensor::new(&[len], seeded_values(6, len));
+        probes.push(time_graph(gpu, g, name, &input, runs, None)?);
+    }
+    let ceilings = Ceilings {
+        copy_gbps: probes[0].gbps(),
+        fma_gflops: probes[1].gflops(),
+    };
+    let mut results = probes;
+    let mut wanted = |name: &str| {
+        let yes = only.is_none_or(|o| name.contains(o));
+        if yes {
+            progress(name);
+        }
+        yes
+    };
+    for s in CONV_SHAPES.iter().filter(|s| wanted(s.name)) {
         let mut g = Graph::new();
         let x = g.input("x", &[1, s.cin, s.h, s.w])?;
         let weight = seeded_values(1, s.cout * s.cin / s.groups * s.k * s.k);
@@ -123,37 +212,119 @@ pub fn kernels(gpu: &Gpu, runs: usize, mut progress: impl FnMut(&str)) -> Result
         let y = g.conv2d("conv", x, &conv)?;
         g.output(y);
         let input = HostTensor::new(&[1, s.cin, s.h, s.w], seeded_values(3, s.cin * s.h * s.w));
-        results.push(time_graph(gpu, g, s.name, &input, runs)?);
+        results.push(time_graph(gpu, g, s.name, &input, runs, None)?);
     }
+    let square = HostTensor::new(&[1024, 1024], seeded_values(5, 1024 * 1024));
     let name = "linear 1024x1024 * 1024x1024 (matmul 1024^3)";
-    progress(name);
-    let mut g = Graph::new();
-    let x = g.input("x", &[1024, 1024])?;
-    let weight = seeded_values(4, 1024 * 1024);
-    let y = g.linear("linear", x, &weight, None, Activation::Identity)?;
-    g.output(y);
-    let input = HostTensor::new(&[1024, 1024], seeded_values(5, 1024 * 1024));
-    results.push(time_graph(gpu, g, name, &input, runs)?);
-
+    if wanted(name) {
+        let mut g = Graph::new();
+        let x = g.input("x", &[1024, 1024])?;
+        let weight = seeded_values(4, 1024 * 1024);
+        let y = g.linear("linear", x, &weight, None, Activation::Identity)?;
+        g.output(y);
+        results.push(time_graph(gpu, g, name, &square, runs, None)?);
+    }
     let name = "matmul of two activations 1024^3 (attention)";
-    progress(name);
-    let mut g = Graph::new();
-    let x = g.input("x", &[1024, 1024])?;
-    let y = g.matmul("matmul", x, x, true, 1.0)?;
-    g.output(y);
-    results.push(time_graph(gpu, g, name, &input, runs)?);
-    Ok(results)
+    if wanted(name) {
+        let mut g = Graph::new();
+        let x = g.input("x", &[1024, 1024])?;
+        let y = g.matmul("matmul", x, x, true, 1.0)?;
+        g.output(y);
+        results.push(time_graph(gpu, g, name, &square, runs, None)?);
+    }
+    if wanted(LSTM_ROW) {
+        results.push(lstm_recurrence(gpu, runs)?);
+    }
+    for (model, tokens) in [
+        ("DPC", attention_input::<Dpc>("attention:encoded")?),
+        (
+            "Deep3DLayout stage 1",
+            attention_input::<Deep3DLayout>("p2m.stages.1:encoded")?,
+        ),
+    ] {
+        let [len, e] = tokens;
+        let name = format!("attention layer L={len} E={e} ({model} at 512x1024)");
+        if !wanted(&name) {
+            continue;
+        }
+        let source = WeightSource::random(8);
+        let mut g = Graph::new();
+        let x = g.input("x", &[len, e])?;
+        // Both networks' published layer: 4 heads, feed-forward width 2048.
+        let y = attention::prenorm_encoder_layer(&mut g, &source.root().pp("layer"), x, 4, 2048)?;
+        g.output(y);
+        let input = HostTensor::new(&[len, e], seeded_values(9, len * e));
+        results.push(time_graph(gpu, g, &name, &input, runs, None)?);
+    }
+    Ok(KernelReport {
+        ceilings,
+        kernels: results,
+    })
 }
 
-/// Times a one-node graph over input "x": median of `runs`.
+const LSTM_ROW: &str = "LSTM recurrence H=512, 512 steps (SliceNet at 256x512)";
+
+/// SliceNet's first LSTM layer at 256x512 (512 steps, H = 512, 1024 features in):
+/// the recurrence alone.
+fn lstm_recurrence(gpu: &Gpu, runs: usize) -> Result<KernelBench> {
+    let (steps, input, h) = (512, 1024, 512);
+    let w_ih = seeded_values(20, 4 * h * input);
+    let w_hh = seeded_values(21, 4 * h * h);
+    let bias = seeded_values(22, 4 * h);
+    let layer = LstmLayer {
+        hidden: h,
+        weight_ih: [&w_ih, &w_ih],
+        weight_hh: [&w_hh, &w_hh],
+        bias_ih: [&bias, &bias],
+        bias_hh: [&bias, &bias],
+    };
+    let mut g = Graph::new();
+    let x = g.input("x", &[steps, input])?;
+    let y = g.lstm_bidirectional("lstm", x, &layer)?;
+    g.output(y);
+    let input = HostTensor::new(&[steps, input], seeded_values(23, steps * input));
+    let mut bench = time_graph(gpu, g, LSTM_ROW, &input, runs, Some("lstm"))?;
+    // Both directions' W_hh once (8 MiB: it stays in the CPU's caches across steps,
+    // as measured: counting it at every step put the row at 7x the copy ceiling), and
+    // per step the input projections read and the outputs written.
+    bench.bytes = ((2 * 4 * h * h + steps * (8 * h + 2 * h)) * 4) as u64;
+    Ok(bench)
+}
+
+/// The `[L, E]` shape of tensor `name`, the attention layer's input, in network `N`'s
+/// graph at 512x1024.
+fn attention_input<N: Network>(name: &str) -> Result<[usize; 2]> {
+    let (graph, _) = random_network::<N>([512, 1024])?;
+    let id = graph
+        .tensor(name)
+        .ok_or_else(|| crate::error::Error::shape(name, "no such tensor in the network"))?;
+    match *graph.shape(id) {
+        [l, e] => Ok([l, e]),
+        ref s => Err(crate::error::Error::shape(
+            name,
+            format!("expected [L, E], got {s:?}"),
+        )),
+    }
+}
+
+/// Times graph `graph` over input "x": median of `runs`, of the node labelled `only`
+/// where given (else of all), and the bytes its nodes and weights move at the least.
 fn time_graph(
     gpu: &Gpu,
     graph: Graph,
     name: &str,
     input: &HostTensor,
     runs: usize,
+    only: Option<&str>,
 ) -> Result<KernelBench> {
-    let flops = graph.flops();
+    let counted = |label: &str| only.is_none_or(|o| o == label);
+    let flops = graph
+        .nodes
+        .iter()
+        .filter(|n| counted(&n.label))
+        .map(|n| n.flops)
+        .sum();
+    let bytes = graph.least_traffic_bytes();
     let exe = Executable::new(gpu, graph)?;
     let profile = gpu.has_timestamps();
     let options = RunOptions::default().profile(profile);
@@ -164,7 +335,11 @@ fn time_graph(
         let out = exe.run(&[("x", input)], &options)?;
         let wall = start.elapsed().as_secs_f64();
         times.push(if profile {
-            out.node_times.iter().map(|t| t.seconds).sum()
+            out.node_times
+                .iter()
+                .filter(|t| counted(&t.label))
+                .map(|t| t.seconds)
+                .sum()
         } else {
             wall
         });
@@ -173,6 +348,7 @@ fn time_graph(
     Ok(KernelBench {
         name: name.to_string(),
         flops,
+        bytes,
         seconds: times[times.len() / 2],
         best_seconds: times[0],
         timer: if profile {

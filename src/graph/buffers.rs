@@ -1,9 +1,11 @@
 //! The buffers a compiled graph owns: the memory plan's shared activation buffers, the
 //! uploaded weights and the nodes' working memory, and what they add up to.
 
+use std::collections::HashSet;
+
 use super::Graph;
 use super::memory::MemoryPlan;
-use super::passes::{Buf, Limits};
+use super::passes::{Buf, Limits, Pass, TEXELS_PER_ROW, texel_rows};
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 
@@ -27,7 +29,10 @@ pub struct MemoryReport {
 /// uploaded constants, the nodes' working memory.
 pub(super) struct Buffers {
     slots: Vec<wgpu::Buffer>,
-    constants: Vec<wgpu::Buffer>,
+    /// Each constant as a buffer, where something binds it as one.
+    constants: Vec<Option<wgpu::Buffer>>,
+    /// Each constant as texels, where a pass reads it so ([`Buf::Texels`]).
+    texels: Vec<Option<(wgpu::Texture, wgpu::TextureView)>>,
     scratch: Option<wgpu::Buffer>,
     dummy: wgpu::Buffer,
     /// The buffer holding each tensor.
@@ -35,12 +40,14 @@ pub(super) struct Buffers {
 }
 
 impl Buffers {
-    /// Allocates the plan's buffers and uploads the graph's constants.
+    /// Allocates the plan's buffers and uploads the graph's constants as the
+    /// `planned` passes bind them.
     pub(super) fn allocate(
         gpu: &Gpu,
         graph: &Graph,
         plan: &MemoryPlan,
         limits: &Limits,
+        planned: &[Vec<Pass>],
     ) -> Result<Self> {
         let device = gpu.device();
         let max_buffer = gpu.limits().max_buffer_size;
@@ -71,16 +78,44 @@ impl Buffers {
             .enumerate()
             .map(|(i, &size)| storage(&format!("activations {i}"), size, copies))
             .collect();
-        let constants: Vec<wgpu::Buffer> = graph
+        let read_as_texels: HashSet<usize> = planned
+            .iter()
+            .flatten()
+            .flat_map(|pass| match pass {
+                Pass::Dispatch { bindings, .. } => bindings.as_slice(),
+                Pass::Copy { .. } => &[],
+            })
+            .filter_map(|b| match b.buf {
+                Buf::Texels(c) => Some(c),
+                _ => None,
+            })
+            .collect();
+        let read_as_buffer = |c: usize| {
+            let binds = |buf: Buf| buf == Buf::Const(c);
+            planned.iter().flatten().any(|pass| match pass {
+                Pass::Dispatch { bindings, .. } => bindings.iter().any(|b| binds(b.buf)),
+                Pass::Copy { src, dst, .. } => binds(*src) || binds(*dst),
+            }) || graph.tensors.iter().any(|t| t.constant == Some(c))
+        };
+        let constants: Vec<Option<wgpu::Buffer>> = graph
             .constants
             .iter()
-            .map(|values| {
-                let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
-                bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
-                // COPY_SRC: constant tensors can be tapped.
-                let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
-                uploaded(gpu, "weights", &bytes, usage)
+            .enumerate()
+            .map(|(c, values)| {
+                (read_as_buffer(c) || !read_as_texels.contains(&c)).then(|| {
+                    let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
+                    bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
+                    // COPY_SRC: constant tensors can be tapped.
+                    let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+                    uploaded(gpu, "weights", &bytes, usage)
+                })
             })
+            .collect();
+        let texels = graph
+            .constants
+            .iter()
+            .enumerate()
+            .map(|(c, values)| read_as_texels.contains(&c).then(|| texture(gpu, values)))
             .collect();
         let scratch_elems = graph
             .nodes
@@ -99,7 +134,7 @@ impl Buffers {
             .map(|(info, slot)| {
                 let root = info.alias_of.map_or(info, |r| &graph.tensors[r.0]);
                 match root.constant {
-                    Some(c) => Some(constants[c].clone()),
+                    Some(c) => constants[c].clone(),
                     None => slot.map(|s| slots[s].clone()),
                 }
             })
@@ -107,6 +142,7 @@ impl Buffers {
         Ok(Self {
             slots,
             constants,
+            texels,
             scratch,
             dummy: storage("unused binding", 16, wgpu::BufferUsages::empty()),
             buffer_of,
@@ -118,14 +154,25 @@ impl Buffers {
             Buf::Tensor(t) => self.buffer_of[t]
                 .clone()
                 .expect("every tensor has a buffer"),
-            Buf::Const(c) => self.constants[c].clone(),
+            Buf::Const(c) => self.constants[c]
+                .clone()
+                .expect("a constant bound as a buffer is uploaded as one"),
             Buf::Scratch => self
                 .scratch
                 .clone()
                 .expect("the node asked for scratch memory"),
             Buf::Dummy => self.dummy.clone(),
+            Buf::Texels(_) => unreachable!("texels are bound as a texture"),
             Buf::Unbound => unreachable!("nothing is bound to an unbound slot"),
         }
+    }
+
+    /// Constant `c` as the texture its [`Buf::Texels`] passes bind.
+    pub(super) fn texels(&self, c: usize) -> wgpu::TextureView {
+        self.texels[c]
+            .as_ref()
+            .map(|(_, view)| view.clone())
+            .expect("a constant read as texels is uploaded as a texture")
     }
 
     pub(super) fn report(&self, graph: &Graph, plan: &MemoryPlan) -> MemoryReport {
@@ -138,7 +185,18 @@ impl Buffers {
         MemoryReport {
             activation_bytes: self.slots.iter().map(wgpu::Buffer::size).sum(),
             unshared_bytes,
-            weight_bytes: self.constants.iter().map(wgpu::Buffer::size).sum(),
+            weight_bytes: self
+                .constants
+                .iter()
+                .flatten()
+                .map(wgpu::Buffer::size)
+                .sum::<u64>()
+                + self
+                    .texels
+                    .iter()
+                    .flatten()
+                    .map(|(texture, _)| u64::from(texture.height()) * TEXELS_PER_ROW * 16)
+                    .sum::<u64>(),
             scratch_bytes: self.scratch.as_ref().map_or(0, wgpu::Buffer::size),
             buffers: plan.sizes.len(),
         }
@@ -162,4 +220,40 @@ pub(super) fn uploaded(
     });
     gpu.queue().write_buffer(&buffer, 0, bytes);
     buffer
+}
+
+/// `values` as an rgba32float texture, [`TEXELS_PER_ROW`] texels a row, the last row
+/// padded with zeros.
+fn texture(gpu: &Gpu, values: &[f32]) -> (wgpu::Texture, wgpu::TextureView) {
+    let rows = texel_rows(values.len() as u64) as u32;
+    let row_floats = 4 * TEXELS_PER_ROW as usize;
+    let mut padded = values.to_vec();
+    padded.resize(rows as usize * row_floats, 0.0);
+    let size = wgpu::Extent3d {
+        width: TEXELS_PER_ROW as u32,
+        height: rows,
+        depth_or_array_layers: 1,
+    };
+    let texture = gpu.device().create_texture(&wgpu::TextureDescriptor {
+        label: Some("weights as texels"),
+        size,
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    gpu.queue().write_texture(
+        texture.as_image_copy(),
+        bytemuck::cast_slice(&padded),
+        wgpu::TexelCopyBufferLayout {
+            offset: 0,
+            bytes_per_row: Some(row_floats as u32 * 4),
+            rows_per_image: Some(rows),
+        },
+        size,
+    );
+    let view = texture.create_view(&Default::default());
+    (texture, view)
 }

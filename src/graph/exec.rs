@@ -128,12 +128,15 @@ impl Executable {
         let limits = Limits {
             max_binding: gpu.max_binding(),
             alignment: gpu.binding_alignment().max(16),
+            max_texture_rows: gpu.limits().max_texture_dimension_2d.into(),
             tier: gpu.tier(),
         };
-        let buffers = Buffers::allocate(gpu, &graph, &plan, &limits)?;
+        // Planned first: how the passes bind each constant decides how it is uploaded.
+        let planned = plan_passes(&limits, &graph, &plan)?;
+        let buffers = Buffers::allocate(gpu, &graph, &plan, &limits, &planned)?;
         // The host copies of the weights are not needed once uploaded.
         graph.constants = Vec::new();
-        let nodes = record(gpu, &buffers, plan_passes(&limits, &graph, &plan)?);
+        let nodes = record(gpu, &buffers, planned);
         let memory = buffers.report(&graph, &plan);
         // The uploads leave the host now, so their staging copies are freed (and fail,
         // if they do, in this scope rather than in the first run's).
@@ -437,8 +440,13 @@ fn record(gpu: &Gpu, buffers: &Buffers, planned: Vec<Vec<Pass>>) -> Vec<Vec<Reco
                 .zip(bindings)
                 .filter(|(_, b)| b.buf != Buf::Unbound)
                 .collect();
-            let resolved: Vec<wgpu::Buffer> =
-                bound.iter().map(|(_, b)| buffers.resolve(b.buf)).collect();
+            let resolved: Vec<Resource> = bound
+                .iter()
+                .map(|(_, b)| match b.buf {
+                    Buf::Texels(c) => Resource::Texels(buffers.texels(c)),
+                    buf => Resource::Buffer(buffers.resolve(buf)),
+                })
+                .collect();
             let mut entries = vec![wgpu::BindGroupEntry {
                 binding: 0,
                 resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
@@ -451,7 +459,7 @@ fn record(gpu: &Gpu, buffers: &Buffers, planned: Vec<Vec<Pass>>) -> Vec<Vec<Reco
                 bound
                     .iter()
                     .zip(&resolved)
-                    .map(|((slot, b), buffer)| storage_entry(*slot, b, buffer)),
+                    .map(|((slot, b), resource)| entry(*slot, b, resource)),
             );
             let bind_group = gpu.device().create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some(shader.name),
@@ -501,21 +509,23 @@ fn timestamp_queries(gpu: &Gpu, nodes: usize) -> Vec<wgpu::QuerySet> {
         .collect()
 }
 
-fn storage_entry<'a>(
-    binding: u32,
-    b: &Binding,
-    buffer: &'a wgpu::Buffer,
-) -> wgpu::BindGroupEntry<'a> {
-    // Windows are rounded up to 16 bytes; never past the buffer's end.
-    let size = b.size.min(buffer.size() - b.offset);
-    wgpu::BindGroupEntry {
-        binding,
-        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+/// What one slot of a dispatch binds.
+enum Resource {
+    Buffer(wgpu::Buffer),
+    Texels(wgpu::TextureView),
+}
+
+fn entry<'a>(binding: u32, b: &Binding, resource: &'a Resource) -> wgpu::BindGroupEntry<'a> {
+    let resource = match resource {
+        Resource::Buffer(buffer) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
             buffer,
             offset: b.offset,
-            size: NonZeroU64::new(size),
+            // Windows are rounded up to 16 bytes; never past the buffer's end.
+            size: NonZeroU64::new(b.size.min(buffer.size() - b.offset)),
         }),
-    }
+        Resource::Texels(view) => wgpu::BindingResource::TextureView(view),
+    };
+    wgpu::BindGroupEntry { binding, resource }
 }
 
 type MapResult = mpsc::Receiver<std::result::Result<(), wgpu::BufferAsyncError>>;

@@ -112,6 +112,19 @@ impl Graph {
         self.nodes.iter().map(|n| n.flops).sum()
     }
 
+    /// Bytes one run moves at the least: each node reads its inputs and writes its
+    /// output once, and the constants are read once.
+    pub(crate) fn least_traffic_bytes(&self) -> u64 {
+        let len = |t: &TensorId| self.tensors[t.0].len() as u64;
+        let nodes: u64 = self
+            .nodes
+            .iter()
+            .map(|n| n.inputs.iter().map(len).sum::<u64>() + len(&n.output))
+            .sum();
+        let constants: u64 = self.constants.iter().map(|c| c.len() as u64).sum();
+        4 * (nodes + constants)
+    }
+
     pub(crate) fn add_tensor(
         &mut self,
         name: &str,

@@ -13,6 +13,12 @@ pub(crate) enum Buf {
     Tensor(usize),
     /// A constant (weights) uploaded once.
     Const(usize),
+    /// The same constant read as rgba32float texels, [`TEXELS_PER_ROW`] a row, through
+    /// `shaders/texels.wgsl`: a texel fetch gathers for all of a CPU driver's SIMD lanes
+    /// at once, where a storage load loops over them (llvmpipe: about 6x the bytes per
+    /// second). Bound as a sampled texture; uploaded as one where no pass binds the
+    /// constant as a buffer.
+    Texels(usize),
     /// Working memory private to the node being run: one buffer, which every node
     /// that needs it uses in turn, sized for the largest need (`Op::scratch`).
     Scratch,
@@ -51,11 +57,18 @@ pub(crate) enum Pass {
     },
 }
 
+/// Texels per row of a constant read as a texture ([`Buf::Texels`]): within the
+/// 2048 that every device's 2-D textures reach; mirrored by `shaders/texels.wgsl`.
+pub(crate) const TEXELS_PER_ROW: u64 = 1024;
+
 /// The device facts that pass planning depends on.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Limits {
     pub max_binding: u64,
     pub alignment: u64,
+    /// Rows of the largest 2-D texture ([`Buf::Texels`] holds `TEXELS_PER_ROW` x 4 floats
+    /// a row).
+    pub max_texture_rows: u64,
     /// Which kernels plan the heavy ops.
     pub tier: Tier,
 }
@@ -77,6 +90,33 @@ impl Limits {
             ((start_bytes - offset) / 4) as u32,
         )
     }
+}
+
+/// Binds the constant `buf` (`elems` floats) as texels ([`Buf::Texels`]), or says
+/// that the device's textures cannot hold it.
+pub(crate) fn texels(limits: &Limits, buf: Buf, elems: u64, node: &str) -> Result<Binding> {
+    let Buf::Const(c) = buf else {
+        unreachable!("only constants are read as texels")
+    };
+    let rows = texel_rows(elems);
+    if rows > limits.max_texture_rows {
+        return Err(Error::TooLarge {
+            tensor: node.to_string(),
+            bytes: elems * 4,
+            limit: limits.max_texture_rows * TEXELS_PER_ROW * 16,
+            why: "the weights this kernel reads as a texture must fit the device's largest 2-D texture",
+        });
+    }
+    Ok(Binding {
+        buf: Buf::Texels(c),
+        offset: 0,
+        size: 0,
+    })
+}
+
+/// Rows of the texture holding `elems` floats as texels.
+pub(crate) fn texel_rows(elems: u64) -> u64 {
+    elems.div_ceil(4 * TEXELS_PER_ROW).max(1)
 }
 
 /// A binding of the whole of a small buffer (weights, per-channel values).

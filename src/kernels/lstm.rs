@@ -1,14 +1,15 @@
 //! The recurrence of a bidirectional LSTM layer, one dispatch per time step (both
 //! directions), all recorded into the run's one submission: `shaders/lstm_step.wgsl`
-//! (the cpu tier: a lane per hidden unit) or `lstm_step_tiled.wgsl` (the gpu tier: 16
-//! lanes per unit reading W_hh coalesced), both on the prelude `lstm_params.wgsl`.
+//! (the cpu tier: a lane per hidden unit, W_hh read as texels) or
+//! `lstm_step_tiled.wgsl` (the gpu tier: 16 lanes per unit reading W_hh coalesced),
+//! both on the prelude `lstm_params.wgsl`.
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{Activation, BROADCAST8, wgsl};
+use super::{Activation, BROADCAST8, TEXELS, wgsl};
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
-use crate::graph::passes::{Buf, Limits, Pass, dispatch, items_per_window};
+use crate::graph::passes::{Buf, Limits, Pass, dispatch, items_per_window, texels};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 const PARAMS: &str = include_str!("../../shaders/lstm_params.wgsl");
@@ -21,12 +22,14 @@ pub(crate) static LSTM_STEP: Shader = Shader {
         let variant: &[&str] = if subgroups {
             &[
                 PARAMS,
+                TEXELS,
                 BROADCAST8,
                 include_str!("../../shaders/lstm_step_subgroup.wgsl"),
             ]
         } else {
             &[
                 PARAMS,
+                TEXELS,
                 include_str!("../../shaders/lstm_step_without_subgroups.wgsl"),
             ]
         };
@@ -203,15 +206,21 @@ impl Op for Recurrence {
             node,
             "the LSTM's input projections must fit one binding",
         )?;
-        items_per_window(
-            limits,
-            w_len,
-            node,
-            "the LSTM's recurrent weights must fit one binding",
-        )?;
+        let weights = match limits.tier {
+            Tier::Cpu => texels(limits, w_hh, w_len, node)?,
+            Tier::Gpu => {
+                items_per_window(
+                    limits,
+                    w_len,
+                    node,
+                    "the LSTM's recurrent weights must fit one binding",
+                )?;
+                limits.window(w_hh, 0, w_len).0
+            }
+        };
         let bindings = vec![
             limits.window(gates_x, 0, t * 8 * h).0,
-            limits.window(w_hh, 0, w_len).0,
+            weights,
             limits.window(cell, 0, 4 * h).0,
             limits.window(seq, 0, t * 2 * h).0,
         ];

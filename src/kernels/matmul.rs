@@ -116,6 +116,9 @@ impl Graph {
             out_shape.clone(),
             geometry.flops(),
         )?;
+        if alpha == 1.0 {
+            return self.reshape(label, product, &out_shape);
+        }
         // alpha as a one-channel affine map over the result.
         let view = self.reshape(
             &format!("{label}:product_view"),

@@ -5,6 +5,7 @@
 //! of its tensors, so that tensors larger than one storage binding are processed in
 //! several passes. A new op is one module, one shader and one line in [`SHADERS`].
 
+pub(crate) mod ceiling;
 pub mod conv2d;
 pub(crate) mod copy;
 pub(crate) mod elementwise;
@@ -22,13 +23,15 @@ use crate::gpu::{Shader, Tier};
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub(crate) const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
 pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl");
+pub(crate) const TEXELS: &str = include_str!("../../shaders/texels.wgsl");
 
 /// Every shader the kernels dispatch: the one table of them.
-pub const SHADERS: [&Shader; 16] = [
+pub const SHADERS: [&Shader; 18] = [
     &conv2d::CONV2D,
     &conv2d::CONV2D_TILED,
     &conv2d::CONV2D_SPLIT_SUM,
     &conv2d::DEPTHWISE_CONV2D,
+    &conv2d::DEPTHWISE_CONV2D_STRIPS,
     &conv2d::DEPTHWISE_CONV2D_TILED,
     &pool::MAXPOOL2D,
     &resize::RESIZE,
@@ -41,6 +44,7 @@ pub const SHADERS: [&Shader; 16] = [
     &mesh::GRID_SAMPLE,
     &mesh::GATHER_ROWS,
     &rotate::ROTATE_EQUIRECT,
+    &ceiling::CEILING,
 ];
 
 /// Every pipeline variant the kernels of `tier` compile, as `(name, WGSL)`: each of its

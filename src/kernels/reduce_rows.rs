@@ -24,7 +24,7 @@ pub(crate) struct ReduceRowsParams {
     op: u32,
     eps: f32,
     has_affine: u32,
-    _pad: u32,
+    scale: f32,
 }
 
 /// A reduction over each row of `len` elements, `rows` rows.
@@ -38,11 +38,9 @@ pub(crate) struct Rows {
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum RowOp {
     /// Weight then bias, `len` each, or none.
-    LayerNorm {
-        affine: Option<Buf>,
-        eps: f32,
-    },
-    Softmax,
+    LayerNorm { affine: Option<Buf>, eps: f32 },
+    /// Of the row times `scale`.
+    Softmax { scale: f32 },
 }
 
 impl Graph {
@@ -79,11 +77,18 @@ impl Graph {
 
     /// Softmax over the last axis.
     pub fn softmax(&mut self, label: &str, x: TensorId) -> Result<TensorId> {
+        self.scaled_softmax(label, x, 1.0)
+    }
+
+    /// Softmax over the last axis of `x * scale` (attention's `Q K^T / sqrt(d)`): each
+    /// element is scaled as it is read, rounded as a scaling node's output would be,
+    /// where that node would write and read the whole tensor once more.
+    pub fn scaled_softmax(&mut self, label: &str, x: TensorId, scale: f32) -> Result<TensorId> {
         let shape = self.shape(x).to_vec();
         let len = *shape.last().expect("non-empty");
         let rows = shape.iter().product::<usize>() / len;
         let op = Rows {
-            op: RowOp::Softmax,
+            op: RowOp::Softmax { scale },
             rows,
             len,
         };
@@ -96,9 +101,9 @@ impl Op for Rows {
         let Rows { op, rows, len } = *self;
         let (input, output) = (io.input, io.output);
         let step = items_per_window(limits, len as u64, node, "one row must fit a binding")?;
-        let (code, eps, affine) = match op {
-            RowOp::LayerNorm { affine, eps } => (0, eps, affine),
-            RowOp::Softmax => (1, 0.0, None),
+        let (code, eps, affine, scale) = match op {
+            RowOp::LayerNorm { affine, eps } => (0, eps, affine, 1.0),
+            RowOp::Softmax { scale } => (1, 0.0, None, scale),
         };
         let affine_bind = affine.map_or(DUMMY, |a| whole(a, 2 * len));
         let mut passes = Vec::new();
@@ -115,7 +120,7 @@ impl Op for Rows {
                 op: code,
                 eps,
                 has_affine: u32::from(affine.is_some()),
-                _pad: 0,
+                scale,
             };
             passes.push(dispatch(
                 &REDUCE_ROWS,

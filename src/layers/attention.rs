@@ -45,8 +45,9 @@ pub fn self_attention(g: &mut Graph, vs: &Vars, x: TensorId, heads: usize) -> Re
     let q = split(g, 0, "q")?;
     let k = split(g, 1, "k")?;
     let v = split(g, 2, "v")?;
-    let scores = g.matmul(&vs.step("scores"), q, k, true, 1.0 / (dh as f32).sqrt())?;
-    let probs = g.softmax(&vs.step("softmax"), scores)?;
+    // The scores Q K^T unscaled: the softmax scales them by 1/sqrt(dh) as it reads them.
+    let scores = g.matmul(&vs.step("scores"), q, k, true, 1.0)?;
+    let probs = g.scaled_softmax(&vs.step("softmax"), scores, 1.0 / (dh as f32).sqrt())?;
     let ctx = g.matmul(&vs.step("context"), probs, v, false, 1.0)?;
     let by_token = g.permute(&vs.step("context_by_token"), ctx, &[1, 0, 2])?;
     let merged = g.reshape(&vs.step("context_merged"), by_token, &[len, e])?;

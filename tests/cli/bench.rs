@@ -107,3 +107,53 @@ fn tiers_are_named_and_their_shaders_written() {
         assert!(!again.status.success(), "{tier}: existing files are kept");
     }
 }
+
+/// `bench --kernels --only` runs the ceilings and the rows it names: each row's bytes
+/// and its share of the roofline beside the ceilings; text that names no row is an
+/// error that says so.
+#[test]
+fn bench_kernels_reports_rooflines_of_the_rows_asked_for() {
+    let out = pano_gpu(&[
+        "bench",
+        "--kernels",
+        "--only",
+        "depthwise 3x3",
+        "--runs",
+        "1",
+        "--json",
+    ]);
+    succeeded(&out);
+    let json = String::from_utf8(out.stdout).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+    let copy = report["copy_ceiling_gbps"].as_f64().unwrap();
+    let fma = report["fma_ceiling_gflops"].as_f64().unwrap();
+    assert!(copy > 0.0 && fma > 0.0, "{json}");
+    let rows = report["kernels"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["name"].as_str().unwrap()).collect();
+    assert_eq!(names.len(), 3, "the two ceilings and one row: {names:?}");
+    assert!(names[0].starts_with("ceiling: copy") && names[1].starts_with("ceiling: FMA"));
+    assert_eq!(names[2], "depthwise 3x3 64 channels at 256x512");
+    // 64 channels of 256x512 read and written once, and the weights.
+    let mb = rows[2]["mb"].as_f64().unwrap();
+    assert!((67.1..67.2).contains(&mb), "{json}");
+    // Each ceiling is its own roofline; the row sits under it.
+    assert_eq!(rows[0]["roofline_share"].as_f64(), Some(1.0), "{json}");
+    let share = rows[2]["roofline_share"].as_f64().unwrap();
+    assert!(share > 0.0 && share.is_finite(), "{json}");
+
+    let out = pano_gpu(&[
+        "bench",
+        "--kernels",
+        "--only",
+        "no such kernel",
+        "--runs",
+        "1",
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--only \"no such kernel\": no kernel benchmark's name contains it"),
+        "{stderr}"
+    );
+}

@@ -185,6 +185,21 @@ fn layer_norm_and_softmax_rows() {
     assert_close("layer norm", &got.data, &ln, 1e-5, 1e-5);
     let got = run_one(&x, |g, x| g.softmax("y", x).unwrap());
     assert_close("softmax", &got.data, &sm, 1e-6, 1e-5);
+    // Scaling as the row is read rounds as a scaling node's output: the same bits as
+    // softmax after a channel affine map of the scale (attention's scores).
+    let scale = 1.0 / 240f32.sqrt();
+    let fused = run_one(&x, |g, x| g.scaled_softmax("y", x, scale).unwrap());
+    let unfused = run_one(&x, |g, x| {
+        let view = g.reshape("view", x, &[1, 1, rows, len]).unwrap();
+        let scaled = g.channel_affine("scaled", view, &[scale], &[0.0]).unwrap();
+        let rows_view = g.reshape("rows", scaled, &[rows, len]).unwrap();
+        g.softmax("y", rows_view).unwrap()
+    });
+    assert_eq!(
+        fused.data, unfused.data,
+        "scaled softmax against scale then softmax"
+    );
+    assert_ne!(fused.data, got.data, "the scale must change the softmax");
 }
 
 #[test]

@@ -10,7 +10,8 @@ use crate::args::{parse_size, print_json};
 /// Benchmarks (figures, not tests).
 #[derive(clap::Args)]
 pub struct Args {
-    /// GFLOP/s of the convolution and matrix kernels on ResNet-like shapes.
+    /// GFLOP/s, GB/s and roofline share of the kernels on the models' shapes, beside
+    /// the driver's copy and FMA ceilings measured in the same run.
     #[arg(long)]
     kernels: bool,
     /// The networks to run with seeded random weights (no files needed):
@@ -23,6 +24,10 @@ pub struct Args {
     /// With --model: also list the N slowest nodes.
     #[arg(long, default_value_t = 0)]
     nodes: usize,
+    /// With --kernels: only the kernels whose name contains this text (the ceilings
+    /// always run), e.g. "depthwise".
+    #[arg(long)]
+    only: Option<String>,
     /// Timed runs per benchmark (the median is reported).
     #[arg(long, default_value_t = 5)]
     runs: usize,
@@ -37,6 +42,7 @@ pub fn run(args: Args) -> Result<()> {
         model,
         res,
         nodes,
+        only,
         runs,
         json,
     } = args;
@@ -54,45 +60,74 @@ pub fn run(args: Args) -> Result<()> {
             return Ok(());
         }
     }
-    let results = pano_gpu::bench::kernels(&gpu, runs, |name| eprintln!("benchmarking {name} ..."))
-        .context("kernel benchmark")?;
+    let report = pano_gpu::bench::kernels(&gpu, runs, only.as_deref(), |name| {
+        eprintln!("benchmarking {name} ...")
+    })
+    .context("kernel benchmark")?;
+    if let Some(text) = &only
+        && report
+            .kernels
+            .iter()
+            .all(|r| r.name.starts_with("ceiling:"))
+    {
+        anyhow::bail!("--only {text:?}: no kernel benchmark's name contains it");
+    }
     let adapter = adapter_name(&gpu);
+    let ceilings = report.ceilings;
     if json {
-        let rows: Vec<serde_json::Value> = results
+        let rows: Vec<serde_json::Value> = report
+            .kernels
             .iter()
             .map(|r| {
                 serde_json::json!({
                     "name": r.name,
                     "gflop": r.flops as f64 / 1e9,
+                    "mb": r.bytes as f64 / 1e6,
                     "median_s": r.seconds,
                     "best_s": r.best_seconds,
                     "median_gflops": r.gflops(),
                     "best_gflops": r.best_gflops(),
+                    "median_gbps": r.gbps(),
+                    "roofline_share": r.roofline_share(&ceilings),
                     "timer": r.timer,
                 })
             })
             .collect();
-        let report = json!({"adapter": adapter, "tier": gpu.tier().name(), "kernels": rows});
+        let report = json!({
+            "adapter": adapter,
+            "tier": gpu.tier().name(),
+            "copy_ceiling_gbps": ceilings.copy_gbps,
+            "fma_ceiling_gflops": ceilings.fma_gflops,
+            "kernels": rows,
+        });
         print_json(&report);
     } else {
         println!("adapter: {adapter}, {} tier", gpu.tier().name());
         println!(
-            "{:<48} {:>7} {:>10} {:>10} {:>8} {:>8}",
-            "kernel", "GFLOP", "median ms", "best ms", "GFLOP/s", "best"
+            "ceilings measured now: copy {:.2} GB/s, FMA {:.2} GFLOP/s",
+            ceilings.copy_gbps, ceilings.fma_gflops
         );
-        for r in &results {
+        println!(
+            "{:<58} {:>7} {:>8} {:>10} {:>8} {:>7} {:>9}",
+            "kernel", "GFLOP", "MB", "median ms", "GFLOP/s", "GB/s", "roofline"
+        );
+        for r in &report.kernels {
             println!(
-                "{:<48} {:>7.3} {:>10.2} {:>10.2} {:>8.2} {:>8.2}",
+                "{:<58} {:>7.3} {:>8.1} {:>10.2} {:>8.2} {:>7.2} {:>8.0}%",
                 r.name,
                 r.flops as f64 / 1e9,
+                r.bytes as f64 / 1e6,
                 r.seconds * 1e3,
-                r.best_seconds * 1e3,
                 r.gflops(),
-                r.best_gflops()
+                r.gbps(),
+                100.0 * r.roofline_share(&ceilings)
             );
         }
-        if let Some(r) = results.first() {
-            println!("timer: {}", r.timer);
+        if let Some(r) = report.kernels.first() {
+            println!(
+                "timer: {}; roofline: the lower of the FMA ceiling and the copy ceiling x FLOP per byte",
+                r.timer
+            );
         }
     }
     Ok(())

@@ -178,6 +178,7 @@ mod tests {
         let l = Limits {
             max_binding: 1 << 20,
             alignment: 256,
+            max_texture_rows: 2048,
             tier: crate::gpu::Tier::Cpu,
         };
         let (b, base) = l.window(Buf::Dummy, 1000, 77);

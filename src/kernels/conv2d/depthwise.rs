@@ -1,16 +1,16 @@
 //! The plan of a depthwise convolution (groups == channels): the gpu tier's tiles
-//! staged in workgroup memory where their input fits it, else the shared kernel's
-//! interior and border sweeps.
+//! staged in workgroup memory where their input fits it, the cpu tier's strips where
+//! the kernel is at most 8x8, else the shared kernel's interior and border sweeps.
 
 use bytemuck::{Pod, Zeroable};
 
 use super::blocks::sweeps;
 use super::geometry::{Combine, ConvBuffers, ConvGeometry};
 use super::params::Segments;
-use super::shaders::{DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_TILED};
+use super::shaders::{DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_STRIPS, DEPTHWISE_CONV2D_TILED};
 use crate::error::Result;
 use crate::gpu::Tier;
-use crate::graph::passes::{DUMMY, Limits, Pass, dispatch, plane_windows, whole};
+use crate::graph::passes::{DUMMY, Limits, Pass, dispatch, plane_windows, spread, whole};
 use crate::kernels::{Activation, WindowParams};
 
 #[repr(C)]
@@ -34,6 +34,8 @@ pub(crate) struct DepthwiseConv2dParams {
     flags: u32,
 }
 
+/// The params of the gpu tier's tiles and of the cpu tier's strips (`tile_rows`: output
+/// rows per workgroup or per lane).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct DepthwiseTiledParams {
@@ -74,6 +76,52 @@ fn depthwise_tile(g: &ConvGeometry) -> Option<[usize; 3]> {
         .find(|&[_, h, w]| h * w <= DW_TILE_ELEMS)
 }
 
+/// Output columns of a cpu-tier strip, and the input columns and rows its lane can
+/// hold (depthwise_conv2d_strips.wgsl).
+const STRIP_COLS: usize = 8;
+const STRIP_SPAN: usize = 29;
+const STRIP_RING: usize = 8;
+
+/// Output rows per lane of the cpu tier's strips for `g`, or `None` where its kernel is
+/// too large for them: 32 where that leaves enough lanes to keep a CPU's cores busy.
+fn strip_rows(g: &ConvGeometry, channels: usize) -> Option<usize> {
+    let ([kh, kw], [_, sw]) = (g.window.kernel, g.window.stride);
+    if kh > STRIP_RING || kw > STRIP_RING || (STRIP_COLS - 1) * sw + kw > STRIP_SPAN {
+        return None;
+    }
+    let strips = channels * g.out_w.div_ceil(STRIP_COLS);
+    [32, 16, 8, 4, 2]
+        .into_iter()
+        .find(|&rows| strips * g.out_h.div_ceil(rows) >= 4096)
+        .or(Some(1))
+}
+
+/// The strip columns of each cpu-tier dispatch over `g`, as (first, count): where the
+/// kernel has the shader's 3x3 path, the left border strips, the interior ones (their
+/// 10 input columns inside the map) and the right border strips apart, so that no
+/// SIMD group runs both paths; else all in one.
+fn strip_sweeps(g: &ConvGeometry) -> Vec<(usize, usize)> {
+    let strips = g.out_w.div_ceil(STRIP_COLS);
+    let w = &g.window;
+    if w.kernel != [3, 3] || w.stride[1] != 1 || w.stride[0] > 2 {
+        return vec![(0, strips)];
+    }
+    let span = STRIP_COLS + 2;
+    let first = w.pad[1].div_ceil(STRIP_COLS).min(strips);
+    // Strip k is interior where 8k - pad + 10 <= w.
+    let reach = g.w + w.pad[1];
+    let end = if reach >= span {
+        (reach - span) / STRIP_COLS + 1
+    } else {
+        0
+    };
+    let end = end.clamp(first, strips);
+    [(0, first), (first, end - first), (end, strips - end)]
+        .into_iter()
+        .filter(|&(_, n)| n > 0)
+        .collect()
+}
+
 /// Plans a depthwise convolution: weights `(C, 1, kH, kW)` as given by PyTorch.
 pub(crate) fn plan_depthwise(
     limits: &Limits,
@@ -107,27 +155,44 @@ pub(crate) fn plan_depthwise(
     for win in windows {
         let (res_bind, res_base) = win.like_output.unwrap_or((DUMMY, 0));
         let bindings = vec![win.input, weights, channel, res_bind, win.output];
+        let strips = (limits.tier == Tier::Cpu)
+            .then(|| strip_rows(g, win.channels as usize))
+            .flatten();
+        let tiled = |tile_rows: usize, tile_h: usize, tile_w: usize| DepthwiseTiledParams {
+            win: g.window.params(),
+            in_base: win.in_base,
+            in_h: g.h as u32,
+            in_w: g.w as u32,
+            in_plane: (g.h * g.w) as u32,
+            out_base: win.out_base,
+            out_h: g.out_h as u32,
+            out_w: g.out_w as u32,
+            out_plane: out_plane as u32,
+            tile_rows: tile_rows as u32,
+            tile_h: tile_h as u32,
+            tile_w: tile_w as u32,
+            ch_base: win.first as u32,
+            alpha_base: if slopes { g.cout as u32 } else { 0 },
+            act: act.code(),
+            elu_alpha: act.elu_alpha(),
+            res_base,
+            flags: Combine::flag(bufs.combine),
+        };
+        if let Some(rows) = strips {
+            for (first, count) in strip_sweeps(g) {
+                let lanes = count * g.out_h.div_ceil(rows);
+                let [wx, wy] = spread(lanes.div_ceil(64) as u64, node)?;
+                passes.push(dispatch(
+                    &DEPTHWISE_CONV2D_STRIPS,
+                    &tiled(rows, first, count),
+                    bindings.clone(),
+                    [wx, wy, win.channels as u32],
+                ));
+            }
+            continue;
+        }
         if let Some([tile_rows, tile_h, tile_w]) = tile {
-            let params = DepthwiseTiledParams {
-                win: g.window.params(),
-                in_base: win.in_base,
-                in_h: g.h as u32,
-                in_w: g.w as u32,
-                in_plane: (g.h * g.w) as u32,
-                out_base: win.out_base,
-                out_h: g.out_h as u32,
-                out_w: g.out_w as u32,
-                out_plane: out_plane as u32,
-                tile_rows: tile_rows as u32,
-                tile_h: tile_h as u32,
-                tile_w: tile_w as u32,
-                ch_base: win.first as u32,
-                alpha_base: if slopes { g.cout as u32 } else { 0 },
-                act: act.code(),
-                elu_alpha: act.elu_alpha(),
-                res_base,
-                flags: Combine::flag(bufs.combine),
-            };
+            let params = tiled(tile_rows, tile_h, tile_w);
             let tiles = [g.out_w.div_ceil(DW_TILE_COLS), g.out_h.div_ceil(tile_rows)];
             passes.push(dispatch(
                 &DEPTHWISE_CONV2D_TILED,

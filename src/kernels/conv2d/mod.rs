@@ -17,7 +17,8 @@ mod weights;
 
 pub(crate) use geometry::{Combine, ConvBuffers, ConvGeometry, OutLayout};
 pub(crate) use shaders::{
-    CONV2D, CONV2D_SPLIT_SUM, CONV2D_TILED, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_TILED,
+    CONV2D, CONV2D_SPLIT_SUM, CONV2D_TILED, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_STRIPS,
+    DEPTHWISE_CONV2D_TILED,
 };
 pub(crate) use split::Split;
 use weights::fold_upsampled_rows;
@@ -415,6 +416,7 @@ mod tests {
         let limits = |tier| Limits {
             max_binding: 128 << 20,
             alignment: 256,
+            max_texture_rows: 2048,
             tier,
         };
         let act = Activation::Identity;

@@ -55,16 +55,36 @@ pub(crate) static CONV2D_SPLIT_SUM: Shader = Shader {
     },
 };
 
-/// The cpu tier's depthwise convolution; also the gpu tier's where the input of even a
-/// 2-row tile would not fit its workgroup memory (square kernels from 13 at stride 2,
-/// from 23 at stride 1).
+/// The depthwise convolution of kernels the tiers' own do not take: the cpu tier's
+/// beyond 8x8 (or 29 input columns for 8 outputs), the gpu tier's where the input of
+/// even a 2-row tile would not fit its workgroup memory (square kernels from 13 at
+/// stride 2, from 23 at stride 1).
 pub(crate) static DEPTHWISE_CONV2D: Shader = Shader {
     name: "depthwise_conv2d",
     tiers: &Tier::ALL,
     source: |_| {
         wgsl(
-            &[VEC4_LOADS],
+            &[VEC4_LOADS, DEPTHWISE_EPILOGUE],
             include_str!("../../../shaders/depthwise_conv2d.wgsl"),
+        )
+    },
+};
+
+/// The depthwise kernels' bias, activation and residual, and stores.
+const DEPTHWISE_EPILOGUE: &str = include_str!("../../../shaders/depthwise_epilogue.wgsl");
+
+/// The tiled depthwise kernels' Params and bindings.
+const DEPTHWISE_TILES: &str = include_str!("../../../shaders/depthwise_tiles.wgsl");
+
+/// The cpu tier's depthwise convolution: strips of 8 columns down which each lane
+/// keeps the input rows it reads.
+pub(crate) static DEPTHWISE_CONV2D_STRIPS: Shader = Shader {
+    name: "depthwise_conv2d_strips",
+    tiers: &[Tier::Cpu],
+    source: |_| {
+        wgsl(
+            &[DEPTHWISE_TILES, DEPTHWISE_EPILOGUE],
+            include_str!("../../../shaders/depthwise_conv2d_strips.wgsl"),
         )
     },
 };
@@ -75,7 +95,7 @@ pub(crate) static DEPTHWISE_CONV2D_TILED: Shader = Shader {
     tiers: &[Tier::Gpu],
     source: |_| {
         wgsl(
-            &[],
+            &[DEPTHWISE_TILES, DEPTHWISE_EPILOGUE],
             include_str!("../../../shaders/depthwise_conv2d_tiled.wgsl"),
         )
     },
