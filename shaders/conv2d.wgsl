@@ -2,7 +2,7 @@
 // over rows, output written with row strides). Each lane computes 8 consecutive
 // output pixels of one row (a "segment", two vec4s) for the 32 output channels of its
 // workgroup's channel group (z); their weights are laid out [group][ci][tap][32]
-// (see `group_weights` in src/kernels/conv2d/plan.rs).
+// (see `group_weights` in src/kernels/conv2d/weights.rs).
 //
 // Why this shape: on CPU drivers (llvmpipe) a storage-buffer load costs as much as
 // dozens of FMAs, whatever its width, and loops and branches cost mask bookkeeping

@@ -1,5 +1,5 @@
 // The convolution kernels' shared prelude (conv2d.wgsl, the cpu tier; conv2d_tiled.wgsl,
-// the gpu tier): Params (mirrored by `Conv2dParams` in src/kernels/conv2d/plan.rs), the
+// the gpu tier): Params (mirrored by `Conv2dParams` in src/kernels/conv2d/params.rs), the
 // epilogue flags, the bindings, and the epilogue of one output element.
 
 struct Params {
@@ -28,7 +28,7 @@ struct Params {
     co_first: u32,
     cout: u32,
     w_group_stride: u32, // vec4s between the weights of consecutive channel groups
-    // The gpu tier's split reduction (plan.rs, `Split`): reduction indices per part (all
+    // The gpu tier's split reduction (split.rs, `Split`): reduction indices per part (all
     // of them unsplit) and elements between the parts' partial sums.
     k_part: u32,
     part_stride: u32,

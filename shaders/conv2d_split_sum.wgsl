@@ -1,4 +1,4 @@
-// The gpu tier's sum of a split reduction (plan.rs, `Split`): conv2d_tiled.wgsl wrote
+// The gpu tier's sum of a split reduction (split.rs, `Split`): conv2d_tiled.wgsl wrote
 // each part's partial sums of the output block, channel-major, `part_stride` apart,
 // into the working memory bound as `src`; a thread adds one output element's parts in
 // order and applies the epilogue (conv2d_params.wgsl) into `dst`. It reads no weights:

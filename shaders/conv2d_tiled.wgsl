@@ -13,7 +13,7 @@
 // store 64 consecutive pixels (the rows layout: `store_rows`). Params, bindings and
 // the epilogue: conv2d_params.wgsl.
 //
-// A split reduction (plan.rs, `Split`; layers with too few tiles to fill a GPU) runs
+// A split reduction (split.rs, `Split`; layers with too few tiles to fill a GPU) runs
 // its parts side by side: workgroup z is part * channel-group pairs + pair, each part
 // reducing `k_part` indices and storing its raw sums `part_stride` elements after the
 // previous part's (conv2d_split_sum.wgsl adds them).

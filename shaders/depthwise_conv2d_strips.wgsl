@@ -9,10 +9,10 @@
 // 5% of a copy's bandwidth. Columns past the borders go through the padding one by one
 // (a few strips per row). The reduction runs in the order (kernel row, kernel column)
 // with padded taps reading zero, as the gpu tier's: the tiers give the same bits.
-// Interior strips of 3x3 kernels at stride 1 (most of DPC's gates) take a path with
-// the three rows and the nine taps in named registers: llvmpipe indexes private
-// arrays lane by lane, which the ring pays at every tap. The planner dispatches those
-// strips apart from the border ones, so that no SIMD group runs both paths.
+// Interior strips of 3x3 kernels at stride_w 1, stride_h 1 or 2 (most of DPC's gates)
+// take a path with the three rows and the nine taps in registers (`strip_3x3`), where
+// the ring is indexed at every tap; the planner dispatches them apart from the border
+// strips, so that no SIMD group runs both paths.
 
 @group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
 

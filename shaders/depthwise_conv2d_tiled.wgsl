@@ -12,7 +12,7 @@
 @group(0) @binding(1) var<storage, read> src: array<f32>;
 
 const TILE_COLS: u32 = 64u;
-// 8 KiB, the gpu tier's workgroup-memory floor (`Tier::Gpu`); src/kernels/conv2d/plan.rs
+// 8 KiB, the gpu tier's workgroup-memory floor (`Tier::Gpu`); src/kernels/conv2d/depthwise.rs
 // picks `tile_rows` so that the footprint fits.
 const TILE_ELEMS: u32 = 2048u;
 

@@ -1,6 +1,7 @@
 // The depthwise kernels' epilogue (depthwise_conv2d.wgsl, depthwise_conv2d_tiled.wgsl,
-// depthwise_conv2d_strips.wgsl, each with its own `p`, `channel`, `residual` and `dst`):
-// the channel's bias and activation slope, and output element `o` of the channel's
+// depthwise_conv2d_strips.wgsl; `p`, `channel`, `residual` and `dst` are the shared
+// kernel's own and the tiled kernels' from depthwise_tiles.wgsl, with the same fields):
+// the channel's bias and activation parameter, and output element `o` of the channel's
 // reduction `sum` finished and stored.
 
 // The bias and the activation's parameter (PReLU's slope, else ELU's alpha) of channel c.

@@ -60,7 +60,7 @@ fn load_one(e: u32) -> f32 {
 }
 
 // The output columns one dispatch covers, in segments of 8 pixels of a row (mirrors
-// `Segments` in src/kernels/conv2d/plan.rs; member `cols` of the kernel's Params, at
+// `Segments` in src/kernels/conv2d/params.rs; member `cols` of the kernel's Params, at
 // a 16-byte offset). Interior dispatches (border == 0) read whole runs of input rows;
 // border dispatches map every pixel through the padding. seg_a segments from col_a,
 // then seg_b from col_b; pixels at or past end_a / end_b, and the first skip_b of

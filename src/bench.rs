@@ -308,7 +308,8 @@ fn attention_input<N: Network>(name: &str) -> Result<[usize; 2]> {
 }
 
 /// Times graph `graph` over input "x": median of `runs`, of the node labelled `only`
-/// where given (else of all), and the bytes its nodes and weights move at the least.
+/// where given and the adapter has timestamps (else of the whole graph, whose FLOPs
+/// are then counted), and the bytes its nodes and weights move at the least.
 fn time_graph(
     gpu: &Gpu,
     graph: Graph,
@@ -317,7 +318,8 @@ fn time_graph(
     runs: usize,
     only: Option<&str>,
 ) -> Result<KernelBench> {
-    let counted = |label: &str| only.is_none_or(|o| o == label);
+    let profile = gpu.has_timestamps();
+    let counted = |label: &str| !profile || only.is_none_or(|o| o == label);
     let flops = graph
         .nodes
         .iter()
@@ -326,7 +328,6 @@ fn time_graph(
         .sum();
     let bytes = graph.least_traffic_bytes();
     let exe = Executable::new(gpu, graph)?;
-    let profile = gpu.has_timestamps();
     let options = RunOptions::default().profile(profile);
     exe.run(&[("x", input)], &options)?;
     let mut times = Vec::new();

@@ -78,31 +78,34 @@ impl Buffers {
             .enumerate()
             .map(|(i, &size)| storage(&format!("activations {i}"), size, copies))
             .collect();
-        let read_as_texels: HashSet<usize> = planned
-            .iter()
-            .flatten()
-            .flat_map(|pass| match pass {
-                Pass::Dispatch { bindings, .. } => bindings.as_slice(),
-                Pass::Copy { .. } => &[],
-            })
-            .filter_map(|b| match b.buf {
-                Buf::Texels(c) => Some(c),
-                _ => None,
-            })
-            .collect();
-        let read_as_buffer = |c: usize| {
-            let binds = |buf: Buf| buf == Buf::Const(c);
-            planned.iter().flatten().any(|pass| match pass {
-                Pass::Dispatch { bindings, .. } => bindings.iter().any(|b| binds(b.buf)),
-                Pass::Copy { src, dst, .. } => binds(*src) || binds(*dst),
-            }) || graph.tensors.iter().any(|t| t.constant == Some(c))
+        // How the passes read each constant: as texels, as a buffer (bindings, copies,
+        // constant tensors). One read as both is uploaded both ways.
+        let (mut read_as_texels, mut read_as_buffer) = (HashSet::new(), HashSet::new());
+        let mut note = |buf: Buf| match buf {
+            Buf::Texels(c) => {
+                read_as_texels.insert(c);
+            }
+            Buf::Const(c) => {
+                read_as_buffer.insert(c);
+            }
+            _ => {}
         };
+        for pass in planned.iter().flatten() {
+            match pass {
+                Pass::Dispatch { bindings, .. } => bindings.iter().for_each(|b| note(b.buf)),
+                Pass::Copy { src, dst, .. } => {
+                    note(*src);
+                    note(*dst);
+                }
+            }
+        }
+        read_as_buffer.extend(graph.tensors.iter().filter_map(|t| t.constant));
         let constants: Vec<Option<wgpu::Buffer>> = graph
             .constants
             .iter()
             .enumerate()
             .map(|(c, values)| {
-                (read_as_buffer(c) || !read_as_texels.contains(&c)).then(|| {
+                (read_as_buffer.contains(&c) || !read_as_texels.contains(&c)).then(|| {
                     let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
                     bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
                     // COPY_SRC: constant tensors can be tapped.

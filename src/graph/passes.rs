@@ -16,8 +16,9 @@ pub(crate) enum Buf {
     /// The same constant read as rgba32float texels, [`TEXELS_PER_ROW`] a row, through
     /// `shaders/texels.wgsl`: a texel fetch gathers for all of a CPU driver's SIMD lanes
     /// at once, where a storage load loops over them (llvmpipe: about 6x the bytes per
-    /// second). Bound as a sampled texture; uploaded as one where no pass binds the
-    /// constant as a buffer.
+    /// second). Bound as a sampled texture, uploaded as one for every constant a pass
+    /// binds so; the constant's storage buffer is then made only where something else
+    /// reads it as one.
     Texels(usize),
     /// Working memory private to the node being run: one buffer, which every node
     /// that needs it uses in turn, sized for the largest need (`Op::scratch`).

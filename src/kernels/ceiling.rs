@@ -1,13 +1,13 @@
-//! The driver's own ceilings for `bench --kernels` (`shaders/ceiling.wgsl`): a copy's bytes per second and an FMA chain's FLOP per second,
-//! measured beside the kernels so that each kernel's row reads as a share of its
-//! roofline on that driver, that day.
+//! The driver's own ceilings for `bench --kernels` (`shaders/ceiling.wgsl`): a copy's
+//! bytes per second and an FMA chain's FLOP per second, measured beside the kernels so
+//! that each kernel's row reads as a share of its roofline on that driver, that day.
 
 use bytemuck::{Pod, Zeroable};
 
 use super::wgsl;
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
-use crate::graph::passes::{Limits, Pass, dispatch, spread};
+use crate::graph::passes::{Limits, Pass, dispatch, items_per_window, spread};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static CEILING: Shader = Shader {
@@ -38,6 +38,7 @@ pub(crate) enum Ceiling {
 impl Op for Ceiling {
     fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
         let len = io.output_len as u64;
+        items_per_window(limits, len, node, "a ceiling probe must fit one binding")?;
         let vec4s = len / 4;
         // Four vec4s a lane (shaders/ceiling.wgsl).
         let workgroups = vec4s.div_ceil(4 * 64);

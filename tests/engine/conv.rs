@@ -558,6 +558,51 @@ fn depthwise_conv_spherical_padding() {
     );
 }
 
+/// The cpu tier's depthwise strips at sizes where a lane walks 32 (3x3) or 8 (7x7)
+/// output rows down its ring: an odd width, so that rows start at all four vec4
+/// alignments; the 3x3 register path at strides (1, 1) and (2, 1), beside border strips
+/// through the padding; the general ring at 7x7 stride 2.
+#[test]
+fn depthwise_conv_in_cpu_tier_strips() {
+    check_conv(
+        "depthwise 3x3, 64 channels of 64 x 253, reflect H, circular W, ELU",
+        ConvCase {
+            shape: [1, 64, 64, 253],
+            cout: 64,
+            groups: 64,
+            mode: [PadMode::Reflect, PadMode::Circular],
+            activation: Activation::Elu { alpha: 1.0 },
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 3x3 stride (2, 1), 64 channels of 130 x 250, zeros, residual",
+        ConvCase {
+            shape: [1, 64, 130, 250],
+            cout: 64,
+            groups: 64,
+            stride: [2, 1],
+            residual: true,
+            ..Default::default()
+        },
+    );
+    check_conv(
+        "depthwise 7x7 stride 2, 32 channels of 128 x 257, reflect H, circular W, gated",
+        ConvCase {
+            shape: [1, 32, 128, 257],
+            cout: 32,
+            kernel: [7, 7],
+            stride: [2, 2],
+            padding: [3, 3],
+            mode: [PadMode::Reflect, PadMode::Circular],
+            groups: 32,
+            activation: Activation::Sigmoid,
+            gate: true,
+            ..Default::default()
+        },
+    );
+}
+
 /// The gpu tier's depthwise tiles (64 columns x 8, 4 or 2 rows staged in workgroup
 /// memory): several tiles each way with ragged last ones, stride (2, 1), a 7x7
 /// stride-2 kernel (4-row tiles), one too wide for any tile (the shared kernel on the

@@ -35,7 +35,8 @@ pub(crate) struct DepthwiseConv2dParams {
 }
 
 /// The params of the gpu tier's tiles and of the cpu tier's strips (`tile_rows`: output
-/// rows per workgroup or per lane).
+/// rows per workgroup or per lane; `tile_h`, `tile_w`: the tile's input footprint, or
+/// the first strip column of the dispatch and their count).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 pub(crate) struct DepthwiseTiledParams {
@@ -76,17 +77,18 @@ fn depthwise_tile(g: &ConvGeometry) -> Option<[usize; 3]> {
         .find(|&[_, h, w]| h * w <= DW_TILE_ELEMS)
 }
 
-/// Output columns of a cpu-tier strip, and the input columns and rows its lane can
-/// hold (depthwise_conv2d_strips.wgsl).
+/// Output columns of a cpu-tier strip, the input columns its lane holds of a row, and
+/// the largest kernel side (its ring holds 8 rows, its taps 8x8:
+/// depthwise_conv2d_strips.wgsl).
 const STRIP_COLS: usize = 8;
 const STRIP_SPAN: usize = 29;
-const STRIP_RING: usize = 8;
+const STRIP_MAX_K: usize = 8;
 
 /// Output rows per lane of the cpu tier's strips for `g`, or `None` where its kernel is
 /// too large for them: 32 where that leaves enough lanes to keep a CPU's cores busy.
 fn strip_rows(g: &ConvGeometry, channels: usize) -> Option<usize> {
     let ([kh, kw], [_, sw]) = (g.window.kernel, g.window.stride);
-    if kh > STRIP_RING || kw > STRIP_RING || (STRIP_COLS - 1) * sw + kw > STRIP_SPAN {
+    if kh > STRIP_MAX_K || kw > STRIP_MAX_K || (STRIP_COLS - 1) * sw + kw > STRIP_SPAN {
         return None;
     }
     let strips = channels * g.out_w.div_ceil(STRIP_COLS);
@@ -150,7 +152,6 @@ pub(crate) fn plan_depthwise(
         g.h * g.w,
         g.out_h * g.out_w,
     )?;
-    let sweeps = sweeps(g);
     let mut passes = Vec::new();
     for win in windows {
         let (res_bind, res_base) = win.like_output.unwrap_or((DUMMY, 0));
@@ -158,6 +159,7 @@ pub(crate) fn plan_depthwise(
         let strips = (limits.tier == Tier::Cpu)
             .then(|| strip_rows(g, win.channels as usize))
             .flatten();
+        // The last two: the gpu tier's tile footprint, or the cpu tier's strip columns.
         let tiled = |tile_rows: usize, tile_h: usize, tile_w: usize| DepthwiseTiledParams {
             win: g.window.params(),
             in_base: win.in_base,
@@ -202,7 +204,7 @@ pub(crate) fn plan_depthwise(
             ));
             continue;
         }
-        for &cols in &sweeps {
+        for cols in sweeps(g) {
             let [wx, wy] = cols.workgroups(g.out_h, node)?;
             let params = DepthwiseConv2dParams {
                 win: g.window.params(),
@@ -262,5 +264,76 @@ mod tests {
         assert_eq!(depthwise_tile(&geometry(13, [2, 2])), None);
         assert_eq!(depthwise_tile(&geometry(22, [1, 1])), Some([2, 23, 85]));
         assert_eq!(depthwise_tile(&geometry(23, [1, 1])), None);
+    }
+
+    /// The strips whose 10 input columns (8k - pad .. 8k - pad + 9) lie inside the map
+    /// are dispatched apart from the border ones on each side.
+    #[test]
+    fn interior_strips_are_dispatched_apart() {
+        let geometry = |k: usize, stride: [usize; 2], pad: usize, w: usize| {
+            let window = Window2d {
+                kernel: [k, k],
+                stride,
+                pad: [pad; 2],
+                pad_end: [pad; 2],
+                mode: [crate::kernels::PadMode::Zeros; 2],
+            };
+            ConvGeometry {
+                groups: 8,
+                cin: 8,
+                cout: 8,
+                h: 16,
+                w,
+                window,
+                out_w: (w + 2 * pad - k) / stride[1] + 1,
+                ..ConvGeometry::rows(1, 8, 64, 8)
+            }
+        };
+        let interior = |g: &ConvGeometry| {
+            let strips = g.out_w.div_ceil(STRIP_COLS);
+            let inside = |k: usize| {
+                let ix0 = (k * STRIP_COLS) as i64 - g.window.pad[1] as i64;
+                ix0 >= 0 && ix0 + 10 <= g.w as i64
+            };
+            (0..strips).filter(|&k| inside(k)).collect::<Vec<_>>()
+        };
+        for (pad, w) in [
+            (1, 43),
+            (1, 8),
+            (1, 9),
+            (1, 10),
+            (0, 8),
+            (0, 9),
+            (0, 10),
+            (3, 64),
+        ] {
+            let g = geometry(3, [1, 1], pad, w);
+            let sweeps = strip_sweeps(&g);
+            // Contiguous, covering every strip once.
+            let mut next = 0;
+            for &(first, count) in &sweeps {
+                assert_eq!(first, next, "pad {pad}, width {w}: {sweeps:?}");
+                next = first + count;
+            }
+            assert_eq!(next, g.out_w.div_ceil(STRIP_COLS), "pad {pad}, width {w}");
+            // One sweep is exactly the interior strips (where there are any).
+            let want = interior(&g);
+            if !want.is_empty() {
+                let (first, count) = (want[0], want.len());
+                assert!(
+                    sweeps.contains(&(first, count)),
+                    "pad {pad}, width {w}: {sweeps:?}"
+                );
+            }
+        }
+        // Pad 1 at width 43: strip 0 reads column -1, strips 1-4 are inside, strip 5
+        // reads past column 42.
+        assert_eq!(
+            strip_sweeps(&geometry(3, [1, 1], 1, 43)),
+            [(0, 1), (1, 4), (5, 1)]
+        );
+        // Kernels without the 3x3 path: one sweep.
+        assert_eq!(strip_sweeps(&geometry(5, [1, 1], 2, 43)), [(0, 6)]);
+        assert_eq!(strip_sweeps(&geometry(3, [2, 2], 1, 43)), [(0, 3)]);
     }
 }
