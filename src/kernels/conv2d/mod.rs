@@ -437,10 +437,26 @@ mod tests {
             out_layout: OutLayout::Planar,
             ..ConvGeometry::rows(1, 8, 1, 8)
         };
-        let plan_dw =
-            |tier| planned(&plan_depthwise(&limits(tier), "dw", &depthwise, &bufs, &act).unwrap());
-        assert_eq!(plan_dw(Tier::Gpu), [("depthwise_conv2d_tiled", 0)]);
-        assert!(plan_dw(Tier::Cpu).iter().all(|p| p.0 == "depthwise_conv2d"));
+        let plan_dw = |tier, g: &ConvGeometry| {
+            let passes = planned(&plan_depthwise(&limits(tier), "dw", g, &bufs, &act).unwrap());
+            passes.into_iter().map(|p| p.0).collect::<Vec<_>>()
+        };
+        assert_eq!(plan_dw(Tier::Gpu, &depthwise), ["depthwise_conv2d_tiled"]);
+        // The cpu tier's strips: the left border, interior and right border strips of
+        // the 3x3 apart; a kernel over 8x8 on the shared kernel.
+        assert_eq!(
+            plan_dw(Tier::Cpu, &depthwise),
+            ["depthwise_conv2d_strips"; 3]
+        );
+        let large = ConvGeometry {
+            window: window(9),
+            ..depthwise
+        };
+        assert!(
+            plan_dw(Tier::Cpu, &large)
+                .iter()
+                .all(|&name| name == "depthwise_conv2d")
+        );
         // A 1x1 kernel over 64 rows (planes of 64 elements) reads vec4s on the gpu
         // tier; over 63 rows, or with a 3x3 kernel, pixel by pixel.
         let flags =
