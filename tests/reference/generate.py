@@ -955,11 +955,13 @@ def save_checkpoint(out_dir, module, config, file, zip, prefix, kwargs):
 TINY_MAX_ACTIVATION = 1 << 17
 # And, per case, those a test of the module path leaves out: for SliceNet on
 # EfficientNet, the encoder's blocks and the slicing's levels and decoder's blocks, not
-# every convolution and batch norm inside them (ResNet's are in slicenet_tiny; the
-# committed dumps stay under 25 MiB).
+# every convolution and batch norm inside them (ResNet's are in slicenet_tiny); for DPC,
+# the gated convolutions' feature branch, whose output each gated convolution's output
+# checks through (its gate_dw and gate_pw stay). The committed dumps stay under 25 MiB.
 TINY_KEEP = {"slicenet_efficientnet_tiny":
              lambda path: path.count(".") == 3 if path.startswith("feature_extractor.encoder.")
-             else path.count(".") <= 2}
+             else path.count(".") <= 2,
+             "dpc_tiny": lambda path: not path.endswith(".feature")}
 
 
 class ImageNetEncoder(nn.Module):
