@@ -1,15 +1,20 @@
 // Direct 2-D convolution with fused epilogue; also linear layers (a 1x1 convolution
 // over rows, output written with row strides). Each lane computes 8 consecutive
-// output pixels of one row (a "segment", two vec4s) for the 32 output channels of its
-// workgroup's channel group (z); their weights are laid out [group][ci][tap][32]
-// (see `group_weights` in src/kernels/conv2d/weights.rs).
+// output pixels of one row (a "segment", two vec4s) for the 32 output channels of
+// each of GROUPS_PER_LANE (1, 2 or 4: a prelude's constant) consecutive channel
+// groups from its workgroup's z; their weights are laid out [group][ci][tap][32] (see
+// `group_weights` in src/kernels/conv2d/weights.rs).
 //
 // Why this shape: on CPU drivers (llvmpipe) a storage-buffer load costs as much as
 // dozens of FMAs, whatever its width, and loops and branches cost mask bookkeeping
-// per iteration. So each run of 8 input pixels (2-3 vec4 loads) feeds 256 FMAs, the
-// 32 weights of a step are loaded once per subgroup and broadcast (where subgroups
-// exist), and each column path is one straight-line loop. On GPUs the weights are
-// the same address for every lane: a broadcast read.
+// per iteration. So each run of 8 input pixels (2-3 vec4 loads) feeds 256 FMAs per
+// channel group, the 32 weights of a step are loaded once per subgroup and broadcast
+// (where subgroups exist), and each column path is one straight-line loop. Four groups
+// a lane feed each input load to 1024 FMAs: on llvmpipe their accumulators spill to
+// the stack, which costs little beside the loads (a 3x3 convolution over 256
+// channels: 1412 ms with one group, 742 with two, 467 with four, 635 with eight; see
+// docs/kernels.md). On GPUs the weights are the same address for every lane: a
+// broadcast read.
 //
 // Interior segments (border == 0) read whole runs of the input row, never crossing
 // the left or right edge. Border segments (border == 1) map every pixel through the
@@ -97,6 +102,23 @@ fn mac(lo: ptr<function, array<vec4<f32>, 32>>, hi: ptr<function, array<vec4<f32
     (*hi)[31] = fma(b, vec4<f32>(w7.w), (*hi)[31]);
 }
 
+// One step for each of the lane's channel groups (group k's weights are w_group_stride
+// vec4s after group k-1's).
+fn mac_groups(lo0: ptr<function, array<vec4<f32>, 32>>, hi0: ptr<function, array<vec4<f32>, 32>>,
+              lo1: ptr<function, array<vec4<f32>, 32>>, hi1: ptr<function, array<vec4<f32>, 32>>,
+              lo2: ptr<function, array<vec4<f32>, 32>>, hi2: ptr<function, array<vec4<f32>, 32>>,
+              lo3: ptr<function, array<vec4<f32>, 32>>, hi3: ptr<function, array<vec4<f32>, 32>>,
+              a: vec4<f32>, b: vec4<f32>, wi: u32, sid: u32) {
+    mac(lo0, hi0, a, b, load_weights(wi, sid));
+    if (GROUPS_PER_LANE >= 2u) {
+        mac(lo1, hi1, a, b, load_weights(wi + p.w_group_stride, sid));
+    }
+    if (GROUPS_PER_LANE == 4u) {
+        mac(lo2, hi2, a, b, load_weights(wi + 2u * p.w_group_stride, sid));
+        mac(lo3, hi3, a, b, load_weights(wi + 3u * p.w_group_stride, sid));
+    }
+}
+
 fn zero_unless(v: vec4<f32>, keep: bool) -> vec4<f32> {
     return select(vec4<f32>(0.0), v, keep);
 }
@@ -110,6 +132,43 @@ fn store(co: u32, lo: vec4<f32>, hi: vec4<f32>, q: u32, live_from: u32, live: u3
     for (var i = live_from; i < live; i++) {
         store_one(co, c, alpha, select(lo[i % 4u], hi[i % 4u], i >= 4u), q + i);
     }
+}
+
+// The 32 channels of one group, from co_off on.
+fn store_group(co_off: u32, lo: ptr<function, array<vec4<f32>, 32>>,
+               hi: ptr<function, array<vec4<f32>, 32>>, q: u32, live_from: u32, live: u32) {
+    store(co_off + 0u, (*lo)[0], (*hi)[0], q, live_from, live);
+    store(co_off + 1u, (*lo)[1], (*hi)[1], q, live_from, live);
+    store(co_off + 2u, (*lo)[2], (*hi)[2], q, live_from, live);
+    store(co_off + 3u, (*lo)[3], (*hi)[3], q, live_from, live);
+    store(co_off + 4u, (*lo)[4], (*hi)[4], q, live_from, live);
+    store(co_off + 5u, (*lo)[5], (*hi)[5], q, live_from, live);
+    store(co_off + 6u, (*lo)[6], (*hi)[6], q, live_from, live);
+    store(co_off + 7u, (*lo)[7], (*hi)[7], q, live_from, live);
+    store(co_off + 8u, (*lo)[8], (*hi)[8], q, live_from, live);
+    store(co_off + 9u, (*lo)[9], (*hi)[9], q, live_from, live);
+    store(co_off + 10u, (*lo)[10], (*hi)[10], q, live_from, live);
+    store(co_off + 11u, (*lo)[11], (*hi)[11], q, live_from, live);
+    store(co_off + 12u, (*lo)[12], (*hi)[12], q, live_from, live);
+    store(co_off + 13u, (*lo)[13], (*hi)[13], q, live_from, live);
+    store(co_off + 14u, (*lo)[14], (*hi)[14], q, live_from, live);
+    store(co_off + 15u, (*lo)[15], (*hi)[15], q, live_from, live);
+    store(co_off + 16u, (*lo)[16], (*hi)[16], q, live_from, live);
+    store(co_off + 17u, (*lo)[17], (*hi)[17], q, live_from, live);
+    store(co_off + 18u, (*lo)[18], (*hi)[18], q, live_from, live);
+    store(co_off + 19u, (*lo)[19], (*hi)[19], q, live_from, live);
+    store(co_off + 20u, (*lo)[20], (*hi)[20], q, live_from, live);
+    store(co_off + 21u, (*lo)[21], (*hi)[21], q, live_from, live);
+    store(co_off + 22u, (*lo)[22], (*hi)[22], q, live_from, live);
+    store(co_off + 23u, (*lo)[23], (*hi)[23], q, live_from, live);
+    store(co_off + 24u, (*lo)[24], (*hi)[24], q, live_from, live);
+    store(co_off + 25u, (*lo)[25], (*hi)[25], q, live_from, live);
+    store(co_off + 26u, (*lo)[26], (*hi)[26], q, live_from, live);
+    store(co_off + 27u, (*lo)[27], (*hi)[27], q, live_from, live);
+    store(co_off + 28u, (*lo)[28], (*hi)[28], q, live_from, live);
+    store(co_off + 29u, (*lo)[29], (*hi)[29], q, live_from, live);
+    store(co_off + 30u, (*lo)[30], (*hi)[30], q, live_from, live);
+    store(co_off + 31u, (*lo)[31], (*hi)[31], q, live_from, live);
 }
 
 // The body of the entry point, which the variant prelude declares (conv2d_subgroup.wgsl
@@ -135,8 +194,15 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
     let ox_hi = ox_lo + vec4<u32>(4u);
     let ix_lo = vec4<i32>(ox_lo * p.win.stride_w) - vec4<i32>(p.win.pad_w);
     let ix_hi = vec4<i32>(ox_hi * p.win.stride_w) - vec4<i32>(p.win.pad_w);
-    var lo: array<vec4<f32>, 32>;
-    var hi: array<vec4<f32>, 32>;
+    // Channel group k of the lane: pixels 0-3 in lo{k}, 4-7 in hi{k} (`mac`).
+    var lo0: array<vec4<f32>, 32>;
+    var hi0: array<vec4<f32>, 32>;
+    var lo1: array<vec4<f32>, 32>;
+    var hi1: array<vec4<f32>, 32>;
+    var lo2: array<vec4<f32>, 32>;
+    var hi2: array<vec4<f32>, 32>;
+    var lo3: array<vec4<f32>, 32>;
+    var hi3: array<vec4<f32>, 32>;
     // Per kernel row, one flat loop over (ci, kx) with incremental addresses.
     let steps = p.cin * p.win.k_w;
     // Address steps when kx wraps to the next input channel.
@@ -151,13 +217,14 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
             continue;
         }
         var e = p.in_base + u32(max(iy, 0)) * p.in_w;
-        var wi = p.w_base + wg.z * p.w_group_stride + 8u * ky * p.win.k_w;
+        var wi = p.w_base + wg.z * GROUPS_PER_LANE * p.w_group_stride + 8u * ky * p.win.k_w;
         var kx = 0u;
         if (p.cols.border == 0u && p.win.stride_w == 1u) {
             e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
                 let run = load_run8(e);
-                mac(&lo, &hi, zero_unless(run[0], row), zero_unless(run[1], row), load_weights(wi, sid));
+                mac_groups(&lo0, &hi0, &lo1, &hi1, &lo2, &hi2, &lo3, &hi3,
+                           zero_unless(run[0], row), zero_unless(run[1], row), wi, sid);
                 kx += 1u;
                 let wrap = kx == p.win.k_w;
                 e += select(1u, e_wrap, wrap);
@@ -167,8 +234,9 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
         } else if (p.cols.border == 0u) {
             e += u32(ix_lo.x);
             for (var t = 0u; t < steps; t++) {
-                mac(&lo, &hi, zero_unless(load_run_stride2(e), row),
-                    zero_unless(load_run_stride2(e + 8u), row), load_weights(wi, sid));
+                mac_groups(&lo0, &hi0, &lo1, &hi1, &lo2, &hi2, &lo3, &hi3,
+                           zero_unless(load_run_stride2(e), row),
+                           zero_unless(load_run_stride2(e + 8u), row), wi, sid);
                 kx += 1u;
                 let wrap = kx == p.win.k_w;
                 e += select(1u, e_wrap, wrap);
@@ -181,10 +249,10 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
             for (var t = 0u; t < steps; t++) {
                 let a = pad_columns(ix_lo + vec4<i32>(i32(kx)));
                 let b = pad_columns(ix_hi + vec4<i32>(i32(kx)));
-                mac(&lo, &hi,
-                    border_run(e, a, (a >= vec4<i32>(0)) & live_lo & vec4<bool>(row)),
-                    border_run(e, b, (b >= vec4<i32>(0)) & live_hi & vec4<bool>(row)),
-                    load_weights(wi, sid));
+                mac_groups(&lo0, &hi0, &lo1, &hi1, &lo2, &hi2, &lo3, &hi3,
+                           border_run(e, a, (a >= vec4<i32>(0)) & live_lo & vec4<bool>(row)),
+                           border_run(e, b, (b >= vec4<i32>(0)) & live_hi & vec4<bool>(row)),
+                           wi, sid);
                 kx += 1u;
                 let wrap = kx == p.win.k_w;
                 e += select(0u, p.in_plane, wrap);
@@ -194,37 +262,13 @@ fn convolve(wg: vec3<u32>, nwg: vec3<u32>, lane: u32, sid: u32) {
         }
     }
     let q = oy * p.out_w + ox0;
-    let co_off = wg.z * 32u;
-    store(co_off + 0u, lo[0], hi[0], q, live_from, live);
-    store(co_off + 1u, lo[1], hi[1], q, live_from, live);
-    store(co_off + 2u, lo[2], hi[2], q, live_from, live);
-    store(co_off + 3u, lo[3], hi[3], q, live_from, live);
-    store(co_off + 4u, lo[4], hi[4], q, live_from, live);
-    store(co_off + 5u, lo[5], hi[5], q, live_from, live);
-    store(co_off + 6u, lo[6], hi[6], q, live_from, live);
-    store(co_off + 7u, lo[7], hi[7], q, live_from, live);
-    store(co_off + 8u, lo[8], hi[8], q, live_from, live);
-    store(co_off + 9u, lo[9], hi[9], q, live_from, live);
-    store(co_off + 10u, lo[10], hi[10], q, live_from, live);
-    store(co_off + 11u, lo[11], hi[11], q, live_from, live);
-    store(co_off + 12u, lo[12], hi[12], q, live_from, live);
-    store(co_off + 13u, lo[13], hi[13], q, live_from, live);
-    store(co_off + 14u, lo[14], hi[14], q, live_from, live);
-    store(co_off + 15u, lo[15], hi[15], q, live_from, live);
-    store(co_off + 16u, lo[16], hi[16], q, live_from, live);
-    store(co_off + 17u, lo[17], hi[17], q, live_from, live);
-    store(co_off + 18u, lo[18], hi[18], q, live_from, live);
-    store(co_off + 19u, lo[19], hi[19], q, live_from, live);
-    store(co_off + 20u, lo[20], hi[20], q, live_from, live);
-    store(co_off + 21u, lo[21], hi[21], q, live_from, live);
-    store(co_off + 22u, lo[22], hi[22], q, live_from, live);
-    store(co_off + 23u, lo[23], hi[23], q, live_from, live);
-    store(co_off + 24u, lo[24], hi[24], q, live_from, live);
-    store(co_off + 25u, lo[25], hi[25], q, live_from, live);
-    store(co_off + 26u, lo[26], hi[26], q, live_from, live);
-    store(co_off + 27u, lo[27], hi[27], q, live_from, live);
-    store(co_off + 28u, lo[28], hi[28], q, live_from, live);
-    store(co_off + 29u, lo[29], hi[29], q, live_from, live);
-    store(co_off + 30u, lo[30], hi[30], q, live_from, live);
-    store(co_off + 31u, lo[31], hi[31], q, live_from, live);
+    let co_off = wg.z * GROUPS_PER_LANE * 32u;
+    store_group(co_off, &lo0, &hi0, q, live_from, live);
+    if (GROUPS_PER_LANE >= 2u) {
+        store_group(co_off + 32u, &lo1, &hi1, q, live_from, live);
+    }
+    if (GROUPS_PER_LANE == 4u) {
+        store_group(co_off + 64u, &lo2, &hi2, q, live_from, live);
+        store_group(co_off + 96u, &lo3, &hi3, q, live_from, live);
+    }
 }

@@ -4,7 +4,7 @@
 // eight (measured 2x on llvmpipe, whose subgroups are 8 wide).
 
 fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
-    return broadcast8(w[wi + sid % 8u]);
+    return broadcast8(weights_at(wi + sid % 8u));
 }
 
 // True where `b` holds for the whole subgroup, so that lanes skip work together and

@@ -2,8 +2,9 @@
 // the eight weight vec4s of a step itself.
 
 fn load_weights(wi: u32, sid: u32) -> array<vec4<f32>, 8> {
-    return array<vec4<f32>, 8>(w[wi], w[wi + 1u], w[wi + 2u], w[wi + 3u],
-                               w[wi + 4u], w[wi + 5u], w[wi + 6u], w[wi + 7u]);
+    return array<vec4<f32>, 8>(weights_at(wi), weights_at(wi + 1u), weights_at(wi + 2u),
+                               weights_at(wi + 3u), weights_at(wi + 4u), weights_at(wi + 5u),
+                               weights_at(wi + 6u), weights_at(wi + 7u));
 }
 
 // Each lane is on its own.

@@ -341,6 +341,25 @@ fn conv_stride_2_1_circular_width_crosses_channel_blocks() {
     );
 }
 
+/// The cpu tier's lanes take one, two or four 32-channel groups (a block of one, two,
+/// or three and more): counts that leave slots of a lane empty (33: a pair with 31
+/// channels unused; 164: two fours, the second with two groups empty) and a grouped
+/// convolution of four channel groups per group.
+#[test]
+fn conv_channel_groups_a_lane() {
+    for (cout, groups) in [(33, 1), (164, 1), (200, 2)] {
+        check_conv(
+            &format!("conv 3x3, {cout} out channels in {groups} group(s)"),
+            ConvCase {
+                shape: [1, 4, 5, 19],
+                cout,
+                groups,
+                ..Default::default()
+            },
+        );
+    }
+}
+
 #[test]
 fn conv_reflect_5x5_elu() {
     check_conv(

@@ -5,12 +5,12 @@
 use super::blocks::{Steps, steps, sweeps};
 use super::geometry::{Combine, ConvBuffers, ConvGeometry, OutLayout};
 use super::params::{ACCUMULATE, Conv2dParams, EPILOGUE, INPUT_QUADS, Segments};
-use super::shaders::{CONV2D, CONV2D_TILED};
+use super::shaders::{CONV2D_TILED, cpu_conv2d_shader};
 use super::split::Split;
 use super::weights::{CO_GROUP, upsampled_rows_phase};
 use crate::error::Result;
 use crate::gpu::Tier;
-use crate::graph::passes::{DUMMY, Limits, Pass, dispatch, spread, whole};
+use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, spread, texel_rows, texels, whole};
 use crate::kernels::Activation;
 
 /// Plans the passes of a dense or grouped (not depthwise) convolution: for each
@@ -77,13 +77,17 @@ pub(crate) fn plan(
         vec![(geometry, 0, 0)]
     };
     // The gpu tier sweeps every column of a row in tiles of 64 pixels x 64 channels.
-    let (sweeps, shader) = match limits.tier {
-        Tier::Cpu => (sweeps(g), &CONV2D),
-        Tier::Gpu => {
-            let all = Segments::new(0, [0, 0, g.out_w], [0, 0, 0], 0);
-            (vec![all], &CONV2D_TILED)
-        }
+    let sweeps = match limits.tier {
+        Tier::Cpu => sweeps(g),
+        Tier::Gpu => vec![Segments::new(0, [0, 0, g.out_w], [0, 0, 0], 0)],
     };
+    // The cpu tier reads constant weights as texels where the device's textures hold
+    // them (all of them: one texture serves every pass).
+    let all_weights =
+        (g.groups * co_groups) as u64 * group_weights * if g.upsample_rows { 2 } else { 1 };
+    let texel_weights = limits.tier == Tier::Cpu
+        && matches!(bufs.weights, Buf::Const(_))
+        && texel_rows(all_weights) <= limits.max_texture_rows;
     // A 1x1 kernel at stride 1 without padding reads input element `plane + q` for
     // output pixel q: the gpu tier loads a lane's 4 pixels as one vec4 where planes
     // and the window's base are multiples of 4 elements.
@@ -132,7 +136,12 @@ pub(crate) fn plan(
                     + (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0)
                         * per_ci_weights;
                 let w_len = (blk.groups as u64 - 1) * group_weights + nci * per_ci_weights;
-                let (w_bind, w_base) = limits.window(bufs.weights, w_start, w_len);
+                let (w_bind, w_base) = if texel_weights {
+                    let texture = texels(limits, bufs.weights, all_weights, node)?;
+                    (texture, w_start as u32)
+                } else {
+                    limits.window(bufs.weights, w_start, w_len)
+                };
                 let mut flags = if i > 0 { ACCUMULATE } else { 0 };
                 if quads && in_base % 4 == 0 {
                     flags |= INPUT_QUADS;
@@ -141,11 +150,13 @@ pub(crate) fn plan(
                     flags |= EPILOGUE;
                     flags |= Combine::flag(bufs.combine);
                 }
-                // The gpu tier's workgroups take two channel groups each.
-                let workgroups_z = match limits.tier {
-                    Tier::Cpu => blk.groups,
-                    Tier::Gpu => blk.groups.div_ceil(2),
-                } as u32;
+                // The gpu tier's workgroups take two channel groups each, the cpu
+                // tier's lanes one, two or four.
+                let (shader, per_workgroup) = match limits.tier {
+                    Tier::Cpu => cpu_conv2d_shader(blk.groups, texel_weights),
+                    Tier::Gpu => (&CONV2D_TILED, 2),
+                };
+                let workgroups_z = blk.groups.div_ceil(per_workgroup) as u32;
                 for &cols in &sweeps {
                     let [wx, wy] = match limits.tier {
                         Tier::Cpu => cols.workgroups(phase.rows as usize, node)?,

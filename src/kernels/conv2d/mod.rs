@@ -17,8 +17,8 @@ mod weights;
 
 pub(crate) use geometry::{Combine, ConvBuffers, ConvGeometry, OutLayout};
 pub(crate) use shaders::{
-    CONV2D, CONV2D_SPLIT_SUM, CONV2D_TILED, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_STRIPS,
-    DEPTHWISE_CONV2D_TILED,
+    CONV2D, CONV2D_SPLIT_SUM, CONV2D_TEXELS, CONV2D_TILED, CONV2D_X2, CONV2D_X2_TEXELS, CONV2D_X4,
+    CONV2D_X4_TEXELS, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_STRIPS, DEPTHWISE_CONV2D_TILED,
 };
 pub(crate) use split::Split;
 use weights::fold_upsampled_rows;
@@ -403,7 +403,7 @@ mod tests {
     }
 
     #[test]
-    fn the_gpu_tier_plans_its_own_kernels() {
+    fn each_tier_plans_its_own_kernels() {
         let bufs = ConvBuffers {
             input: Buf::Tensor(0),
             weights: Buf::Const(0),
@@ -471,6 +471,28 @@ mod tests {
                 .iter()
                 .all(|p| p.1 & INPUT_QUADS == 0)
         );
+        // The cpu tier reads constant weights as texels where its textures hold them,
+        // runtime weights (matrix products) from their buffer; its lanes take one, two
+        // or four channel groups.
+        let names = |limits: &Limits, bufs: &ConvBuffers, cout| {
+            let g = ConvGeometry::rows(1, 16, 64, cout);
+            let passes = planned(&plan(limits, "c", &g, bufs, &act).unwrap());
+            passes.into_iter().map(|p| p.0).collect::<Vec<_>>()
+        };
+        let cpu = limits(Tier::Cpu);
+        assert_eq!(names(&cpu, &bufs, 16), ["conv2d_texels"]);
+        assert_eq!(names(&cpu, &bufs, 64), ["conv2d_x2_texels"]);
+        assert_eq!(names(&cpu, &bufs, 96), ["conv2d_x4_texels"]);
+        let runtime = ConvBuffers {
+            weights: Buf::Tensor(2),
+            ..bufs
+        };
+        assert_eq!(names(&cpu, &runtime, 96), ["conv2d_x4"]);
+        let no_textures = Limits {
+            max_texture_rows: 0,
+            ..cpu
+        };
+        assert_eq!(names(&no_textures, &bufs, 16), ["conv2d"]);
         let odd = ConvGeometry::rows(1, 16, 63, 16);
         assert_eq!(flags(Tier::Gpu, &odd), [("conv2d_tiled", EPILOGUE)]);
         let conv3 = ConvGeometry {

@@ -4,32 +4,84 @@
 //! node's module.
 
 use crate::gpu::{Shader, Tier};
-use crate::kernels::{BROADCAST8, VEC4_LOADS, wgsl};
+use crate::kernels::{BROADCAST8, TEXELS, VEC4_LOADS, wgsl};
 
 const PARAMS: &str = include_str!("../../../shaders/conv2d_params.wgsl");
 
-/// The cpu tier's convolution.
-pub(crate) static CONV2D: Shader = Shader {
-    name: "conv2d",
-    tiers: &[Tier::Cpu],
-    source: |subgroups| {
-        let variant: &[&str] = if subgroups {
-            &[
-                VEC4_LOADS,
-                PARAMS,
-                BROADCAST8,
-                include_str!("../../../shaders/conv2d_subgroup.wgsl"),
-            ]
-        } else {
-            &[
-                VEC4_LOADS,
-                PARAMS,
-                include_str!("../../../shaders/conv2d_without_subgroups.wgsl"),
-            ]
+/// The cpu tier's convolution, one static per channel groups a lane (1, 2 or 4) and
+/// weights' source (a buffer, or a constant's texels).
+macro_rules! cpu_conv2d {
+    ($static:ident, $name:literal, $groups:literal, $weights:expr) => {
+        pub(crate) static $static: Shader = Shader {
+            name: $name,
+            tiers: &[Tier::Cpu],
+            source: |subgroups| {
+                let groups_per_lane = concat!("const GROUPS_PER_LANE: u32 = ", $groups, "u;");
+                cpu_conv2d(subgroups, groups_per_lane, $weights)
+            },
         };
-        wgsl(variant, include_str!("../../../shaders/conv2d.wgsl"))
-    },
-};
+    };
+}
+
+cpu_conv2d!(CONV2D, "conv2d", 1, WEIGHTS_BUFFER);
+cpu_conv2d!(CONV2D_TEXELS, "conv2d_texels", 1, WEIGHTS_TEXELS);
+cpu_conv2d!(CONV2D_X2, "conv2d_x2", 2, WEIGHTS_BUFFER);
+cpu_conv2d!(CONV2D_X2_TEXELS, "conv2d_x2_texels", 2, WEIGHTS_TEXELS);
+cpu_conv2d!(CONV2D_X4, "conv2d_x4", 4, WEIGHTS_BUFFER);
+cpu_conv2d!(CONV2D_X4_TEXELS, "conv2d_x4_texels", 4, WEIGHTS_TEXELS);
+
+/// The cpu tier's convolution for a block of `groups` channel groups and the channel
+/// groups a lane of it takes: four from three groups on (three in four slots cost less
+/// than two pairs, measured), else as many as there are; constant weights read as
+/// texels where `texel_weights`.
+pub(crate) fn cpu_conv2d_shader(groups: usize, texel_weights: bool) -> (&'static Shader, usize) {
+    let per_lane = match groups {
+        1 => 1,
+        2 => 2,
+        _ => 4,
+    };
+    let shader = match (per_lane, texel_weights) {
+        (1, false) => &CONV2D,
+        (1, true) => &CONV2D_TEXELS,
+        (2, false) => &CONV2D_X2,
+        (2, true) => &CONV2D_X2_TEXELS,
+        (_, false) => &CONV2D_X4,
+        (_, true) => &CONV2D_X4_TEXELS,
+    };
+    (shader, per_lane)
+}
+
+const WEIGHTS_BUFFER: &str = include_str!("../../../shaders/conv2d_weights_buffer.wgsl");
+const WEIGHTS_TEXELS: &str = include_str!("../../../shaders/conv2d_weights_texels.wgsl");
+
+fn cpu_conv2d(subgroups: bool, groups_per_lane: &str, weights: &str) -> String {
+    let texels = if weights == WEIGHTS_TEXELS {
+        TEXELS
+    } else {
+        ""
+    };
+    let variant: &[&str] = if subgroups {
+        &[
+            VEC4_LOADS,
+            PARAMS,
+            texels,
+            weights,
+            groups_per_lane,
+            BROADCAST8,
+            include_str!("../../../shaders/conv2d_subgroup.wgsl"),
+        ]
+    } else {
+        &[
+            VEC4_LOADS,
+            PARAMS,
+            texels,
+            weights,
+            groups_per_lane,
+            include_str!("../../../shaders/conv2d_without_subgroups.wgsl"),
+        ]
+    };
+    wgsl(variant, include_str!("../../../shaders/conv2d.wgsl"))
+}
 
 /// The gpu tier's convolution.
 pub(crate) static CONV2D_TILED: Shader = Shader {
@@ -37,7 +89,7 @@ pub(crate) static CONV2D_TILED: Shader = Shader {
     tiers: &[Tier::Gpu],
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, PARAMS],
+            &[VEC4_LOADS, PARAMS, WEIGHTS_BUFFER],
             include_str!("../../../shaders/conv2d_tiled.wgsl"),
         )
     },
@@ -49,7 +101,7 @@ pub(crate) static CONV2D_SPLIT_SUM: Shader = Shader {
     tiers: &[Tier::Gpu],
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, PARAMS],
+            &[VEC4_LOADS, PARAMS, WEIGHTS_BUFFER],
             include_str!("../../../shaders/conv2d_split_sum.wgsl"),
         )
     },
