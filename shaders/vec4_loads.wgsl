@@ -34,6 +34,23 @@ fn load_run8(e: u32) -> array<vec4<f32>, 2> {
     return array<vec4<f32>, 2>(shift_run(a, b, s), shift_run(b, c, s));
 }
 
+// The four aligned vec4s from the one holding element e: the runs of 8 at e .. e+5
+// lie in them (`run8_in`), so a row's three taps share four loads (3-wide kernels).
+fn load_vec4s4(e: u32) -> array<vec4<f32>, 4> {
+    let i = e / 4u;
+    return array<vec4<f32>, 4>(src[i], src[i + 1u], src[i + 2u], src[i + 3u]);
+}
+
+// Elements j .. j+7 (j < 8) of the 16 in `v`, as two vec4s.
+fn run8_in(v: array<vec4<f32>, 4>, j: u32) -> array<vec4<f32>, 2> {
+    let up = j >= 4u;
+    let a = select(v[0], v[1], up);
+    let b = select(v[1], v[2], up);
+    let c = select(v[2], v[3], up);
+    let s = j % 4u;
+    return array<vec4<f32>, 2>(shift_run(a, b, s), shift_run(b, c, s));
+}
+
 // Elements e, e+2, e+4, e+6 (stride-2 convolutions).
 fn load_run_stride2(e: u32) -> vec4<f32> {
     let a = src[e / 4u];
