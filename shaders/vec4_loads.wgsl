@@ -51,6 +51,13 @@ fn run8_in(v: array<vec4<f32>, 4>, j: u32) -> array<vec4<f32>, 2> {
     return array<vec4<f32>, 2>(shift_run(a, b, s), shift_run(b, c, s));
 }
 
+// Elements s, s+2, s+4, s+6 (s < 4) of the 12 in a, b, c.
+fn stride2_shift(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, s: u32) -> vec4<f32> {
+    let v = select(vec4<f32>(a.xz, b.xz), vec4<f32>(a.yw, b.yw), s == 1u);
+    let v2 = select(v, vec4<f32>(a.z, b.x, b.z, c.x), s == 2u);
+    return select(v2, vec4<f32>(a.w, b.y, b.w, c.y), s == 3u);
+}
+
 // Elements e, e+2, e+4, e+6 (stride-2 convolutions).
 fn load_run_stride2(e: u32) -> vec4<f32> {
     let a = src[e / 4u];
@@ -60,9 +67,30 @@ fn load_run_stride2(e: u32) -> vec4<f32> {
     if (s >= 2u) {
         c = src[e / 4u + 2u];
     }
-    let v = select(vec4<f32>(a.xz, b.xz), vec4<f32>(a.yw, b.yw), s == 1u);
-    let v2 = select(v, vec4<f32>(a.z, b.x, b.z, c.x), s == 2u);
-    return select(v2, vec4<f32>(a.w, b.y, b.w, c.y), s == 3u);
+    return stride2_shift(a, b, c, s);
+}
+
+// The six aligned vec4s from the one holding element e: the stride-2 runs of 8 from
+// e .. e+9 lie in them (`stride2_in`), so a row's taps (up to 7 wide) share six loads.
+fn load_vec4s6(e: u32) -> array<vec4<f32>, 6> {
+    let i = e / 4u;
+    return array<vec4<f32>, 6>(src[i], src[i + 1u], src[i + 2u], src[i + 3u], src[i + 4u],
+                               src[i + 5u]);
+}
+
+// Elements j, j+2, .., j+14 (j < 10) of the 24 in `v`, as two vec4s.
+fn stride2_in(v: array<vec4<f32>, 6>, j: u32) -> array<vec4<f32>, 2> {
+    let q = j / 4u;
+    let one = q >= 1u;
+    let two = q == 2u;
+    let a = select(select(v[0], v[1], one), v[2], two);
+    let b = select(select(v[1], v[2], one), v[3], two);
+    let c = select(select(v[2], v[3], one), v[4], two);
+    let d = select(select(v[3], v[4], one), v[5], two);
+    // Where q is 2, j is 8 or 9 and the runs need no third vector.
+    let f = select(v[4], v[5], one);
+    let s = j % 4u;
+    return array<vec4<f32>, 2>(stride2_shift(a, b, c, s), stride2_shift(c, d, f, s));
 }
 
 // Element e alone.
