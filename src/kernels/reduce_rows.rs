@@ -2,7 +2,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::wgsl;
+use super::{VEC4_LOADS, wgsl};
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, items_per_window, spread, whole};
@@ -11,7 +11,7 @@ use crate::graph::{Graph, NodeIo, Op, TensorId};
 pub(crate) static REDUCE_ROWS: Shader = Shader {
     name: "reduce_rows",
     tiers: &Tier::ALL,
-    source: |_| wgsl(&[], include_str!("../../shaders/reduce_rows.wgsl")),
+    source: |_| wgsl(&[VEC4_LOADS], include_str!("../../shaders/reduce_rows.wgsl")),
 };
 
 #[repr(C)]

@@ -153,7 +153,14 @@ fn resize_nearest_and_bilinear() {
 
 #[test]
 fn layer_norm_and_softmax_rows() {
-    let (rows, len) = (7, 131);
+    // Rows the kernel holds in registers (odd: runs of four straddle rows) and rows
+    // past 4096 elements, read once per pass.
+    for (rows, len) in [(7, 131), (3, 4099)] {
+        layer_norm_and_softmax(rows, len);
+    }
+}
+
+fn layer_norm_and_softmax(rows: usize, len: usize) {
     let mut data = random(51, rows * len);
     // A large offset: the two-pass variance and max-subtracted softmax stay accurate.
     data.iter_mut().for_each(|v| *v = *v * 30.0 + 50.0);

@@ -1,5 +1,5 @@
 //! The dense kernels' parameters as `shaders/conv2d_params.wgsl` declares them, their
-//! flags, and the column sweep (`Segments` of `shaders/vec4_loads.wgsl`) that the cpu
+//! flags, and the column sweep (`Segments` of `shaders/conv_columns.wgsl`) that the cpu
 //! tier's dense and depthwise kernels share. Apart because they mirror the shaders
 //! field for field.
 
@@ -46,7 +46,7 @@ pub(crate) struct Conv2dParams {
 }
 
 /// One dispatch's sweep over the output columns (mirror of `Segments` in
-/// shaders/vec4_loads.wgsl): border path or not, ranges a and b as first column,
+/// shaders/conv_columns.wgsl): border path or not, ranges a and b as first column,
 /// segments of 8 and end, and the pixels of range b's segments that range a covers.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]

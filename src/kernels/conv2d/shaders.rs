@@ -7,6 +7,7 @@ use crate::gpu::{Shader, Tier};
 use crate::kernels::{BROADCAST8, TEXELS, VEC4_LOADS, wgsl};
 
 const PARAMS: &str = include_str!("../../../shaders/conv2d_params.wgsl");
+const COLUMNS: &str = include_str!("../../../shaders/conv_columns.wgsl");
 
 /// The cpu tier's convolution, one static per channel groups a lane (1, 2 or 4) and
 /// weights' source (a buffer, or a constant's texels).
@@ -63,6 +64,7 @@ fn cpu_conv2d(subgroups: bool, groups_per_lane: &str, weights: &str) -> String {
     let variant: &[&str] = if subgroups {
         &[
             VEC4_LOADS,
+            COLUMNS,
             PARAMS,
             texels,
             weights,
@@ -73,6 +75,7 @@ fn cpu_conv2d(subgroups: bool, groups_per_lane: &str, weights: &str) -> String {
     } else {
         &[
             VEC4_LOADS,
+            COLUMNS,
             PARAMS,
             texels,
             weights,
@@ -89,7 +92,7 @@ pub(crate) static CONV2D_TILED: Shader = Shader {
     tiers: &[Tier::Gpu],
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, PARAMS, WEIGHTS_BUFFER],
+            &[VEC4_LOADS, COLUMNS, PARAMS, WEIGHTS_BUFFER],
             include_str!("../../../shaders/conv2d_tiled.wgsl"),
         )
     },
@@ -101,7 +104,7 @@ pub(crate) static CONV2D_SPLIT_SUM: Shader = Shader {
     tiers: &[Tier::Gpu],
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, PARAMS, WEIGHTS_BUFFER],
+            &[VEC4_LOADS, COLUMNS, PARAMS, WEIGHTS_BUFFER],
             include_str!("../../../shaders/conv2d_split_sum.wgsl"),
         )
     },
@@ -116,7 +119,7 @@ pub(crate) static DEPTHWISE_CONV2D: Shader = Shader {
     tiers: &Tier::ALL,
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, DEPTHWISE_EPILOGUE],
+            &[VEC4_LOADS, COLUMNS, DEPTHWISE_EPILOGUE],
             include_str!("../../../shaders/depthwise_conv2d.wgsl"),
         )
     },
