@@ -9,7 +9,7 @@ struct Params {
     in_plane: u32,
     out_base: u32,
     out_w: u32,
-    npix: u32,
+    lanes: u32,      // per channel: a lane per output
     out_plane: u32,
 }
 
@@ -21,7 +21,7 @@ struct Params {
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
         @builtin(local_invocation_index) lane: u32) {
     let q = flat_workgroup(wg, nwg) * 64u + lane;
-    if (q >= p.npix) {
+    if (q >= p.lanes) {
         return;
     }
     let c = wg.z;

@@ -239,8 +239,9 @@ pub(crate) fn plane_windows(
 }
 
 /// The passes of a kernel that maps each `in_plane`-element channel plane of `input`
-/// to an `out_plane`-element plane of `output`, one lane per output element, one
-/// channel per workgroup row: one dispatch per window of planes, `params` per window.
+/// to an `out_plane`-element plane of `output`, `lanes_per_plane` lanes per plane (one
+/// per output element, or per run of them), one channel per workgroup row: one
+/// dispatch per window of planes, `params` per window.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn plane_passes<P: bytemuck::Pod>(
     limits: &Limits,
@@ -250,9 +251,10 @@ pub(crate) fn plane_passes<P: bytemuck::Pod>(
     batch: usize,
     channels: usize,
     (in_plane, out_plane): (usize, usize),
+    lanes_per_plane: usize,
     params: impl Fn(&PlaneWindow) -> P,
 ) -> Result<Vec<Pass>> {
-    let [wx, wy] = spread((out_plane as u64).div_ceil(64), node)?;
+    let [wx, wy] = spread((lanes_per_plane as u64).div_ceil(64), node)?;
     let windows = plane_windows(
         limits,
         node,

@@ -26,7 +26,7 @@ pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl"
 pub(crate) const TEXELS: &str = include_str!("../../shaders/texels.wgsl");
 
 /// Every shader the kernels dispatch: the one table of them.
-pub const SHADERS: [&Shader; 23] = [
+pub const SHADERS: [&Shader; 24] = [
     &conv2d::CONV2D,
     &conv2d::CONV2D_TEXELS,
     &conv2d::CONV2D_X2,
@@ -39,6 +39,7 @@ pub const SHADERS: [&Shader; 23] = [
     &conv2d::DEPTHWISE_CONV2D_STRIPS,
     &conv2d::DEPTHWISE_CONV2D_TILED,
     &pool::MAXPOOL2D,
+    &pool::MAXPOOL2D_RUNS,
     &resize::RESIZE,
     &elementwise::ELEMENTWISE,
     &elementwise::ELEMENTWISE_IN_PLACE,

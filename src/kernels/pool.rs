@@ -1,8 +1,10 @@
-//! `shaders/maxpool2d.wgsl`: max pooling with -inf (zeros mode), circular or reflect padding.
+//! Max pooling with -inf (zeros mode), circular or reflect padding:
+//! `shaders/maxpool2d_runs.wgsl` on the cpu tier (a lane per run of 8 outputs),
+//! `maxpool2d.wgsl` on the gpu tier (a lane per output).
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{PadMode, Window2d, WindowParams, slide, wgsl};
+use super::{PadMode, VEC4_LOADS, Window2d, WindowParams, slide, wgsl};
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Limits, Pass, plane_passes};
@@ -10,9 +12,23 @@ use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static MAXPOOL2D: Shader = Shader {
     name: "maxpool2d",
-    tiers: &Tier::ALL,
+    tiers: &[Tier::Gpu],
     source: |_| wgsl(&[], include_str!("../../shaders/maxpool2d.wgsl")),
 };
+
+pub(crate) static MAXPOOL2D_RUNS: Shader = Shader {
+    name: "maxpool2d_runs",
+    tiers: &[Tier::Cpu],
+    source: |_| {
+        wgsl(
+            &[VEC4_LOADS],
+            include_str!("../../shaders/maxpool2d_runs.wgsl"),
+        )
+    },
+};
+
+/// Outputs per lane of the cpu tier's kernel.
+const RUN: usize = 8;
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -24,7 +40,7 @@ pub(crate) struct MaxPool2dParams {
     in_plane: u32,
     out_base: u32,
     out_w: u32,
-    npix: u32,
+    lanes: u32,
     out_plane: u32,
 }
 
@@ -83,14 +99,19 @@ impl Op for PoolGeometry {
     fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
         let g = self;
         let out_plane = g.out_h * g.out_w;
+        let (shader, lanes) = match limits.tier {
+            Tier::Cpu => (&MAXPOOL2D_RUNS, g.out_h * g.out_w.div_ceil(RUN)),
+            Tier::Gpu => (&MAXPOOL2D, out_plane),
+        };
         plane_passes(
             limits,
             node,
-            &MAXPOOL2D,
+            shader,
             (io.input, io.output),
             g.batch,
             g.channels,
             (g.h * g.w, out_plane),
+            lanes,
             |win| MaxPool2dParams {
                 in_base: win.in_base,
                 in_h: g.h as u32,
@@ -98,7 +119,7 @@ impl Op for PoolGeometry {
                 in_plane: (g.h * g.w) as u32,
                 out_base: win.out_base,
                 out_w: g.out_w as u32,
-                npix: out_plane as u32,
+                lanes: lanes as u32,
                 out_plane: out_plane as u32,
                 win: g.window.params(),
             },

@@ -11,7 +11,12 @@ use crate::graph::{Graph, NodeIo, Op, TensorId};
 pub(crate) static REDUCE_ROWS: Shader = Shader {
     name: "reduce_rows",
     tiers: &Tier::ALL,
-    source: |_| wgsl(&[VEC4_LOADS], include_str!("../../shaders/reduce_rows.wgsl")),
+    source: |_| {
+        wgsl(
+            &[VEC4_LOADS],
+            include_str!("../../shaders/reduce_rows.wgsl"),
+        )
+    },
 };
 
 #[repr(C)]

@@ -133,6 +133,7 @@ impl Op for ResizeGeometry {
             g.batch,
             g.channels,
             (g.h * g.w, out_plane),
+            out_plane,
             |win| ResizeParams {
                 in_base: win.in_base,
                 in_h: g.h as u32,

@@ -76,6 +76,7 @@ impl Op for RotateGeometry {
             g.batch,
             g.channels,
             (plane, plane),
+            plane,
             |win| RotateParams {
                 m: g.m.map(|[a, b, c]| [a, b, c, 0.0]),
                 in_base: win.in_base,

@@ -36,14 +36,33 @@ fn maxpool_cpu(x: &HostTensor, k: usize, s: usize, p: usize, mode: [PadMode; 2])
 
 #[test]
 fn max_pool_padding_modes() {
-    let x = HostTensor::new(&[2, 3, 7, 9], random(31, 2 * 3 * 63));
-    for mode in [[PadMode::Zeros; 2], [PadMode::Reflect, PadMode::Circular]] {
-        let want = maxpool_cpu(&x, 3, 2, 1, mode);
-        let got = run_one(&x, |g, x| {
-            g.max_pool2d("y", x, [3, 3], [2, 2], [1, 1], mode).unwrap()
-        });
-        assert_eq!(got.shape, vec![2, 3, 4, 5]);
-        assert_eq!(got.data, want, "max pool {mode:?}");
+    // (shape, kernel, stride, pad): runs of 8 outputs all at the borders, then rows
+    // (odd widths: not on vec4s) with interior runs at stride 2 and 1, to the widest
+    // kernel the cpu tier's interior path takes at each stride.
+    let cases = [
+        ([2, 3, 7, 9], 3, 2, 1),
+        ([1, 2, 9, 70], 3, 2, 1),
+        ([1, 2, 11, 91], 7, 2, 3),
+        ([1, 2, 6, 37], 3, 1, 1),
+        ([1, 1, 7, 45], 5, 1, 2),
+    ];
+    for (i, (shape, k, s, p)) in cases.into_iter().enumerate() {
+        let x = HostTensor::new(&shape, random(31 + i as u64, shape.iter().product()));
+        for mode in [[PadMode::Zeros; 2], [PadMode::Reflect, PadMode::Circular]] {
+            let want = maxpool_cpu(&x, k, s, p, mode);
+            for device in tiers() {
+                let got = run_graph_on(device, &[("x", &x)], |g, ids| {
+                    g.max_pool2d("y", ids[0], [k, k], [s, s], [p, p], mode)
+                        .unwrap()
+                });
+                let out = |n: usize| (n + 2 * p - k) / s + 1;
+                assert_eq!(
+                    got.shape,
+                    vec![shape[0], shape[1], out(shape[2]), out(shape[3])]
+                );
+                assert_eq!(got.data, want, "max pool {shape:?} k{k} s{s} {mode:?}");
+            }
+        }
     }
 }
 
