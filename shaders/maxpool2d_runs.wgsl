@@ -1,31 +1,14 @@
-// The cpu tier's 2-D max pooling (maxpool2d.wgsl's Params and padding): each lane
-// takes a run of 8 consecutive outputs of a row. Where the run's windows lie inside
-// the row (stride 1 with kernels up to 5 wide, stride 2 up to 7), each input row of
-// the window is four or six vec4 loads for all its taps (vec4_loads.wgsl), where a
-// lane per output loads every tap alone: llvmpipe pays per load, not per float.
-// Runs at the row's ends go through the padding one element at a time.
+// The cpu tier's 2-D max pooling (maxpool2d_params.wgsl): each lane takes a run of 8
+// consecutive outputs of a row. Where the run's windows lie inside the row (stride 1
+// with kernels up to 5 wide, stride 2 up to 7), each input row of the window is four
+// or six vec4 loads for all its taps (vec4_loads.wgsl), where a lane per output loads
+// every tap alone (a 3x3 at stride 2: 18 vec4 loads for 8 outputs against 72 scalar
+// ones; DPC's pool 181 -> 121-137 ms on llvmpipe). Runs at the row's ends go through
+// the padding one element at a time.
 
-struct Params {
-    win: Window,
-    in_base: u32,
-    in_h: u32,
-    in_w: u32,
-    in_plane: u32,
-    out_base: u32,
-    out_w: u32,
-    lanes: u32,      // per channel: out_h x ceil(out_w / 8), a lane per run
-    out_plane: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
 
 const RUN: u32 = 8u;
-
-fn minus_infinity() -> f32 {
-    return -bitcast<f32>(0x7f800000u);
-}
 
 @compute @workgroup_size(64)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -10,10 +10,12 @@ use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Limits, Pass, plane_passes};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
+const PARAMS: &str = include_str!("../../shaders/maxpool2d_params.wgsl");
+
 pub(crate) static MAXPOOL2D: Shader = Shader {
     name: "maxpool2d",
     tiers: &[Tier::Gpu],
-    source: |_| wgsl(&[], include_str!("../../shaders/maxpool2d.wgsl")),
+    source: |_| wgsl(&[PARAMS], include_str!("../../shaders/maxpool2d.wgsl")),
 };
 
 pub(crate) static MAXPOOL2D_RUNS: Shader = Shader {
@@ -21,7 +23,7 @@ pub(crate) static MAXPOOL2D_RUNS: Shader = Shader {
     tiers: &[Tier::Cpu],
     source: |_| {
         wgsl(
-            &[VEC4_LOADS],
+            &[PARAMS, VEC4_LOADS],
             include_str!("../../shaders/maxpool2d_runs.wgsl"),
         )
     },

@@ -61,29 +61,25 @@ fn cpu_conv2d(subgroups: bool, groups_per_lane: &str, weights: &str) -> String {
     } else {
         ""
     };
-    let variant: &[&str] = if subgroups {
-        &[
-            VEC4_LOADS,
-            COLUMNS,
-            PARAMS,
-            texels,
-            weights,
-            groups_per_lane,
+    let mut variant = vec![
+        VEC4_LOADS,
+        COLUMNS,
+        PARAMS,
+        texels,
+        weights,
+        groups_per_lane,
+    ];
+    if subgroups {
+        variant.extend([
             BROADCAST8,
             include_str!("../../../shaders/conv2d_subgroup.wgsl"),
-        ]
+        ]);
     } else {
-        &[
-            VEC4_LOADS,
-            COLUMNS,
-            PARAMS,
-            texels,
-            weights,
-            groups_per_lane,
-            include_str!("../../../shaders/conv2d_without_subgroups.wgsl"),
-        ]
-    };
-    wgsl(variant, include_str!("../../../shaders/conv2d.wgsl"))
+        variant.push(include_str!(
+            "../../../shaders/conv2d_without_subgroups.wgsl"
+        ));
+    }
+    wgsl(&variant, include_str!("../../../shaders/conv2d.wgsl"))
 }
 
 /// The gpu tier's convolution.
