@@ -12,7 +12,7 @@
 
 use std::collections::BTreeMap;
 use std::ffi::CStr;
-use std::process::Command;
+use std::process::{Command, Stdio};
 
 use ash::vk;
 use pano_gpu::Tier;
@@ -35,9 +35,10 @@ fn gpu_tier_shaders_fit_amds_register_file() {
         eprintln!("skipped: RADV is not installed (apt-get install mesa-vulkan-drivers)");
         return;
     };
-    let mut failures = Vec::new();
-    for family in FAMILIES {
-        let out = Command::new(std::env::current_exe().unwrap())
+    // Both families at once: AMD's compiler takes minutes over the cpu tier's
+    // convolutions (thousands of spilled registers), one core each.
+    let children = FAMILIES.map(|family| {
+        Command::new(std::env::current_exe().unwrap())
             .args([
                 "--exact",
                 "gpu_tier_shaders_fit_amds_register_file",
@@ -46,8 +47,14 @@ fn gpu_tier_shaders_fit_amds_register_file() {
             .env("PANO_SHADER_STATS_FAMILY", family)
             .env("RADV_FORCE_FAMILY", family)
             .env("VK_ICD_FILENAMES", &icd)
-            .output()
-            .unwrap();
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    });
+    let mut failures = Vec::new();
+    for (family, child) in FAMILIES.into_iter().zip(children) {
+        let out = child.wait_with_output().unwrap();
         let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success(),
