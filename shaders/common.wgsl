@@ -70,6 +70,10 @@ fn activate(x: f32, act: u32, alpha: f32) -> f32 {
     }
 }
 
+fn minus_infinity() -> f32 {
+    return -bitcast<f32>(0x7f800000u);
+}
+
 // Workgroups are spread over x and y when one dimension's 65535 is not enough.
 fn flat_workgroup(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return wg.x + wg.y * nwg.x;

@@ -18,8 +18,8 @@
 //
 // Interior segments (border == 0) read whole runs of the input row, never crossing
 // the left or right edge: for 3-wide kernels at stride 1, four vec4 loads per input
-// channel and kernel row serve all three taps (a 3x3 over 256 channels: 467 -> 428
-// ms), and at stride 2 six serve up to seven taps (a 7x7 stem: 345 -> 220 ms).
+// channel and kernel row serve all three taps, and at stride 2 six serve up to seven
+// taps (a 7x7 stem: 345 -> 220 ms).
 // Border segments (border == 1) map every pixel through the padding (zeros, circular,
 // reflect) with scalar loads; they are a few columns per row, dispatched separately
 // so the two paths never diverge inside a SIMD group.

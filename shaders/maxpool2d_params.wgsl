@@ -19,7 +19,3 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(2) var<storage, read_write> dst: array<f32>;
-
-fn minus_infinity() -> f32 {
-    return -bitcast<f32>(0x7f800000u);
-}

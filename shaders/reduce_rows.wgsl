@@ -90,10 +90,6 @@ fn store_run(base: u32, i: u32, v: vec4<f32>) {
     }
 }
 
-fn minus_infinity() -> f32 {
-    return -bitcast<f32>(0x7f800000u);
-}
-
 // Two passes over the held row (mean, then the biased variance about it) for accuracy.
 fn layer_norm_held(base_in: u32, base_out: u32, lane: u32) {
     let runs = (p.len + 255u) / 256u;

@@ -88,6 +88,11 @@ pub(crate) fn plan(
     let texel_weights = limits.tier == Tier::Cpu
         && matches!(bufs.weights, Buf::Const(_))
         && texel_rows(all_weights) <= limits.max_texture_rows;
+    let texture = if texel_weights {
+        Some(texels(limits, bufs.weights, all_weights, node)?)
+    } else {
+        None
+    };
     // A 1x1 kernel at stride 1 without padding reads input element `plane + q` for
     // output pixel q: the gpu tier loads a lane's 4 pixels as one vec4 where planes
     // and the window's base are multiples of 4 elements.
@@ -136,11 +141,9 @@ pub(crate) fn plan(
                     + (((blk.group * co_groups + blk.co_group) * cin_g) as u64 + ci0)
                         * per_ci_weights;
                 let w_len = (blk.groups as u64 - 1) * group_weights + nci * per_ci_weights;
-                let (w_bind, w_base) = if texel_weights {
-                    let texture = texels(limits, bufs.weights, all_weights, node)?;
-                    (texture, w_start as u32)
-                } else {
-                    limits.window(bufs.weights, w_start, w_len)
+                let (w_bind, w_base) = match texture {
+                    Some(texture) => (texture, w_start as u32),
+                    None => limits.window(bufs.weights, w_start, w_len),
                 };
                 let mut flags = if i > 0 { ACCUMULATE } else { 0 };
                 if quads && in_base % 4 == 0 {
