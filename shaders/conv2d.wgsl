@@ -3,7 +3,9 @@
 // output pixels of one row (a "segment", two vec4s) for the 32 output channels of
 // each of GROUPS_PER_LANE (1, 2 or 4: a prelude's constant) consecutive channel
 // groups from its workgroup's z; their weights are laid out [group][ci][tap][32] (see
-// `group_weights` in src/kernels/conv2d/weights.rs).
+// `group_weights` in src/kernels/conv2d/weights.rs). Where LANE_CHANNELS (the other
+// prelude constant) is 8, a lane computes only its group's first 8 channels: blocks
+// of 1-8 channels (DPC's head, 8 -> 1) then skip 24 channels' FMAs.
 //
 // Why this shape: on CPU drivers (llvmpipe) a storage-buffer load costs as much as
 // dozens of FMAs, whatever its width, and loops and branches cost mask bookkeeping
@@ -55,6 +57,9 @@ fn mac(lo: ptr<function, array<vec4<f32>, 32>>, hi: ptr<function, array<vec4<f32
     (*hi)[6] = fma(b, vec4<f32>(w1.z), (*hi)[6]);
     (*lo)[7] = fma(a, vec4<f32>(w1.w), (*lo)[7]);
     (*hi)[7] = fma(b, vec4<f32>(w1.w), (*hi)[7]);
+    if (LANE_CHANNELS == 8u) {
+        return;
+    }
     (*lo)[8] = fma(a, vec4<f32>(w2.x), (*lo)[8]);
     (*hi)[8] = fma(b, vec4<f32>(w2.x), (*hi)[8]);
     (*lo)[9] = fma(a, vec4<f32>(w2.y), (*lo)[9]);
@@ -148,6 +153,9 @@ fn store_group(co_off: u32, lo: ptr<function, array<vec4<f32>, 32>>,
     store(co_off + 5u, (*lo)[5], (*hi)[5], q, live_from, live);
     store(co_off + 6u, (*lo)[6], (*hi)[6], q, live_from, live);
     store(co_off + 7u, (*lo)[7], (*hi)[7], q, live_from, live);
+    if (LANE_CHANNELS == 8u) {
+        return;
+    }
     store(co_off + 8u, (*lo)[8], (*hi)[8], q, live_from, live);
     store(co_off + 9u, (*lo)[9], (*hi)[9], q, live_from, live);
     store(co_off + 10u, (*lo)[10], (*hi)[10], q, live_from, live);

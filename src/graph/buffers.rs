@@ -5,7 +5,7 @@ use std::collections::HashSet;
 
 use super::Graph;
 use super::memory::MemoryPlan;
-use super::passes::{Buf, Limits, Pass, TEXELS_PER_ROW, texel_rows};
+use super::passes::{Binding, Buf, Limits, Pass, TEXELS_PER_ROW, texel_rows, whole};
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 
@@ -19,7 +19,7 @@ pub struct MemoryReport {
     /// Bytes of weights and other constants.
     pub weight_bytes: u64,
     /// Bytes of the working memory the nodes use in turn (recurrent state, partial
-    /// sums of split reductions).
+    /// sums of split reductions, weights computed at run time copied into texels).
     pub scratch_bytes: u64,
     /// Number of shared activation buffers.
     pub buffers: usize,
@@ -34,6 +34,8 @@ pub(super) struct Buffers {
     /// Each constant as texels, where a pass reads it so ([`Buf::Texels`]).
     texels: Vec<Option<(wgpu::Texture, wgpu::TextureView)>>,
     scratch: Option<wgpu::Buffer>,
+    /// The texels the nodes copy tensors into in turn ([`Buf::ScratchTexels`]).
+    scratch_texels: Option<(wgpu::Texture, wgpu::TextureView)>,
     dummy: wgpu::Buffer,
     /// The buffer holding each tensor.
     pub(super) buffer_of: Vec<Option<wgpu::Buffer>>,
@@ -81,21 +83,23 @@ impl Buffers {
         // How the passes read each constant: as texels, as a buffer (bindings, copies,
         // constant tensors). One read as both is uploaded both ways.
         let (mut read_as_texels, mut read_as_buffer) = (HashSet::new(), HashSet::new());
-        let mut note = |buf: Buf| match buf {
+        let mut scratch_texel_bytes = 0;
+        let mut note = |b: &Binding| match b.buf {
             Buf::Texels(c) => {
                 read_as_texels.insert(c);
             }
             Buf::Const(c) => {
                 read_as_buffer.insert(c);
             }
+            Buf::ScratchTexels => scratch_texel_bytes = scratch_texel_bytes.max(b.size),
             _ => {}
         };
         for pass in planned.iter().flatten() {
             match pass {
-                Pass::Dispatch { bindings, .. } => bindings.iter().for_each(|b| note(b.buf)),
+                Pass::Dispatch { bindings, .. } => bindings.iter().for_each(&mut note),
                 Pass::Copy { src, dst, .. } => {
-                    note(*src);
-                    note(*dst);
+                    note(&whole(*src, 0));
+                    note(&whole(*dst, 0));
                 }
             }
         }
@@ -114,12 +118,24 @@ impl Buffers {
                 })
             })
             .collect();
-        let texels = graph
+        let constant_textures = graph
             .constants
             .iter()
             .enumerate()
-            .map(|(c, values)| read_as_texels.contains(&c).then(|| texture(gpu, values)))
+            .map(|(c, values)| {
+                read_as_texels
+                    .contains(&c)
+                    .then(|| constant_texels(gpu, values))
+            })
             .collect();
+        let scratch_texels = (scratch_texel_bytes > 0).then(|| {
+            texels(
+                gpu,
+                "working texels",
+                scratch_texel_bytes / 4,
+                wgpu::TextureUsages::STORAGE_BINDING,
+            )
+        });
         let scratch_elems = graph
             .nodes
             .iter()
@@ -145,8 +161,9 @@ impl Buffers {
         Ok(Self {
             slots,
             constants,
-            texels,
+            texels: constant_textures,
             scratch,
+            scratch_texels,
             dummy: storage("unused binding", 16, wgpu::BufferUsages::empty()),
             buffer_of,
         })
@@ -165,17 +182,21 @@ impl Buffers {
                 .clone()
                 .expect("the node asked for scratch memory"),
             Buf::Dummy => self.dummy.clone(),
-            Buf::Texels(_) => unreachable!("texels are bound as a texture"),
+            Buf::Texels(_) | Buf::ScratchTexels => unreachable!("texels are bound as a texture"),
             Buf::Unbound => unreachable!("nothing is bound to an unbound slot"),
         }
     }
 
-    /// Constant `c` as the texture its [`Buf::Texels`] passes bind.
-    pub(super) fn texels(&self, c: usize) -> wgpu::TextureView {
-        self.texels[c]
-            .as_ref()
+    /// The texture a [`Buf::Texels`] or [`Buf::ScratchTexels`] binding binds.
+    pub(super) fn texels(&self, buf: Buf) -> wgpu::TextureView {
+        let texture = match buf {
+            Buf::Texels(c) => self.texels[c].as_ref(),
+            Buf::ScratchTexels => self.scratch_texels.as_ref(),
+            _ => unreachable!("only texels are bound as a texture"),
+        };
+        texture
             .map(|(_, view)| view.clone())
-            .expect("a constant read as texels is uploaded as a texture")
+            .expect("texels bound by a pass are allocated")
     }
 
     pub(super) fn report(&self, graph: &Graph, plan: &MemoryPlan) -> MemoryReport {
@@ -194,13 +215,9 @@ impl Buffers {
                 .flatten()
                 .map(wgpu::Buffer::size)
                 .sum::<u64>()
-                + self
-                    .texels
-                    .iter()
-                    .flatten()
-                    .map(|(texture, _)| u64::from(texture.height()) * TEXELS_PER_ROW * 16)
-                    .sum::<u64>(),
-            scratch_bytes: self.scratch.as_ref().map_or(0, wgpu::Buffer::size),
+                + self.texels.iter().flatten().map(texel_bytes).sum::<u64>(),
+            scratch_bytes: self.scratch.as_ref().map_or(0, wgpu::Buffer::size)
+                + self.scratch_texels.as_ref().map_or(0, texel_bytes),
             buffers: plan.sizes.len(),
         }
     }
@@ -225,38 +242,62 @@ pub(super) fn uploaded(
     buffer
 }
 
-/// `values` as an rgba32float texture, [`TEXELS_PER_ROW`] texels a row, the last row
-/// padded with zeros.
-fn texture(gpu: &Gpu, values: &[f32]) -> (wgpu::Texture, wgpu::TextureView) {
-    let rows = texel_rows(values.len() as u64) as u32;
-    let row_floats = 4 * TEXELS_PER_ROW as usize;
-    let mut padded = values.to_vec();
-    padded.resize(rows as usize * row_floats, 0.0);
-    let size = wgpu::Extent3d {
-        width: TEXELS_PER_ROW as u32,
-        height: rows,
-        depth_or_array_layers: 1,
-    };
+/// An rgba32float texture for `elems` floats, [`TEXELS_PER_ROW`] texels a row, that
+/// kernels sample and the queue writes, and that `usage` adds to.
+fn texels(
+    gpu: &Gpu,
+    label: &str,
+    elems: u64,
+    usage: wgpu::TextureUsages,
+) -> (wgpu::Texture, wgpu::TextureView) {
     let texture = gpu.device().create_texture(&wgpu::TextureDescriptor {
-        label: Some("weights as texels"),
-        size,
+        label: Some(label),
+        size: texel_extent(elems),
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
         format: wgpu::TextureFormat::Rgba32Float,
-        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST | usage,
         view_formats: &[],
     });
+    let view = texture.create_view(&Default::default());
+    (texture, view)
+}
+
+fn texel_extent(elems: u64) -> wgpu::Extent3d {
+    wgpu::Extent3d {
+        width: TEXELS_PER_ROW as u32,
+        height: texel_rows(elems) as u32,
+        depth_or_array_layers: 1,
+    }
+}
+
+/// Bytes of a texture made by [`texels`].
+fn texel_bytes((texture, _): &(wgpu::Texture, wgpu::TextureView)) -> u64 {
+    u64::from(texture.height()) * TEXELS_PER_ROW * 16
+}
+
+/// `values` as texels ([`texels`]), the last row padded with zeros.
+fn constant_texels(gpu: &Gpu, values: &[f32]) -> (wgpu::Texture, wgpu::TextureView) {
+    let size = texel_extent(values.len() as u64);
+    let row_floats = 4 * TEXELS_PER_ROW as usize;
+    let mut padded = values.to_vec();
+    padded.resize(size.height as usize * row_floats, 0.0);
+    let made = texels(
+        gpu,
+        "weights as texels",
+        values.len() as u64,
+        wgpu::TextureUsages::empty(),
+    );
     gpu.queue().write_texture(
-        texture.as_image_copy(),
+        made.0.as_image_copy(),
         bytemuck::cast_slice(&padded),
         wgpu::TexelCopyBufferLayout {
             offset: 0,
             bytes_per_row: Some(row_floats as u32 * 4),
-            rows_per_image: Some(rows),
+            rows_per_image: Some(size.height),
         },
         size,
     );
-    let view = texture.create_view(&Default::default());
-    (texture, view)
+    made
 }

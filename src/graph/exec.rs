@@ -443,7 +443,7 @@ fn record(gpu: &Gpu, buffers: &Buffers, planned: Vec<Vec<Pass>>) -> Vec<Vec<Reco
             let resolved: Vec<Resource> = bound
                 .iter()
                 .map(|(_, b)| match b.buf {
-                    Buf::Texels(c) => Resource::Texels(buffers.texels(c)),
+                    Buf::Texels(_) | Buf::ScratchTexels => Resource::Texels(buffers.texels(b.buf)),
                     buf => Resource::Buffer(buffers.resolve(buf)),
                 })
                 .collect();

@@ -23,6 +23,10 @@ pub(crate) enum Buf {
     /// Working memory private to the node being run: one buffer, which every node
     /// that needs it uses in turn, sized for the largest need (`Op::scratch`).
     Scratch,
+    /// Texels private to the node being run, laid out as [`Buf::Texels`]: one texture,
+    /// which the nodes that copy a tensor into it (`copy::to_texels`) use in turn,
+    /// sized for the largest (a binding's `size`: the bytes it holds).
+    ScratchTexels,
     /// A placeholder for a binding the kernel does not read in this configuration.
     Dummy,
     /// A slot the shader does not declare (a kernel on another's bindings that needs

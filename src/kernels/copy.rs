@@ -1,12 +1,15 @@
 //! `shaders/copy.wgsl`: strided 4-D copies (permute, concat, slice); contiguous
-//! pieces become plain buffer copies, which have no binding-size limit.
+//! pieces become plain buffer copies, which have no binding-size limit. And
+//! `shaders/to_texels.wgsl`: a tensor copied into the node's texel scratch.
 
 use bytemuck::{Pod, Zeroable};
 
-use super::wgsl;
+use super::{TEXELS, wgsl};
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
-use crate::graph::passes::{Buf, Limits, Pass, dispatch, spread};
+use crate::graph::passes::{
+    Binding, Buf, Limits, Pass, TEXELS_PER_ROW, dispatch, spread, texel_rows,
+};
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 pub(crate) static COPY: Shader = Shader {
@@ -14,6 +17,21 @@ pub(crate) static COPY: Shader = Shader {
     tiers: &Tier::ALL,
     source: |_| wgsl(&[], include_str!("../../shaders/copy.wgsl")),
 };
+
+pub(crate) static TO_TEXELS: Shader = Shader {
+    name: "to_texels",
+    tiers: &[Tier::Cpu],
+    source: |_| wgsl(&[TEXELS], include_str!("../../shaders/to_texels.wgsl")),
+};
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct ToTexelsParams {
+    src_base: u32,
+    first: u32,
+    len: u32,
+    _pad: u32,
+}
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
@@ -343,4 +361,93 @@ fn plan_box(
 /// Elements from the first to the last that a box of `extent` reaches with `stride`.
 fn span(extent: [u64; 4], stride: [u64; 4]) -> u64 {
     1 + (0..4).map(|k| (extent[k] - 1) * stride[k]).sum::<u64>()
+}
+
+/// Copies the first `elems` floats (a multiple of 4) of the tensor `src` into the
+/// node's texel scratch ([`Buf::ScratchTexels`]), one dispatch per binding window;
+/// returns the passes and the texels' binding, or `None` where the device's textures
+/// cannot hold them (the caller then reads the tensor as a buffer).
+pub(crate) fn to_texels(
+    limits: &Limits,
+    node: &str,
+    src: Buf,
+    elems: u64,
+) -> Result<Option<(Vec<Pass>, Binding)>> {
+    debug_assert!(elems % 4 == 0, "whole texels");
+    let rows = texel_rows(elems);
+    if rows > limits.max_texture_rows {
+        return Ok(None);
+    }
+    let texels = Binding {
+        buf: Buf::ScratchTexels,
+        offset: 0,
+        size: rows * TEXELS_PER_ROW * 16,
+    };
+    let per_window = limits.window_elems() / 4 * 4;
+    let mut passes = Vec::new();
+    for start in (0..elems).step_by(per_window as usize) {
+        let len = per_window.min(elems - start);
+        let (bind, src_base) = limits.window(src, start, len);
+        let params = ToTexelsParams {
+            src_base,
+            first: (start / 4) as u32,
+            len: (len / 4) as u32,
+            _pad: 0,
+        };
+        let [wx, wy] = spread((len / 4).div_ceil(64), node)?;
+        passes.push(dispatch(
+            &TO_TEXELS,
+            &params,
+            vec![bind, texels],
+            [wx, wy, 1],
+        ));
+    }
+    Ok(Some((passes, texels)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A tensor larger than one binding window is copied window by window, each to
+    /// the texels that follow the last; one the textures cannot hold is left a buffer.
+    #[test]
+    fn to_texels_covers_the_tensor_window_by_window() {
+        // Windows of 1024 floats: 256 texels.
+        let limits = Limits {
+            max_binding: 256 + 4096,
+            alignment: 256,
+            max_texture_rows: 1,
+            tier: Tier::Cpu,
+        };
+        let (passes, texels) = to_texels(&limits, "t", Buf::Tensor(0), 2600)
+            .unwrap()
+            .expect("2600 floats fit one row of texels");
+        let windows: Vec<(u64, u32, u32, u32)> = passes
+            .iter()
+            .map(|pass| match pass {
+                Pass::Dispatch {
+                    params, bindings, ..
+                } => {
+                    let p: ToTexelsParams = bytemuck::pod_read_unaligned(params);
+                    (bindings[0].offset, p.src_base, p.first, p.len)
+                }
+                Pass::Copy { .. } => panic!("texels are stored by a kernel"),
+            })
+            .collect();
+        assert_eq!(
+            windows,
+            [(0, 0, 0, 256), (4096, 0, 256, 256), (8192, 0, 512, 138)]
+        );
+        assert_eq!(
+            (texels.buf, texels.size),
+            (Buf::ScratchTexels, TEXELS_PER_ROW * 16)
+        );
+        let two_rows = 4 * TEXELS_PER_ROW + 4;
+        assert!(
+            to_texels(&limits, "t", Buf::Tensor(0), two_rows)
+                .unwrap()
+                .is_none()
+        );
+    }
 }

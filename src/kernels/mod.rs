@@ -26,13 +26,14 @@ pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl"
 pub(crate) const TEXELS: &str = include_str!("../../shaders/texels.wgsl");
 
 /// Every shader the kernels dispatch: the one table of them.
-pub const SHADERS: [&Shader; 24] = [
+pub const SHADERS: [&Shader; 26] = [
     &conv2d::CONV2D,
     &conv2d::CONV2D_TEXELS,
     &conv2d::CONV2D_X2,
     &conv2d::CONV2D_X2_TEXELS,
     &conv2d::CONV2D_X4,
     &conv2d::CONV2D_X4_TEXELS,
+    &conv2d::CONV2D_NARROW_TEXELS,
     &conv2d::CONV2D_TILED,
     &conv2d::CONV2D_SPLIT_SUM,
     &conv2d::DEPTHWISE_CONV2D,
@@ -45,6 +46,7 @@ pub const SHADERS: [&Shader; 24] = [
     &elementwise::ELEMENTWISE_IN_PLACE,
     &reduce_rows::REDUCE_ROWS,
     &copy::COPY,
+    &copy::TO_TEXELS,
     &lstm::LSTM_STEP,
     &lstm::LSTM_STEP_TILED,
     &mesh::GRID_SAMPLE,

@@ -342,12 +342,13 @@ fn conv_stride_2_1_circular_width_crosses_channel_blocks() {
 }
 
 /// The cpu tier's lanes take one, two or four 32-channel groups (a block of one, two,
-/// or three and more): counts that leave slots of a lane empty (33: a pair with 31
-/// channels unused; 164: two fours, the second with two groups empty) and a grouped
-/// convolution of four channel groups per group.
+/// or three and more), or the first 8 channels of one (blocks of 1-8): counts that
+/// leave slots of a lane empty (33: a pair with 31 channels unused; 164: two fours,
+/// the second with two groups empty; 1 and 5 of 8), a grouped convolution of four
+/// channel groups per group and one of 8 channels per group.
 #[test]
 fn conv_channel_groups_a_lane() {
-    for (cout, groups) in [(33, 1), (164, 1), (200, 2)] {
+    for (cout, groups) in [(33, 1), (164, 1), (200, 2), (1, 1), (8, 1), (5, 1), (16, 2)] {
         check_conv(
             &format!("conv 3x3, {cout} out channels in {groups} group(s)"),
             ConvCase {

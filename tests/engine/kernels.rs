@@ -253,6 +253,9 @@ fn matmul_batched_and_transposed() {
                 }
             }
         }
+        // The cpu tier reads b's items from texels, the gpu tier from a buffer: the
+        // same sums in the same order.
+        let mut outputs = Vec::new();
         for device in tiers() {
             let got = run_graph_on(device, &[("a", &a), ("b", &b)], |g, ids| {
                 g.matmul("y", ids[0], ids[1], transpose_b, 0.5).unwrap()
@@ -260,7 +263,9 @@ fn matmul_batched_and_transposed() {
             assert_eq!(got.shape, vec![bt, m, n]);
             let name = format!("matmul ({} tier)", device.tier().name());
             assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+            outputs.push(got.data);
         }
+        assert!(outputs.windows(2).all(|w| w[0] == w[1]), "tiers differ");
     }
 }
 

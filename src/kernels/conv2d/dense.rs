@@ -12,6 +12,7 @@ use crate::error::Result;
 use crate::gpu::Tier;
 use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, spread, texel_rows, texels, whole};
 use crate::kernels::Activation;
+use crate::kernels::copy::to_texels;
 
 /// Plans the passes of a dense or grouped (not depthwise) convolution: for each
 /// output block and window of input channels, on the cpu tier one dispatch over the
@@ -81,18 +82,28 @@ pub(crate) fn plan(
         Tier::Cpu => sweeps(g),
         Tier::Gpu => vec![Segments::new(0, [0, 0, g.out_w], [0, 0, 0], 0)],
     };
-    // The cpu tier reads constant weights as texels where the device's textures hold
-    // them (all of them: one texture serves every pass).
-    let all_weights =
-        (g.groups * co_groups) as u64 * group_weights * if g.upsample_rows { 2 } else { 1 };
-    let texel_weights = limits.tier == Tier::Cpu
-        && matches!(bufs.weights, Buf::Const(_))
-        && texel_rows(all_weights) <= limits.max_texture_rows;
-    let texture = if texel_weights {
-        Some(texels(limits, bufs.weights, all_weights, node)?)
-    } else {
-        None
+    // The cpu tier reads weights as texels where the device's textures hold them (all
+    // of them: one texture serves every pass): constants as uploaded, weights computed
+    // at run time copied into the node's texel scratch first.
+    let all_weights = match bufs.weights_batch {
+        0 => (g.groups * co_groups) as u64 * group_weights * if g.upsample_rows { 2 } else { 1 },
+        per_item => g.batch as u64 * per_item,
     };
+    let mut passes = Vec::new();
+    let texture = match bufs.weights {
+        _ if limits.tier == Tier::Gpu => None,
+        Buf::Const(_) if texel_rows(all_weights) <= limits.max_texture_rows => {
+            Some(texels(limits, bufs.weights, all_weights, node)?)
+        }
+        Buf::Tensor(_) => {
+            to_texels(limits, node, bufs.weights, all_weights)?.map(|(copies, texture)| {
+                passes.extend(copies);
+                texture
+            })
+        }
+        _ => None,
+    };
+    let texel_weights = texture.is_some();
     // A 1x1 kernel at stride 1 without padding reads input element `plane + q` for
     // output pixel q: the gpu tier loads a lane's 4 pixels as one vec4 where planes
     // and the window's base are multiples of 4 elements.
@@ -104,7 +115,6 @@ pub(crate) fn plan(
         && in_plane % 4 == 0;
     let ci_windows: Vec<u64> = (0..cin_g as u64).step_by(ci_step as usize).collect();
     let split = Split::of(limits, g);
-    let mut passes = Vec::new();
     for blk in g.output_blocks(co_step) {
         // Global index of the pass's first channel group's lane 0.
         let ch_base = (blk.group * cout_g + blk.co_group * CO_GROUP) as u64;
@@ -156,7 +166,7 @@ pub(crate) fn plan(
                 // The gpu tier's workgroups take two channel groups each, the cpu
                 // tier's lanes one, two or four.
                 let (shader, per_workgroup) = match limits.tier {
-                    Tier::Cpu => cpu_conv2d_shader(blk.groups, texel_weights),
+                    Tier::Cpu => cpu_conv2d_shader(blk.groups, blk.co0 + blk.n, texel_weights),
                     Tier::Gpu => (&CONV2D_TILED, 2),
                 };
                 let workgroups_z = blk.groups.div_ceil(per_workgroup) as u32;

@@ -17,8 +17,9 @@ mod weights;
 
 pub(crate) use geometry::{Combine, ConvBuffers, ConvGeometry, OutLayout};
 pub(crate) use shaders::{
-    CONV2D, CONV2D_SPLIT_SUM, CONV2D_TEXELS, CONV2D_TILED, CONV2D_X2, CONV2D_X2_TEXELS, CONV2D_X4,
-    CONV2D_X4_TEXELS, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_STRIPS, DEPTHWISE_CONV2D_TILED,
+    CONV2D, CONV2D_NARROW_TEXELS, CONV2D_SPLIT_SUM, CONV2D_TEXELS, CONV2D_TILED, CONV2D_X2,
+    CONV2D_X2_TEXELS, CONV2D_X4, CONV2D_X4_TEXELS, DEPTHWISE_CONV2D, DEPTHWISE_CONV2D_STRIPS,
+    DEPTHWISE_CONV2D_TILED,
 };
 pub(crate) use split::Split;
 use weights::fold_upsampled_rows;
@@ -471,15 +472,17 @@ mod tests {
                 .iter()
                 .all(|p| p.1 & INPUT_QUADS == 0)
         );
-        // The cpu tier reads constant weights as texels where its textures hold them,
-        // runtime weights (matrix products) from their buffer; its lanes take one, two
-        // or four channel groups.
+        // The cpu tier reads weights as texels where its textures hold them: constants
+        // as uploaded, runtime weights (matrix products) copied into texels first; its
+        // lanes take one, two or four channel groups.
         let names = |limits: &Limits, bufs: &ConvBuffers, cout| {
             let g = ConvGeometry::rows(1, 16, 64, cout);
             let passes = planned(&plan(limits, "c", &g, bufs, &act).unwrap());
             passes.into_iter().map(|p| p.0).collect::<Vec<_>>()
         };
         let cpu = limits(Tier::Cpu);
+        assert_eq!(names(&cpu, &bufs, 8), ["conv2d_narrow_texels"]);
+        assert_eq!(names(&cpu, &bufs, 9), ["conv2d_texels"]);
         assert_eq!(names(&cpu, &bufs, 16), ["conv2d_texels"]);
         assert_eq!(names(&cpu, &bufs, 64), ["conv2d_x2_texels"]);
         assert_eq!(names(&cpu, &bufs, 96), ["conv2d_x4_texels"]);
@@ -487,12 +490,13 @@ mod tests {
             weights: Buf::Tensor(2),
             ..bufs
         };
-        assert_eq!(names(&cpu, &runtime, 96), ["conv2d_x4"]);
+        assert_eq!(names(&cpu, &runtime, 96), ["to_texels", "conv2d_x4_texels"]);
         let no_textures = Limits {
             max_texture_rows: 0,
             ..cpu
         };
         assert_eq!(names(&no_textures, &bufs, 16), ["conv2d"]);
+        assert_eq!(names(&no_textures, &runtime, 96), ["conv2d_x4"]);
         let odd = ConvGeometry::rows(1, 16, 63, 16);
         assert_eq!(flags(Tier::Gpu, &odd), [("conv2d_tiled", EPILOGUE)]);
         let conv3 = ConvGeometry {

@@ -10,38 +10,63 @@ const PARAMS: &str = include_str!("../../../shaders/conv2d_params.wgsl");
 const COLUMNS: &str = include_str!("../../../shaders/conv_columns.wgsl");
 
 /// The cpu tier's convolution, one static per channel groups a lane (1, 2 or 4) and
-/// weights' source (a buffer, or a constant's texels).
+/// weights' source (a buffer, or texels); and one for blocks of at most 8 channels,
+/// whose lanes compute only the first 8 of their group's 32 (texels only: where the
+/// weights are a buffer, the full group serves).
 macro_rules! cpu_conv2d {
-    ($static:ident, $name:literal, $groups:literal, $weights:expr) => {
+    ($static:ident, $name:literal, $groups:literal, $channels:literal, $weights:expr) => {
         pub(crate) static $static: Shader = Shader {
             name: $name,
             tiers: &[Tier::Cpu],
             source: |subgroups| {
-                let groups_per_lane = concat!("const GROUPS_PER_LANE: u32 = ", $groups, "u;");
-                cpu_conv2d(subgroups, groups_per_lane, $weights)
+                let lane = concat!(
+                    "const GROUPS_PER_LANE: u32 = ",
+                    $groups,
+                    "u;\nconst LANE_CHANNELS: u32 = ",
+                    $channels,
+                    "u;"
+                );
+                cpu_conv2d(subgroups, lane, $weights)
             },
         };
     };
 }
 
-cpu_conv2d!(CONV2D, "conv2d", 1, WEIGHTS_BUFFER);
-cpu_conv2d!(CONV2D_TEXELS, "conv2d_texels", 1, WEIGHTS_TEXELS);
-cpu_conv2d!(CONV2D_X2, "conv2d_x2", 2, WEIGHTS_BUFFER);
-cpu_conv2d!(CONV2D_X2_TEXELS, "conv2d_x2_texels", 2, WEIGHTS_TEXELS);
-cpu_conv2d!(CONV2D_X4, "conv2d_x4", 4, WEIGHTS_BUFFER);
-cpu_conv2d!(CONV2D_X4_TEXELS, "conv2d_x4_texels", 4, WEIGHTS_TEXELS);
+cpu_conv2d!(CONV2D, "conv2d", 1, 32, WEIGHTS_BUFFER);
+cpu_conv2d!(CONV2D_TEXELS, "conv2d_texels", 1, 32, WEIGHTS_TEXELS);
+cpu_conv2d!(CONV2D_X2, "conv2d_x2", 2, 32, WEIGHTS_BUFFER);
+cpu_conv2d!(CONV2D_X2_TEXELS, "conv2d_x2_texels", 2, 32, WEIGHTS_TEXELS);
+cpu_conv2d!(CONV2D_X4, "conv2d_x4", 4, 32, WEIGHTS_BUFFER);
+cpu_conv2d!(CONV2D_X4_TEXELS, "conv2d_x4_texels", 4, 32, WEIGHTS_TEXELS);
+cpu_conv2d!(
+    CONV2D_NARROW_TEXELS,
+    "conv2d_narrow_texels",
+    1,
+    8,
+    WEIGHTS_TEXELS
+);
 
-/// The cpu tier's convolution for a block of `groups` channel groups and the channel
-/// groups a lane of it takes: four from three groups on (three in four slots cost less
-/// than two pairs, measured), else as many as there are; constant weights read as
-/// texels where `texel_weights`.
-pub(crate) fn cpu_conv2d_shader(groups: usize, texel_weights: bool) -> (&'static Shader, usize) {
+/// Output channels a lane of [`CONV2D_NARROW_TEXELS`] computes.
+pub(crate) const NARROW_CHANNELS: u64 = 8;
+
+/// The cpu tier's convolution for a block of `groups` channel groups whose channels
+/// end `channels_end` into the first group, and the channel groups a lane of it
+/// takes: four from three groups on (three in four slots cost less than two pairs,
+/// measured), else as many as there are; weights read as texels where
+/// `texel_weights`, and then only 8 channels a lane where the block has no more.
+pub(crate) fn cpu_conv2d_shader(
+    groups: usize,
+    channels_end: u64,
+    texel_weights: bool,
+) -> (&'static Shader, usize) {
     let per_lane = match groups {
         1 => 1,
         2 => 2,
         _ => 4,
     };
+    let narrow = groups == 1 && channels_end <= NARROW_CHANNELS;
     let shader = match (per_lane, texel_weights) {
+        (1, true) if narrow => &CONV2D_NARROW_TEXELS,
         (1, false) => &CONV2D,
         (1, true) => &CONV2D_TEXELS,
         (2, false) => &CONV2D_X2,
@@ -55,20 +80,13 @@ pub(crate) fn cpu_conv2d_shader(groups: usize, texel_weights: bool) -> (&'static
 const WEIGHTS_BUFFER: &str = include_str!("../../../shaders/conv2d_weights_buffer.wgsl");
 const WEIGHTS_TEXELS: &str = include_str!("../../../shaders/conv2d_weights_texels.wgsl");
 
-fn cpu_conv2d(subgroups: bool, groups_per_lane: &str, weights: &str) -> String {
+fn cpu_conv2d(subgroups: bool, lane: &str, weights: &str) -> String {
     let texels = if weights == WEIGHTS_TEXELS {
         TEXELS
     } else {
         ""
     };
-    let mut variant = vec![
-        VEC4_LOADS,
-        COLUMNS,
-        PARAMS,
-        texels,
-        weights,
-        groups_per_lane,
-    ];
+    let mut variant = vec![VEC4_LOADS, COLUMNS, PARAMS, texels, weights, lane];
     if subgroups {
         variant.extend([
             BROADCAST8,
