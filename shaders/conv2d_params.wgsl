@@ -1,6 +1,7 @@
 // The convolution kernels' shared prelude (conv2d.wgsl, the cpu tier; conv2d_tiled.wgsl,
 // the gpu tier): Params (mirrored by `Conv2dParams` in src/kernels/conv2d/params.rs), the
-// epilogue flags, the bindings but the weights' (binding 2: conv2d_weights_buffer.wgsl or
+// epilogue flags, the bindings but the input's (binding 1: input_buffer.wgsl or
+// input_texels.wgsl) and the weights' (binding 2: conv2d_weights_buffer.wgsl or
 // conv2d_weights_texels.wgsl), and the epilogue of one output element.
 
 struct Params {
@@ -43,7 +44,6 @@ const INPUT_QUADS: u32 = 16u; // gpu tier, 1x1 kernels: a lane's pixels q .. q +
                               // (q % 4 == 0) are the aligned vec4 at plane + q
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> channel: array<f32>;
 @group(0) @binding(4) var<storage, read> residual: array<f32>;
 @group(0) @binding(5) var<storage, read_write> dst: array<f32>;

@@ -6,8 +6,6 @@
 // ones; DPC's pool 181 -> 121-137 ms on llvmpipe). Runs at the row's ends go through
 // the padding one element at a time.
 
-@group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
-
 const RUN: u32 = 8u;
 
 @compute @workgroup_size(64)

@@ -17,7 +17,6 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> src: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> affine: array<f32>;   // weight[len], bias[len]
 @group(0) @binding(3) var<storage, read_write> dst: array<f32>;
 

@@ -1,7 +1,7 @@
-// Prelude of kernels that read their main input `src: array<vec4<f32>>` four
-// consecutive floats at a time. CPU drivers (llvmpipe) pay per storage-buffer load,
-// not per float, so one vec4 load feeds four pixels; a misaligned run of four is
-// assembled from the two aligned vec4s it straddles.
+// Prelude of kernels that read their main input four consecutive floats at a time,
+// vec4 i as `src_vec4(i)` (input_buffer.wgsl or input_texels.wgsl). CPU drivers
+// (llvmpipe) pay per load, not per float, so one vec4 load feeds four pixels; a
+// misaligned run of four is assembled from the two aligned vec4s it straddles.
 
 // The four elements starting `s` (0-3) into the aligned pair lo, hi.
 fn shift_run(lo: vec4<f32>, hi: vec4<f32>, s: u32) -> vec4<f32> {
@@ -13,23 +13,23 @@ fn shift_run(lo: vec4<f32>, hi: vec4<f32>, s: u32) -> vec4<f32> {
 // Elements e .. e+3. Branch-free but for skipping a load when aligned: on SIMD-on-CPU
 // drivers every branch costs mask bookkeeping.
 fn load_run(e: u32) -> vec4<f32> {
-    let lo = src[e / 4u];
+    let lo = src_vec4(e / 4u);
     let s = e % 4u;
     var hi = lo;
     if (s != 0u) {
-        hi = src[e / 4u + 1u];
+        hi = src_vec4(e / 4u + 1u);
     }
     return shift_run(lo, hi, s);
 }
 
 // Elements e .. e+7 as two vec4s (two loads when aligned, three otherwise).
 fn load_run8(e: u32) -> array<vec4<f32>, 2> {
-    let a = src[e / 4u];
-    let b = src[e / 4u + 1u];
+    let a = src_vec4(e / 4u);
+    let b = src_vec4(e / 4u + 1u);
     let s = e % 4u;
     var c = b;
     if (s != 0u) {
-        c = src[e / 4u + 2u];
+        c = src_vec4(e / 4u + 2u);
     }
     return array<vec4<f32>, 2>(shift_run(a, b, s), shift_run(b, c, s));
 }
@@ -38,7 +38,7 @@ fn load_run8(e: u32) -> array<vec4<f32>, 2> {
 // lie in them (`run8_in`), so a row's three taps share four loads (3-wide kernels).
 fn load_vec4s4(e: u32) -> array<vec4<f32>, 4> {
     let i = e / 4u;
-    return array<vec4<f32>, 4>(src[i], src[i + 1u], src[i + 2u], src[i + 3u]);
+    return array<vec4<f32>, 4>(src_vec4(i), src_vec4(i + 1u), src_vec4(i + 2u), src_vec4(i + 3u));
 }
 
 // Elements j .. j+7 (j < 8) of the 16 in `v`, as two vec4s.
@@ -60,12 +60,12 @@ fn stride2_shift(a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, s: u32) -> vec4<f32> 
 
 // Elements e, e+2, e+4, e+6 (stride-2 convolutions).
 fn load_run_stride2(e: u32) -> vec4<f32> {
-    let a = src[e / 4u];
-    let b = src[e / 4u + 1u];
+    let a = src_vec4(e / 4u);
+    let b = src_vec4(e / 4u + 1u);
     let s = e % 4u;
     var c = b;
     if (s >= 2u) {
-        c = src[e / 4u + 2u];
+        c = src_vec4(e / 4u + 2u);
     }
     return stride2_shift(a, b, c, s);
 }
@@ -74,8 +74,8 @@ fn load_run_stride2(e: u32) -> vec4<f32> {
 // e .. e+9 lie in them (`stride2_in`), so a row's taps (up to 7 wide) share six loads.
 fn load_vec4s6(e: u32) -> array<vec4<f32>, 6> {
     let i = e / 4u;
-    return array<vec4<f32>, 6>(src[i], src[i + 1u], src[i + 2u], src[i + 3u], src[i + 4u],
-                               src[i + 5u]);
+    return array<vec4<f32>, 6>(src_vec4(i), src_vec4(i + 1u), src_vec4(i + 2u), src_vec4(i + 3u), src_vec4(i + 4u),
+                               src_vec4(i + 5u));
 }
 
 // Elements j, j+2, .., j+14 (j < 10) of the 24 in `v`, as two vec4s.
@@ -95,7 +95,7 @@ fn stride2_in(v: array<vec4<f32>, 6>, j: u32) -> array<vec4<f32>, 2> {
 
 // Element e alone.
 fn load_one(e: u32) -> f32 {
-    let v = src[e / 4u];
+    let v = src_vec4(e / 4u);
     switch e % 4u {
         case 0u: { return v.x; }
         case 1u: { return v.y; }

@@ -427,8 +427,8 @@ pub struct ModelBench {
     pub peak_activation_bytes: u64,
     /// Bytes of weights and other constants on the device.
     pub weight_bytes: u64,
-    /// Bytes of the nodes' shared working memory
-    /// ([`crate::MemoryReport::scratch_bytes`]).
+    /// Bytes of the nodes' shared working memory, buffers and textures
+    /// ([`crate::MemoryReport::scratch_bytes`], `texel_scratch_bytes`).
     pub scratch_bytes: u64,
     /// The nodes of the median run, slowest first.
     pub slowest: Vec<crate::graph::NodeTime>,
@@ -529,7 +529,7 @@ fn network<N: Network>(
         build_seconds,
         peak_activation_bytes: memory.activation_bytes,
         weight_bytes: memory.weight_bytes,
-        scratch_bytes: memory.scratch_bytes,
+        scratch_bytes: memory.scratch_bytes + memory.texel_scratch_bytes,
         slowest: median.nodes,
     })
 }

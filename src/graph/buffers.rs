@@ -5,7 +5,7 @@ use std::collections::HashSet;
 
 use super::Graph;
 use super::memory::MemoryPlan;
-use super::passes::{Binding, Buf, Limits, Pass, TEXELS_PER_ROW, texel_rows, whole};
+use super::passes::{Binding, Buf, Limits, Pass, TEXELS_PER_ROW, TexelScratch, texel_rows, whole};
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 
@@ -19,8 +19,11 @@ pub struct MemoryReport {
     /// Bytes of weights and other constants.
     pub weight_bytes: u64,
     /// Bytes of the working memory the nodes use in turn (recurrent state, partial
-    /// sums of split reductions, weights computed at run time copied into texels).
+    /// sums of split reductions).
     pub scratch_bytes: u64,
+    /// Bytes of the textures the nodes copy tensors into in turn, to read them as
+    /// texels (a convolution's input, a matrix product's runtime operand).
+    pub texel_scratch_bytes: u64,
     /// Number of shared activation buffers.
     pub buffers: usize,
 }
@@ -34,8 +37,9 @@ pub(super) struct Buffers {
     /// Each constant as texels, where a pass reads it so ([`Buf::Texels`]).
     texels: Vec<Option<(wgpu::Texture, wgpu::TextureView)>>,
     scratch: Option<wgpu::Buffer>,
-    /// The texels the nodes copy tensors into in turn ([`Buf::ScratchTexels`]).
-    scratch_texels: Option<(wgpu::Texture, wgpu::TextureView)>,
+    /// The texels the nodes copy tensors into in turn ([`Buf::ScratchTexels`]), by
+    /// [`TexelScratch`].
+    scratch_texels: Vec<Option<(wgpu::Texture, wgpu::TextureView)>>,
     dummy: wgpu::Buffer,
     /// The buffer holding each tensor.
     pub(super) buffer_of: Vec<Option<wgpu::Buffer>>,
@@ -83,7 +87,7 @@ impl Buffers {
         // How the passes read each constant: as texels, as a buffer (bindings, copies,
         // constant tensors). One read as both is uploaded both ways.
         let (mut read_as_texels, mut read_as_buffer) = (HashSet::new(), HashSet::new());
-        let mut scratch_texel_bytes = 0;
+        let mut scratch_texel_bytes = [0; TexelScratch::ALL.len()];
         let mut note = |b: &Binding| match b.buf {
             Buf::Texels(c) => {
                 read_as_texels.insert(c);
@@ -91,7 +95,10 @@ impl Buffers {
             Buf::Const(c) => {
                 read_as_buffer.insert(c);
             }
-            Buf::ScratchTexels => scratch_texel_bytes = scratch_texel_bytes.max(b.size),
+            Buf::ScratchTexels(role) => {
+                let bytes = &mut scratch_texel_bytes[role as usize];
+                *bytes = (*bytes).max(b.size);
+            }
             _ => {}
         };
         for pass in planned.iter().flatten() {
@@ -128,14 +135,15 @@ impl Buffers {
                     .then(|| constant_texels(gpu, values))
             })
             .collect();
-        let scratch_texels = (scratch_texel_bytes > 0).then(|| {
-            texels(
-                gpu,
-                "working texels",
-                scratch_texel_bytes / 4,
-                wgpu::TextureUsages::STORAGE_BINDING,
-            )
-        });
+        let scratch_texels = scratch_texel_bytes
+            .iter()
+            .map(|&bytes| {
+                (bytes > 0).then(|| {
+                    let usage = wgpu::TextureUsages::STORAGE_BINDING;
+                    texels(gpu, "working texels", bytes / 4, usage)
+                })
+            })
+            .collect();
         let scratch_elems = graph
             .nodes
             .iter()
@@ -182,7 +190,9 @@ impl Buffers {
                 .clone()
                 .expect("the node asked for scratch memory"),
             Buf::Dummy => self.dummy.clone(),
-            Buf::Texels(_) | Buf::ScratchTexels => unreachable!("texels are bound as a texture"),
+            Buf::Texels(_) | Buf::ScratchTexels(_) => {
+                unreachable!("texels are bound as a texture")
+            }
             Buf::Unbound => unreachable!("nothing is bound to an unbound slot"),
         }
     }
@@ -191,7 +201,7 @@ impl Buffers {
     pub(super) fn texels(&self, buf: Buf) -> wgpu::TextureView {
         let texture = match buf {
             Buf::Texels(c) => self.texels[c].as_ref(),
-            Buf::ScratchTexels => self.scratch_texels.as_ref(),
+            Buf::ScratchTexels(role) => self.scratch_texels[role as usize].as_ref(),
             _ => unreachable!("only texels are bound as a texture"),
         };
         texture
@@ -216,8 +226,8 @@ impl Buffers {
                 .map(wgpu::Buffer::size)
                 .sum::<u64>()
                 + self.texels.iter().flatten().map(texel_bytes).sum::<u64>(),
-            scratch_bytes: self.scratch.as_ref().map_or(0, wgpu::Buffer::size)
-                + self.scratch_texels.as_ref().map_or(0, texel_bytes),
+            scratch_bytes: self.scratch.as_ref().map_or(0, wgpu::Buffer::size),
+            texel_scratch_bytes: self.scratch_texels.iter().flatten().map(texel_bytes).sum(),
             buffers: plan.sizes.len(),
         }
     }

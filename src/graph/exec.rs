@@ -141,7 +141,10 @@ impl Executable {
         // The uploads leave the host now, so their staging copies are freed (and fail,
         // if they do, in this scope rather than in the first run's).
         gpu.queue().submit([]);
-        let allocated = memory.activation_bytes + memory.weight_bytes + memory.scratch_bytes;
+        let allocated = memory.activation_bytes
+            + memory.weight_bytes
+            + memory.scratch_bytes
+            + memory.texel_scratch_bytes;
         scope.pop(gpu.health(), "the graph's buffers", allocated)?;
         Ok(Self {
             device: gpu.device().clone(),
@@ -443,7 +446,9 @@ fn record(gpu: &Gpu, buffers: &Buffers, planned: Vec<Vec<Pass>>) -> Vec<Vec<Reco
             let resolved: Vec<Resource> = bound
                 .iter()
                 .map(|(_, b)| match b.buf {
-                    Buf::Texels(_) | Buf::ScratchTexels => Resource::Texels(buffers.texels(b.buf)),
+                    Buf::Texels(_) | Buf::ScratchTexels(_) => {
+                        Resource::Texels(buffers.texels(b.buf))
+                    }
                     buf => Resource::Buffer(buffers.resolve(buf)),
                 })
                 .collect();

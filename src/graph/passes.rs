@@ -23,15 +23,27 @@ pub(crate) enum Buf {
     /// Working memory private to the node being run: one buffer, which every node
     /// that needs it uses in turn, sized for the largest need (`Op::scratch`).
     Scratch,
-    /// Texels private to the node being run, laid out as [`Buf::Texels`]: one texture,
-    /// which the nodes that copy a tensor into it (`copy::to_texels`) use in turn,
-    /// sized for the largest (a binding's `size`: the bytes it holds).
-    ScratchTexels,
+    /// Texels private to the node being run, laid out as [`Buf::Texels`]: a texture per
+    /// role, which the nodes that copy a tensor into it (`copy::to_texels`) use in
+    /// turn, sized for the largest (a binding's `size`: the bytes it holds).
+    ScratchTexels(TexelScratch),
     /// A placeholder for a binding the kernel does not read in this configuration.
     Dummy,
     /// A slot the shader does not declare (a kernel on another's bindings that needs
     /// fewer): nothing is bound there.
     Unbound,
+}
+
+/// What a node copies into texels ([`Buf::ScratchTexels`]): a convolution may read
+/// both its input and its weights so.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum TexelScratch {
+    Input,
+    Weights,
+}
+
+impl TexelScratch {
+    pub(crate) const ALL: [TexelScratch; 2] = [TexelScratch::Input, TexelScratch::Weights];
 }
 
 /// A byte range of a buffer bound to one storage slot.

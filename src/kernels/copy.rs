@@ -8,7 +8,7 @@ use super::{TEXELS, wgsl};
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{
-    Binding, Buf, Limits, Pass, TEXELS_PER_ROW, dispatch, spread, texel_rows,
+    Binding, Buf, Limits, Pass, TEXELS_PER_ROW, TexelScratch, dispatch, spread, texel_rows,
 };
 use crate::graph::{Graph, NodeIo, Op, TensorId};
 
@@ -363,15 +363,16 @@ fn span(extent: [u64; 4], stride: [u64; 4]) -> u64 {
     1 + (0..4).map(|k| (extent[k] - 1) * stride[k]).sum::<u64>()
 }
 
-/// Copies the first `elems` floats (a multiple of 4) of the tensor `src` into the
-/// node's texel scratch ([`Buf::ScratchTexels`]), one dispatch per binding window;
-/// returns the passes and the texels' binding, or `None` where the device's textures
-/// cannot hold them (the caller then reads the tensor as a buffer).
+/// Copies `elems` floats (a multiple of 4) of the tensor `src` from element `start`
+/// into the node's texel scratch `role` ([`Buf::ScratchTexels`]), one dispatch per
+/// binding window; returns the passes and the texels' binding, or `None` where the
+/// device's textures cannot hold them (the caller then reads the tensor as a buffer).
 pub(crate) fn to_texels(
     limits: &Limits,
     node: &str,
     src: Buf,
-    elems: u64,
+    (start, elems): (u64, u64),
+    role: TexelScratch,
 ) -> Result<Option<(Vec<Pass>, Binding)>> {
     debug_assert!(elems % 4 == 0, "whole texels");
     let rows = texel_rows(elems);
@@ -379,18 +380,18 @@ pub(crate) fn to_texels(
         return Ok(None);
     }
     let texels = Binding {
-        buf: Buf::ScratchTexels,
+        buf: Buf::ScratchTexels(role),
         offset: 0,
         size: rows * TEXELS_PER_ROW * 16,
     };
     let per_window = limits.window_elems() / 4 * 4;
     let mut passes = Vec::new();
-    for start in (0..elems).step_by(per_window as usize) {
-        let len = per_window.min(elems - start);
-        let (bind, src_base) = limits.window(src, start, len);
+    for first in (0..elems).step_by(per_window as usize) {
+        let len = per_window.min(elems - first);
+        let (bind, src_base) = limits.window(src, start + first, len);
         let params = ToTexelsParams {
             src_base,
-            first: (start / 4) as u32,
+            first: (first / 4) as u32,
             len: (len / 4) as u32,
             _pad: 0,
         };
@@ -420,7 +421,8 @@ mod tests {
             max_texture_rows: 1,
             tier: Tier::Cpu,
         };
-        let (passes, texels) = to_texels(&limits, "t", Buf::Tensor(0), 2600)
+        let role = TexelScratch::Weights;
+        let (passes, texels) = to_texels(&limits, "t", Buf::Tensor(0), (1000, 2600), role)
             .unwrap()
             .expect("2600 floats fit one row of texels");
         let windows: Vec<(u64, u32, u32, u32)> = passes
@@ -435,19 +437,17 @@ mod tests {
                 Pass::Copy { .. } => panic!("texels are stored by a kernel"),
             })
             .collect();
-        assert_eq!(
-            windows,
-            [(0, 0, 0, 256), (4096, 0, 256, 256), (8192, 0, 512, 138)]
-        );
-        assert_eq!(
-            (texels.buf, texels.size),
-            (Buf::ScratchTexels, TEXELS_PER_ROW * 16)
-        );
-        let two_rows = 4 * TEXELS_PER_ROW + 4;
-        assert!(
-            to_texels(&limits, "t", Buf::Tensor(0), two_rows)
-                .unwrap()
-                .is_none()
-        );
+        // From element 1000: bytes 4000, 8096 and 12192, in bindings at 256-byte offsets.
+        let want = [
+            (3840, 40, 0, 256),
+            (7936, 40, 256, 256),
+            (12032, 40, 512, 138),
+        ];
+        assert_eq!(windows, want);
+        let bytes = TEXELS_PER_ROW * 16;
+        assert_eq!((texels.buf, texels.size), (Buf::ScratchTexels(role), bytes));
+        let two_rows = (0, 4 * TEXELS_PER_ROW + 4);
+        let too_large = to_texels(&limits, "t", Buf::Tensor(0), two_rows, role).unwrap();
+        assert!(too_large.is_none());
     }
 }

@@ -22,6 +22,8 @@ use crate::gpu::{Shader, Tier};
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub(crate) const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");
+/// The main input `src` as a storage buffer, for [`VEC4_LOADS`].
+pub(crate) const INPUT_BUFFER: &str = include_str!("../../shaders/input_buffer.wgsl");
 pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl");
 pub(crate) const TEXELS: &str = include_str!("../../shaders/texels.wgsl");
 

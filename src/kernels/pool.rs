@@ -4,7 +4,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{PadMode, VEC4_LOADS, Window2d, WindowParams, slide, wgsl};
+use super::{INPUT_BUFFER, PadMode, VEC4_LOADS, Window2d, WindowParams, slide, wgsl};
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Limits, Pass, plane_passes};
@@ -23,7 +23,7 @@ pub(crate) static MAXPOOL2D_RUNS: Shader = Shader {
     tiers: &[Tier::Cpu],
     source: |_| {
         wgsl(
-            &[PARAMS, VEC4_LOADS],
+            &[PARAMS, INPUT_BUFFER, VEC4_LOADS],
             include_str!("../../shaders/maxpool2d_runs.wgsl"),
         )
     },

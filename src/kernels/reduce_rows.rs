@@ -2,7 +2,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{VEC4_LOADS, wgsl};
+use super::{INPUT_BUFFER, VEC4_LOADS, wgsl};
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
 use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, items_per_window, spread, whole};
@@ -13,7 +13,7 @@ pub(crate) static REDUCE_ROWS: Shader = Shader {
     tiers: &Tier::ALL,
     source: |_| {
         wgsl(
-            &[VEC4_LOADS],
+            &[INPUT_BUFFER, VEC4_LOADS],
             include_str!("../../shaders/reduce_rows.wgsl"),
         )
     },

@@ -10,7 +10,9 @@ use super::split::Split;
 use super::weights::{CO_GROUP, upsampled_rows_phase};
 use crate::error::Result;
 use crate::gpu::Tier;
-use crate::graph::passes::{Buf, DUMMY, Limits, Pass, dispatch, spread, texel_rows, texels, whole};
+use crate::graph::passes::{
+    Buf, DUMMY, Limits, Pass, TexelScratch, dispatch, spread, texel_rows, texels, whole,
+};
 use crate::kernels::Activation;
 use crate::kernels::copy::to_texels;
 
@@ -82,28 +84,37 @@ pub(crate) fn plan(
         Tier::Cpu => sweeps(g),
         Tier::Gpu => vec![Segments::new(0, [0, 0, g.out_w], [0, 0, 0], 0)],
     };
-    // The cpu tier reads weights as texels where the device's textures hold them (all
-    // of them: one texture serves every pass): constants as uploaded, weights computed
-    // at run time copied into the node's texel scratch first.
+    // The cpu tier reads the weights and the input as texels where the device's
+    // textures hold them: constant weights as uploaded (one texture serves every
+    // pass), weights computed at run time copied into the node's texel scratch first,
+    // and each window of input channels copied before the passes that read it.
     let all_weights = match bufs.weights_batch {
         0 => (g.groups * co_groups) as u64 * group_weights * if g.upsample_rows { 2 } else { 1 },
         per_item => g.batch as u64 * per_item,
     };
+    // A window's reads reach up to 12 elements past its last plane (runs of 8 from the
+    // last columns), clamped to the buffer.
+    let input_window = |nci: u64| (nci * in_plane + 12).next_multiple_of(4);
+    let input_fits = texel_rows(input_window(ci_step.min(cin_g as u64))) <= limits.max_texture_rows;
     let mut passes = Vec::new();
     let texture = match bufs.weights {
-        _ if limits.tier == Tier::Gpu => None,
+        _ if limits.tier == Tier::Gpu || !input_fits => None,
         Buf::Const(_) if texel_rows(all_weights) <= limits.max_texture_rows => {
             Some(texels(limits, bufs.weights, all_weights, node)?)
         }
         Buf::Tensor(_) => {
-            to_texels(limits, node, bufs.weights, all_weights)?.map(|(copies, texture)| {
-                passes.extend(copies);
-                texture
-            })
+            let all = (0, all_weights);
+            to_texels(limits, node, bufs.weights, all, TexelScratch::Weights)?.map(
+                |(copies, texture)| {
+                    passes.extend(copies);
+                    texture
+                },
+            )
         }
         _ => None,
     };
-    let texel_weights = texture.is_some();
+    let texel_path = texture.is_some();
+    let mut copied_input = None;
     // A 1x1 kernel at stride 1 without padding reads input element `plane + q` for
     // output pixel q: the gpu tier loads a lane's 4 pixels as one vec4 where planes
     // and the window's base are multiples of 4 elements.
@@ -144,7 +155,19 @@ pub(crate) fn plan(
                 let nci = ci_step.min(cin_g as u64 - ci0);
                 let in_start =
                     (blk.batch * g.cin as u64 + (blk.group * cin_g) as u64 + ci0) * in_plane;
-                let (in_bind, in_base) = limits.window(bufs.input, in_start, nci * in_plane + 12);
+                let window = (in_start, input_window(nci));
+                let (in_bind, in_base) = if texel_path {
+                    let role = TexelScratch::Input;
+                    let (copies, texels) = to_texels(limits, node, bufs.input, window, role)?
+                        .expect("the largest window fits the textures");
+                    // Output blocks after the first read the window copied for it.
+                    if copied_input.replace(window) != Some(window) {
+                        passes.extend(copies);
+                    }
+                    (texels, 0)
+                } else {
+                    limits.window(bufs.input, window.0, window.1)
+                };
                 // From the first group's window of input channels to the last group's.
                 let w_start = blk.batch * bufs.weights_batch
                     + w_offset
@@ -166,7 +189,7 @@ pub(crate) fn plan(
                 // The gpu tier's workgroups take two channel groups each, the cpu
                 // tier's lanes one, two or four.
                 let (shader, per_workgroup) = match limits.tier {
-                    Tier::Cpu => cpu_conv2d_shader(blk.groups, blk.co0 + blk.n, texel_weights),
+                    Tier::Cpu => cpu_conv2d_shader(blk.groups, blk.co0 + blk.n, texel_path),
                     Tier::Gpu => (&CONV2D_TILED, 2),
                 };
                 let workgroups_z = blk.groups.div_ceil(per_workgroup) as u32;

@@ -384,6 +384,7 @@ mod tests {
     use super::params::{Conv2dParams, EPILOGUE, INPUT_QUADS};
     use super::*;
     use crate::gpu::Tier;
+    use crate::graph::passes::TexelScratch;
 
     /// Each pass's shader name and, for convolutions, its flags.
     fn planned(passes: &[Pass]) -> Vec<(&'static str, u32)> {
@@ -472,31 +473,54 @@ mod tests {
                 .iter()
                 .all(|p| p.1 & INPUT_QUADS == 0)
         );
-        // The cpu tier reads weights as texels where its textures hold them: constants
-        // as uploaded, runtime weights (matrix products) copied into texels first; its
-        // lanes take one, two or four channel groups.
+        // The cpu tier reads the weights and the input as texels where its textures
+        // hold them: constant weights as uploaded, runtime weights (matrix products)
+        // and the input copied into texels first; its lanes take one, two or four
+        // channel groups, or 8 channels of one.
         let names = |limits: &Limits, bufs: &ConvBuffers, cout| {
             let g = ConvGeometry::rows(1, 16, 64, cout);
-            let passes = planned(&plan(limits, "c", &g, bufs, &act).unwrap());
-            passes.into_iter().map(|p| p.0).collect::<Vec<_>>()
+            let passes = plan(limits, "c", &g, bufs, &act).unwrap();
+            let name = |pass: &Pass| match pass {
+                Pass::Dispatch {
+                    shader, bindings, ..
+                } if shader.name == "to_texels" => match bindings[1].buf {
+                    Buf::ScratchTexels(TexelScratch::Input) => "input to texels",
+                    _ => "weights to texels",
+                },
+                Pass::Dispatch { shader, .. } => shader.name,
+                Pass::Copy { .. } => "copy",
+            };
+            passes.iter().map(name).collect::<Vec<_>>()
         };
         let cpu = limits(Tier::Cpu);
-        assert_eq!(names(&cpu, &bufs, 8), ["conv2d_narrow_texels"]);
-        assert_eq!(names(&cpu, &bufs, 9), ["conv2d_texels"]);
-        assert_eq!(names(&cpu, &bufs, 16), ["conv2d_texels"]);
-        assert_eq!(names(&cpu, &bufs, 64), ["conv2d_x2_texels"]);
-        assert_eq!(names(&cpu, &bufs, 96), ["conv2d_x4_texels"]);
+        let texels = |shader| vec!["input to texels", shader];
+        assert_eq!(names(&cpu, &bufs, 8), texels("conv2d_narrow_texels"));
+        assert_eq!(names(&cpu, &bufs, 9), texels("conv2d_texels"));
+        assert_eq!(names(&cpu, &bufs, 16), texels("conv2d_texels"));
+        assert_eq!(names(&cpu, &bufs, 64), texels("conv2d_x2_texels"));
+        assert_eq!(names(&cpu, &bufs, 96), texels("conv2d_x4_texels"));
         let runtime = ConvBuffers {
             weights: Buf::Tensor(2),
             ..bufs
         };
-        assert_eq!(names(&cpu, &runtime, 96), ["to_texels", "conv2d_x4_texels"]);
+        assert_eq!(
+            names(&cpu, &runtime, 96),
+            ["weights to texels", "input to texels", "conv2d_x4_texels"]
+        );
+        // Weights or an input window larger than the textures (2048 rows of 4096
+        // floats here): both read as buffers.
         let no_textures = Limits {
             max_texture_rows: 0,
             ..cpu
         };
         assert_eq!(names(&no_textures, &bufs, 16), ["conv2d"]);
         assert_eq!(names(&no_textures, &runtime, 96), ["conv2d_x4"]);
+        let large_input = |cout| {
+            let g = ConvGeometry::rows(1, 16, 600_000, cout);
+            let passes = planned(&plan(&cpu, "c", &g, &bufs, &act).unwrap());
+            passes.into_iter().map(|p| p.0).collect::<Vec<_>>()
+        };
+        assert!(large_input(16).iter().all(|&name| name == "conv2d"));
         let odd = ConvGeometry::rows(1, 16, 63, 16);
         assert_eq!(flags(Tier::Gpu, &odd), [("conv2d_tiled", EPILOGUE)]);
         let conv3 = ConvGeometry {

@@ -4,15 +4,15 @@
 //! node's module.
 
 use crate::gpu::{Shader, Tier};
-use crate::kernels::{BROADCAST8, TEXELS, VEC4_LOADS, wgsl};
+use crate::kernels::{BROADCAST8, INPUT_BUFFER, TEXELS, VEC4_LOADS, wgsl};
 
 const PARAMS: &str = include_str!("../../../shaders/conv2d_params.wgsl");
 const COLUMNS: &str = include_str!("../../../shaders/conv_columns.wgsl");
 
 /// The cpu tier's convolution, one static per channel groups a lane (1, 2 or 4) and
-/// weights' source (a buffer, or texels); and one for blocks of at most 8 channels,
-/// whose lanes compute only the first 8 of their group's 32 (texels only: where the
-/// weights are a buffer, the full group serves).
+/// source of the weights and the input (buffers, or both texels); and one for blocks
+/// of at most 8 channels, whose lanes compute only the first 8 of their group's 32
+/// (texels only: where they are buffers, the full group serves).
 macro_rules! cpu_conv2d {
     ($static:ident, $name:literal, $groups:literal, $channels:literal, $weights:expr) => {
         pub(crate) static $static: Shader = Shader {
@@ -52,12 +52,12 @@ pub(crate) const NARROW_CHANNELS: u64 = 8;
 /// The cpu tier's convolution for a block of `groups` channel groups whose channels
 /// end `channels_end` into the first group, and the channel groups a lane of it
 /// takes: four from three groups on (three in four slots cost less than two pairs,
-/// measured), else as many as there are; weights read as texels where
-/// `texel_weights`, and then only 8 channels a lane where the block has no more.
+/// measured), else as many as there are; the weights and the input read as texels
+/// where `texels`, and then only 8 channels a lane where the block has no more.
 pub(crate) fn cpu_conv2d_shader(
     groups: usize,
     channels_end: u64,
-    texel_weights: bool,
+    texels: bool,
 ) -> (&'static Shader, usize) {
     let per_lane = match groups {
         1 => 1,
@@ -65,7 +65,7 @@ pub(crate) fn cpu_conv2d_shader(
         _ => 4,
     };
     let narrow = groups == 1 && channels_end <= NARROW_CHANNELS;
-    let shader = match (per_lane, texel_weights) {
+    let shader = match (per_lane, texels) {
         (1, true) if narrow => &CONV2D_NARROW_TEXELS,
         (1, false) => &CONV2D,
         (1, true) => &CONV2D_TEXELS,
@@ -79,14 +79,16 @@ pub(crate) fn cpu_conv2d_shader(
 
 const WEIGHTS_BUFFER: &str = include_str!("../../../shaders/conv2d_weights_buffer.wgsl");
 const WEIGHTS_TEXELS: &str = include_str!("../../../shaders/conv2d_weights_texels.wgsl");
+const INPUT_TEXELS: &str = include_str!("../../../shaders/input_texels.wgsl");
 
 fn cpu_conv2d(subgroups: bool, lane: &str, weights: &str) -> String {
-    let texels = if weights == WEIGHTS_TEXELS {
-        TEXELS
+    // Weights as texels come with the input as texels.
+    let (texels, input) = if weights == WEIGHTS_TEXELS {
+        (TEXELS, INPUT_TEXELS)
     } else {
-        ""
+        ("", INPUT_BUFFER)
     };
-    let mut variant = vec![VEC4_LOADS, COLUMNS, PARAMS, texels, weights, lane];
+    let mut variant = vec![texels, input, VEC4_LOADS, COLUMNS, PARAMS, weights, lane];
     if subgroups {
         variant.extend([
             BROADCAST8,
@@ -106,7 +108,7 @@ pub(crate) static CONV2D_TILED: Shader = Shader {
     tiers: &[Tier::Gpu],
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, COLUMNS, PARAMS, WEIGHTS_BUFFER],
+            &[INPUT_BUFFER, VEC4_LOADS, COLUMNS, PARAMS, WEIGHTS_BUFFER],
             include_str!("../../../shaders/conv2d_tiled.wgsl"),
         )
     },
@@ -118,7 +120,7 @@ pub(crate) static CONV2D_SPLIT_SUM: Shader = Shader {
     tiers: &[Tier::Gpu],
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, COLUMNS, PARAMS, WEIGHTS_BUFFER],
+            &[INPUT_BUFFER, VEC4_LOADS, COLUMNS, PARAMS, WEIGHTS_BUFFER],
             include_str!("../../../shaders/conv2d_split_sum.wgsl"),
         )
     },
@@ -133,7 +135,7 @@ pub(crate) static DEPTHWISE_CONV2D: Shader = Shader {
     tiers: &Tier::ALL,
     source: |_| {
         wgsl(
-            &[VEC4_LOADS, COLUMNS, DEPTHWISE_EPILOGUE],
+            &[INPUT_BUFFER, VEC4_LOADS, COLUMNS, DEPTHWISE_EPILOGUE],
             include_str!("../../../shaders/depthwise_conv2d.wgsl"),
         )
     },
