@@ -5,7 +5,7 @@ use std::collections::HashSet;
 
 use super::Graph;
 use super::memory::MemoryPlan;
-use super::passes::{Binding, Buf, Limits, Pass, TEXELS_PER_ROW, TexelScratch, texel_rows, whole};
+use super::passes::{Buf, Limits, Pass, TEXELS_PER_ROW, TexelScratch, texel_rows};
 use crate::error::{Error, Result};
 use crate::gpu::Gpu;
 
@@ -88,25 +88,29 @@ impl Buffers {
         // constant tensors). One read as both is uploaded both ways.
         let (mut read_as_texels, mut read_as_buffer) = (HashSet::new(), HashSet::new());
         let mut scratch_texel_bytes = [0; TexelScratch::ALL.len()];
-        let mut note = |b: &Binding| match b.buf {
+        let mut note = |buf: Buf| match buf {
             Buf::Texels(c) => {
                 read_as_texels.insert(c);
             }
             Buf::Const(c) => {
                 read_as_buffer.insert(c);
             }
-            Buf::ScratchTexels(role) => {
-                let bytes = &mut scratch_texel_bytes[role as usize];
-                *bytes = (*bytes).max(b.size);
-            }
             _ => {}
         };
         for pass in planned.iter().flatten() {
             match pass {
-                Pass::Dispatch { bindings, .. } => bindings.iter().for_each(&mut note),
+                Pass::Dispatch { bindings, .. } => {
+                    for b in bindings {
+                        note(b.buf);
+                        if let Buf::ScratchTexels(role) = b.buf {
+                            let bytes = &mut scratch_texel_bytes[role as usize];
+                            *bytes = (*bytes).max(b.size);
+                        }
+                    }
+                }
                 Pass::Copy { src, dst, .. } => {
-                    note(&whole(*src, 0));
-                    note(&whole(*dst, 0));
+                    note(*src);
+                    note(*dst);
                 }
             }
         }

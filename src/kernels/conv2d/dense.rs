@@ -157,13 +157,15 @@ pub(crate) fn plan(
                     (blk.batch * g.cin as u64 + (blk.group * cin_g) as u64 + ci0) * in_plane;
                 let window = (in_start, input_window(nci));
                 let (in_bind, in_base) = if texel_path {
-                    let role = TexelScratch::Input;
-                    let (copies, texels) = to_texels(limits, node, bufs.input, window, role)?
-                        .expect("the largest window fits the textures");
                     // Output blocks after the first read the window copied for it.
-                    if copied_input.replace(window) != Some(window) {
+                    if copied_input.map(|(copied, _)| copied) != Some(window) {
+                        let role = TexelScratch::Input;
+                        let (copies, texels) = to_texels(limits, node, bufs.input, window, role)?
+                            .expect("the largest window fits the textures");
                         passes.extend(copies);
+                        copied_input = Some((window, texels));
                     }
+                    let (_, texels) = copied_input.expect("copied above");
                     (texels, 0)
                 } else {
                     limits.window(bufs.input, window.0, window.1)

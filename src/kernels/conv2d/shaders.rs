@@ -3,6 +3,7 @@
 //! Apart so that the planners below the graph node name them without importing the
 //! node's module.
 
+use super::weights::CO_GROUP;
 use crate::gpu::{Shader, Tier};
 use crate::kernels::{BROADCAST8, INPUT_BUFFER, TEXELS, VEC4_LOADS, wgsl};
 
@@ -14,40 +15,49 @@ const COLUMNS: &str = include_str!("../../../shaders/conv_columns.wgsl");
 /// of at most 8 channels, whose lanes compute only the first 8 of their group's 32
 /// (texels only: where they are buffers, the full group serves).
 macro_rules! cpu_conv2d {
-    ($static:ident, $name:literal, $groups:literal, $channels:literal, $weights:expr) => {
+    ($static:ident, $name:literal, $groups:literal, $channels:expr, $weights:expr) => {
         pub(crate) static $static: Shader = Shader {
             name: $name,
             tiers: &[Tier::Cpu],
             source: |subgroups| {
-                let lane = concat!(
-                    "const GROUPS_PER_LANE: u32 = ",
-                    $groups,
-                    "u;\nconst LANE_CHANNELS: u32 = ",
-                    $channels,
-                    "u;"
+                let lane = format!(
+                    "const GROUPS_PER_LANE: u32 = {}u;\nconst LANE_CHANNELS: u32 = {}u;",
+                    $groups, $channels
                 );
-                cpu_conv2d(subgroups, lane, $weights)
+                cpu_conv2d(subgroups, &lane, $weights)
             },
         };
     };
 }
 
-cpu_conv2d!(CONV2D, "conv2d", 1, 32, WEIGHTS_BUFFER);
-cpu_conv2d!(CONV2D_TEXELS, "conv2d_texels", 1, 32, WEIGHTS_TEXELS);
-cpu_conv2d!(CONV2D_X2, "conv2d_x2", 2, 32, WEIGHTS_BUFFER);
-cpu_conv2d!(CONV2D_X2_TEXELS, "conv2d_x2_texels", 2, 32, WEIGHTS_TEXELS);
-cpu_conv2d!(CONV2D_X4, "conv2d_x4", 4, 32, WEIGHTS_BUFFER);
-cpu_conv2d!(CONV2D_X4_TEXELS, "conv2d_x4_texels", 4, 32, WEIGHTS_TEXELS);
+/// Output channels a lane of [`CONV2D_NARROW_TEXELS`] computes.
+pub(crate) const NARROW_CHANNELS: u64 = 8;
+
+cpu_conv2d!(CONV2D, "conv2d", 1, CO_GROUP, WEIGHTS_BUFFER);
+cpu_conv2d!(CONV2D_TEXELS, "conv2d_texels", 1, CO_GROUP, WEIGHTS_TEXELS);
+cpu_conv2d!(CONV2D_X2, "conv2d_x2", 2, CO_GROUP, WEIGHTS_BUFFER);
+cpu_conv2d!(
+    CONV2D_X2_TEXELS,
+    "conv2d_x2_texels",
+    2,
+    CO_GROUP,
+    WEIGHTS_TEXELS
+);
+cpu_conv2d!(CONV2D_X4, "conv2d_x4", 4, CO_GROUP, WEIGHTS_BUFFER);
+cpu_conv2d!(
+    CONV2D_X4_TEXELS,
+    "conv2d_x4_texels",
+    4,
+    CO_GROUP,
+    WEIGHTS_TEXELS
+);
 cpu_conv2d!(
     CONV2D_NARROW_TEXELS,
     "conv2d_narrow_texels",
     1,
-    8,
+    NARROW_CHANNELS,
     WEIGHTS_TEXELS
 );
-
-/// Output channels a lane of [`CONV2D_NARROW_TEXELS`] computes.
-pub(crate) const NARROW_CHANNELS: u64 = 8;
 
 /// The cpu tier's convolution for a block of `groups` channel groups whose channels
 /// end `channels_end` into the first group, and the channel groups a lane of it
