@@ -14,6 +14,8 @@ struct Params {
     eps: f32,
     has_affine: u32,
     scale: f32,    // softmax of the row times scale
+    item_rows: u32, // 0: the output as the input; else each item of this many rows
+                    // transposed, [item][len][row] (a softmax feeding a product)
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -72,25 +74,40 @@ fn hold_row(base_in: u32, lane: u32, runs: u32, scale: f32, outside: f32) {
     }
 }
 
-// Run `v` of the row at `base` from element i, but its elements past the row's end.
-fn store_run(base: u32, i: u32, v: vec4<f32>) {
-    let o = base + i;
+// Where element i of the window's row `row` goes, and how far apart its row's
+// elements lie there.
+fn out_index(row: u32, i: u32) -> u32 {
+    if (p.item_rows == 0u) {
+        return p.out_base + row * p.len + i;
+    }
+    let item = row / p.item_rows;
+    return p.out_base + (item * p.len + i) * p.item_rows + row % p.item_rows;
+}
+
+fn out_stride() -> u32 {
+    return max(p.item_rows, 1u);
+}
+
+// Run `v` of row `row` from element i, but its elements past the row's end.
+fn store_run(row: u32, i: u32, v: vec4<f32>) {
+    let o = out_index(row, i);
+    let d = out_stride();
     if (i + 3u < p.len) {
         dst[o] = v.x;
-        dst[o + 1u] = v.y;
-        dst[o + 2u] = v.z;
-        dst[o + 3u] = v.w;
+        dst[o + d] = v.y;
+        dst[o + 2u * d] = v.z;
+        dst[o + 3u * d] = v.w;
         return;
     }
     for (var c = 0u; c < 4u; c++) {
         if (i + c < p.len) {
-            dst[o + c] = v[c];
+            dst[o + c * d] = v[c];
         }
     }
 }
 
 // Two passes over the held row (mean, then the biased variance about it) for accuracy.
-fn layer_norm_held(base_in: u32, base_out: u32, lane: u32) {
+fn layer_norm_held(base_in: u32, row: u32, lane: u32) {
     let runs = (p.len + 255u) / 256u;
     hold_row(base_in, lane, runs, 1.0, 0.0);
     var s = 0.0;
@@ -115,11 +132,11 @@ fn layer_norm_held(base_in: u32, base_out: u32, lane: u32) {
             let b = vec4<f32>(affine[j], affine[j + 1u], affine[j + 2u], affine[j + 3u]);
             v = fma(v, w, b);
         }
-        store_run(base_out, i, v);
+        store_run(row, i, v);
     }
 }
 
-fn softmax_held(base_in: u32, base_out: u32, lane: u32) {
+fn softmax_held(base_in: u32, row: u32, lane: u32) {
     let runs = (p.len + 255u) / 256u;
     hold_row(base_in, lane, runs, p.scale, minus_infinity());
     var m = minus_infinity();
@@ -136,7 +153,7 @@ fn softmax_held(base_in: u32, base_out: u32, lane: u32) {
     }
     let inv_sum = 1.0 / workgroup_sum(s, lane);
     for (var k = 0u; k < runs; k++) {
-        store_run(base_out, run_start(k, lane), held[k] * inv_sum);
+        store_run(row, run_start(k, lane), held[k] * inv_sum);
     }
 }
 
@@ -148,12 +165,11 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         return;
     }
     let base_in = p.in_base + row * p.len;
-    let base_out = p.out_base + row * p.len;
     if (p.len <= 256u * HELD) {
         if (p.op == 0u) {
-            layer_norm_held(base_in, base_out, lane);
+            layer_norm_held(base_in, row, lane);
         } else {
-            softmax_held(base_in, base_out, lane);
+            softmax_held(base_in, row, lane);
         }
         return;
     }
@@ -175,7 +191,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             if (p.has_affine != 0u) {
                 v = fma(v, affine[i], affine[p.len + i]);
             }
-            dst[base_out + i] = v;
+            dst[out_index(row, i)] = v;
         }
     } else {
         var m = minus_infinity();
@@ -189,7 +205,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         }
         let inv_sum = 1.0 / workgroup_sum(s, lane);
         for (var i = lane; i < p.len; i += 64u) {
-            dst[base_out + i] = exp(load_one(base_in + i) * p.scale - row_max) * inv_sum;
+            dst[out_index(row, i)] = exp(load_one(base_in + i) * p.scale - row_max) * inv_sum;
         }
     }
 }

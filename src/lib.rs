@@ -74,7 +74,7 @@ pub use graph::{Executable, Graph, MemoryReport, NodeTime, RunOptions, RunOutput
 pub use kernels::conv2d::{BatchNorm, Conv2d};
 pub use kernels::lstm::LstmLayer;
 pub use kernels::resize::ResizeMode;
-pub use kernels::{Activation, PadMode};
+pub use kernels::{Activation, Major, PadMode};
 pub use models::deep3dlayout::Deep3DLayout;
 pub use models::dpc::Dpc;
 pub use models::slicenet::SliceNet;

@@ -19,6 +19,7 @@ pub(crate) mod rotate;
 
 use crate::error::{Error, Result};
 use crate::gpu::{Shader, Tier};
+pub use matmul::Major;
 
 const COMMON: &str = include_str!("../../shaders/common.wgsl");
 pub(crate) const VEC4_LOADS: &str = include_str!("../../shaders/vec4_loads.wgsl");

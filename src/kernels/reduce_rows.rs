@@ -30,6 +30,8 @@ pub(crate) struct ReduceRowsParams {
     eps: f32,
     has_affine: u32,
     scale: f32,
+    item_rows: u32,
+    _pad: [u32; 3],
 }
 
 /// A reduction over each row of `len` elements, `rows` rows.
@@ -38,6 +40,9 @@ pub(crate) struct Rows {
     pub op: RowOp,
     pub rows: usize,
     pub len: usize,
+    /// The output of each item of this many rows written transposed,
+    /// `[item][len][row]`; `None`: as the input.
+    pub transposed_items: Option<usize>,
 }
 
 #[derive(Clone, Copy, Debug)]
@@ -76,6 +81,7 @@ impl Graph {
             op: RowOp::LayerNorm { affine, eps },
             rows,
             len,
+            transposed_items: None,
         };
         self.add_node(label, op, vec![x], shape, 0)
     }
@@ -96,16 +102,57 @@ impl Graph {
             op: RowOp::Softmax { scale },
             rows,
             len,
+            transposed_items: None,
         };
+        self.add_node(label, op, vec![x], shape, 0)
+    }
+
+    /// [`Graph::scaled_softmax`] of `x` `[B, M, N]` (or `[M, N]`) written transposed,
+    /// `[B, N, M]`: features-major, as the product with V reads it (no transpose node).
+    pub fn scaled_softmax_transposed(
+        &mut self,
+        label: &str,
+        x: TensorId,
+        scale: f32,
+    ) -> Result<TensorId> {
+        let (batch, m, n) = match *self.shape(x) {
+            [m, n] => (None, m, n),
+            [b, m, n] => (Some(b), m, n),
+            ref s => {
+                return Err(Error::shape(
+                    label,
+                    format!("a transposed softmax takes [M, N] or [B, M, N], got {s:?}"),
+                ));
+            }
+        };
+        let op = Rows {
+            op: RowOp::Softmax { scale },
+            rows: batch.unwrap_or(1) * m,
+            len: n,
+            transposed_items: Some(m),
+        };
+        let shape = batch.map_or(vec![n, m], |b| vec![b, n, m]);
         self.add_node(label, op, vec![x], shape, 0)
     }
 }
 
 impl Op for Rows {
     fn plan(&self, limits: &Limits, node: &str, io: &NodeIo) -> Result<Vec<Pass>> {
-        let Rows { op, rows, len } = *self;
+        let Rows {
+            op,
+            rows,
+            len,
+            transposed_items,
+        } = *self;
         let (input, output) = (io.input, io.output);
-        let step = items_per_window(limits, len as u64, node, "one row must fit a binding")?;
+        // A transposed output's windows hold whole items.
+        let step = match transposed_items {
+            None => items_per_window(limits, len as u64, node, "one row must fit a binding")?,
+            Some(m) => {
+                let m = m as u64;
+                m * items_per_window(limits, len as u64 * m, node, "one item must fit a binding")?
+            }
+        };
         let (code, eps, affine, scale) = match op {
             RowOp::LayerNorm { affine, eps } => (0, eps, affine, 1.0),
             RowOp::Softmax { scale } => (1, 0.0, None, scale),
@@ -126,6 +173,8 @@ impl Op for Rows {
                 eps,
                 has_affine: u32::from(affine.is_some()),
                 scale,
+                item_rows: transposed_items.unwrap_or(0) as u32,
+                _pad: [0; 3],
             };
             passes.push(dispatch(
                 &REDUCE_ROWS,

@@ -1,10 +1,10 @@
 //! `nn.MultiheadAttention` (self-attention, batch 1) and the pre-norm transformer
 //! encoder layer of docs/pytorch-semantics.md, shared by DPC and Deep3DLayout.
 
-use super::linear;
+use super::linear_major;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::kernels::Activation;
+use crate::kernels::{Activation, Major};
 use crate::weights::{Init, Vars};
 
 /// Self-attention of `x` `[L, E]` with `heads` heads, module `vs`: `in_proj_weight`
@@ -29,34 +29,41 @@ pub fn self_attention(g: &mut Graph, vs: &Vars, x: TensorId, heads: usize) -> Re
     let dh = e / heads;
     let in_w = vs.get("in_proj_weight", &[3 * e, e])?;
     let in_b = vs.get_with("in_proj_bias", &[3 * e], Init::FanIn(e))?;
-    let qkv = g.linear(
+    // Features-major from the input projection on, so that no transpose runs between
+    // the products: each head's q, k and v are dh whole rows of qkv, [heads, dh, L].
+    let qkv = g.linear_major(
         &vs.step("in_proj"),
         x,
+        [Major::Rows, Major::Features],
         &in_w.data,
         Some(&in_b.data),
         Activation::Identity,
     )?;
-    // [L, E] slices -> [heads, L, dh]
     let split = |g: &mut Graph, i: usize, name: &str| -> Result<TensorId> {
-        let part = g.slice(&vs.step(name), qkv, 1, i * e, e)?;
-        let view = g.reshape(&vs.step(&format!("{name}_heads")), part, &[len, heads, dh])?;
-        g.permute(&vs.step(&format!("{name}_by_head")), view, &[1, 0, 2])
+        let rows = g.slice(&vs.step(name), qkv, 0, i * e, e)?;
+        g.reshape(
+            &vs.step(&format!("{name}_by_head")),
+            rows,
+            &[heads, dh, len],
+        )
     };
     let q = split(g, 0, "q")?;
     let k = split(g, 1, "k")?;
     let v = split(g, 2, "v")?;
-    // The scores Q K^T unscaled: the softmax scales them by 1/sqrt(dh) as it reads them.
-    let scores = g.matmul(&vs.step("scores"), q, k, true, 1.0)?;
-    let probs = g.scaled_softmax(&vs.step("softmax"), scores, 1.0 / (dh as f32).sqrt())?;
-    let ctx = g.matmul(&vs.step("context"), probs, v, false, 1.0)?;
-    let by_token = g.permute(&vs.step("context_by_token"), ctx, &[1, 0, 2])?;
-    let merged = g.reshape(&vs.step("context_merged"), by_token, &[len, e])?;
+    // The scores Q K^T unscaled, [heads, L, L]: the softmax scales them by 1/sqrt(dh)
+    // as it reads them, and writes them transposed, as the product with V reads them.
+    let scores = g.product(&vs.step("scores"), q, k, false, Major::Rows)?;
+    let scale = 1.0 / (dh as f32).sqrt();
+    let probs = g.scaled_softmax_transposed(&vs.step("softmax"), scores, scale)?;
+    let ctx = g.product(&vs.step("context"), probs, v, true, Major::Features)?;
+    let merged = g.reshape(&vs.step("context_merged"), ctx, &[e, len])?;
     let out_proj = vs.pp("out_proj");
-    let out = linear(
+    let out = linear_major(
         g,
         &out_proj,
         out_proj.path(),
         merged,
+        [Major::Features, Major::Rows],
         e,
         Activation::Identity,
     )?;
@@ -85,9 +92,12 @@ pub fn prenorm_encoder_layer(
     let x1 = g.add(&vs.step("attention_residual"), x, attn)?;
     let n2 = norm(g, "norm2", x1)?;
     let (l1, l2) = (vs.pp("linear1"), vs.pp("linear2"));
-    let h = linear(g, &l1, l1.path(), n2, ff, Activation::Identity)?;
-    let r = g.activation(&vs.step("relu"), h, Activation::Relu)?;
-    let f = linear(g, &l2, l2.path(), r, e, Activation::Identity)?;
+    // linear1 with its ReLU, features-major into linear2 (no transpose between).
+    let to_features = [Major::Rows, Major::Features];
+    let relu = l1.step("relu");
+    let r = linear_major(g, &l1, &relu, n2, to_features, ff, Activation::Relu)?;
+    let to_rows = [Major::Features, Major::Rows];
+    let f = linear_major(g, &l2, l2.path(), r, to_rows, e, Activation::Identity)?;
     g.add(vs.path(), x1, f)
 }
 

@@ -14,8 +14,8 @@ pub mod slicing;
 
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::kernels::Activation;
 use crate::kernels::lstm::LstmLayer;
+use crate::kernels::{Activation, Major};
 use crate::weights::{Init, Vars};
 
 /// `nn.Linear` module `vs` to `out` features over the last axis of `x`: weight
@@ -29,10 +29,28 @@ pub fn linear(
     out: usize,
     activation: Activation,
 ) -> Result<TensorId> {
-    let input = *g.shape(x).last().expect("shapes are non-empty");
+    linear_major(g, vs, label, x, [Major::Rows; 2], out, activation)
+}
+
+/// [`linear`] with its input and output laid out `[input, output]`
+/// ([`Graph::linear_major`]): a features-major `x` is `[in, rows]`.
+pub fn linear_major(
+    g: &mut Graph,
+    vs: &Vars,
+    label: &str,
+    x: TensorId,
+    majors: [Major; 2],
+    out: usize,
+    activation: Activation,
+) -> Result<TensorId> {
+    let shape = g.shape(x);
+    let input = match majors[0] {
+        Major::Rows => *shape.last().expect("shapes are non-empty"),
+        Major::Features => shape[0],
+    };
     let weight = vs.get("weight", &[out, input])?;
     let bias = vs.get_with("bias", &[out], Init::FanIn(input))?;
-    g.linear(label, x, &weight.data, Some(&bias.data), activation)
+    g.linear_major(label, x, majors, &weight.data, Some(&bias.data), activation)
 }
 
 /// A `layers`-deep bidirectional `nn.LSTM` (batch 1, sequence first) of `hidden`

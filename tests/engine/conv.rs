@@ -9,7 +9,7 @@
 //! the gpu tier's split reductions; 1e-5 leaves margin without hiding an indexing bug,
 //! which shows as errors of order 1.
 
-use pano_gpu::{Activation, BatchNorm, Conv2d, Gpu, Graph, HostTensor, PadMode};
+use pano_gpu::{Activation, BatchNorm, Conv2d, Gpu, Graph, HostTensor, Major, PadMode};
 
 use crate::common::{
     activate, assert_close, pad_index, random, run_graph_on, run_graph_with_memory, tiers,
@@ -778,5 +778,38 @@ fn linear_case(batch: usize, rows_each: usize) {
         assert_eq!(got.shape, vec![batch, rows_each, n]);
         let name = format!("linear + ReLU, {rows} rows ({} tier)", device.tier().name());
         assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+        // Features-major out, then back in (a transformer's feed-forward pair): the
+        // same bits, transposed, and the same bits again through a second layer.
+        let w2 = random(24, 5 * n);
+        let chained = |majors: [[Major; 2]; 2]| {
+            run_graph_on(device, &[("x", &x)], |g, ids| {
+                let flat = g.reshape("flat", ids[0], &[rows, k]).unwrap();
+                let h = g
+                    .linear_major("h", flat, majors[0], &w, Some(&b), Activation::Relu)
+                    .unwrap();
+                g.linear_major("y", h, majors[1], &w2, None, Activation::Identity)
+                    .unwrap()
+            })
+        };
+        let by_rows = chained([[Major::Rows; 2]; 2]);
+        let by_features = chained([
+            [Major::Rows, Major::Features],
+            [Major::Features, Major::Rows],
+        ]);
+        assert_eq!(by_features.shape, vec![rows, 5]);
+        assert_eq!(
+            by_rows.data, by_features.data,
+            "{name}: through features-major"
+        );
+        let features = run_graph_on(device, &[("x", &x)], |g, ids| {
+            let majors = [Major::Rows, Major::Features];
+            g.linear_major("y", ids[0], majors, &w, Some(&b), Activation::Relu)
+                .unwrap()
+        });
+        assert_eq!(features.shape, vec![n, rows]);
+        let by_row: Vec<f32> = (0..rows * n)
+            .map(|o| features.data[(o % n) * rows + o / n])
+            .collect();
+        assert_eq!(by_row, got.data, "{name}: features-major output");
     }
 }

@@ -3,7 +3,7 @@
 //! elementwise ops, copies. Exact ops (pooling, copies, nearest) are compared exactly; sums to the
 //! convolutions' tolerance (`conv.rs`).
 
-use pano_gpu::{Activation, HostTensor, LstmLayer, PadMode, ResizeMode};
+use pano_gpu::{Activation, HostTensor, LstmLayer, Major, PadMode, ResizeMode};
 
 use crate::common::{
     activate, assert_close, pad_index, random, run_graph, run_graph_on, run_one, tiers,
@@ -174,7 +174,7 @@ fn resize_nearest_and_bilinear() {
 fn layer_norm_and_softmax_rows() {
     // Rows the kernel holds in registers (odd: runs of four straddle rows) and rows
     // past 4096 elements, read once per pass.
-    for (rows, len) in [(7, 131), (3, 4099)] {
+    for (rows, len) in [(7, 131), (6, 131), (3, 4099), (4, 4099)] {
         layer_norm_and_softmax(rows, len);
     }
 }
@@ -226,6 +226,20 @@ fn layer_norm_and_softmax(rows: usize, len: usize) {
         "scaled softmax against scale then softmax"
     );
     assert_ne!(fused.data, got.data, "the scale must change the softmax");
+    // Written transposed per item of rows (attention's probabilities, as the product
+    // with V reads them): the same bits, moved.
+    let items = if rows % 2 == 0 { 2 } else { 1 };
+    let per_item = rows / items;
+    let batched = HostTensor::new(&[items, per_item, len], x.data.clone());
+    let transposed = run_one(&batched, |g, x| {
+        g.scaled_softmax_transposed("y", x, scale).unwrap()
+    });
+    assert_eq!(transposed.shape, vec![items, len, per_item]);
+    let moved = transpose_items(&fused, items, per_item, len);
+    assert_eq!(
+        transposed.data, moved.data,
+        "transposed softmax against softmax"
+    );
 }
 
 #[test]
@@ -263,10 +277,34 @@ fn matmul_batched_and_transposed() {
             assert_eq!(got.shape, vec![bt, m, n]);
             let name = format!("matmul ({} tier)", device.tier().name());
             assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
+            // Given A transposed and written features-major (attention's chain of
+            // products): the same bits, transposed.
+            let a_t = transpose_items(&a, bt, m, k);
+            let features = run_graph_on(device, &[("a_t", &a_t), ("b", &b)], |g, ids| {
+                g.product("y", ids[0], ids[1], transpose_b, Major::Features)
+                    .unwrap()
+            });
+            assert_eq!(features.shape, vec![bt, n, m]);
+            let unscaled = run_graph_on(device, &[("a", &a), ("b", &b)], |g, ids| {
+                g.matmul("y", ids[0], ids[1], transpose_b, 1.0).unwrap()
+            });
+            let unscaled_t = transpose_items(&unscaled, bt, m, n);
+            assert_eq!(features.data, unscaled_t.data, "{name}: features-major");
             outputs.push(got.data);
         }
         assert!(outputs.windows(2).all(|w| w[0] == w[1]), "tiers differ");
     }
+}
+
+/// `x` `[items, rows, cols]` (its data) transposed per item: `[items, cols, rows]`.
+fn transpose_items(x: &HostTensor, items: usize, rows: usize, cols: usize) -> HostTensor {
+    let data = (0..items * rows * cols)
+        .map(|o| {
+            let (item, rest) = (o / (rows * cols), o % (rows * cols));
+            x.data[(item * rows + rest % rows) * cols + rest / rows]
+        })
+        .collect();
+    HostTensor::new(&[items, cols, rows], data)
 }
 
 /// One direction of `nn.LSTM` (h0 = c0 = 0) in f64, gates i, f, g, o.
