@@ -19,7 +19,7 @@ struct Params {
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gates_x: array<f32>;      // [T][2][4H]
 // Binding 2, the recurrent weights W_hh [2][4H][row_vec4s] as vec4s, is each tier's
-// own: `w_hh_at(i)` reads vec4 i.
+// own.
 @group(0) @binding(3) var<storage, read_write> cell: array<f32>;   // [2 parity][2][H]
 // Scalars, so that the lanes writing neighbouring units never write one vector (WGSL
 // lets a component's write touch the whole vector); read as vec4s through `seq4`.
@@ -49,12 +49,6 @@ fn w_row(dir: u32, j: u32) -> u32 {
 
 fn gate_stride() -> u32 {
     return p.hidden * p.row_vec4s;
-}
-
-// W_hh x for the four gate rows starting at vec4 `at`, `stride` vec4s apart.
-fn gate_dots(at: u32, stride: u32, x: vec4<f32>) -> vec4<f32> {
-    return vec4<f32>(dot(w_hh_at(at), x), dot(w_hh_at(at + stride), x),
-                     dot(w_hh_at(at + 2u * stride), x), dot(w_hh_at(at + 3u * stride), x));
 }
 
 // The input projections of unit j's four gates at step t.

@@ -15,6 +15,12 @@ fn w_hh_at(i: u32) -> vec4<f32> {
     return w_hh[i];
 }
 
+// W_hh x for the four gate rows starting at vec4 `at`, `stride` vec4s apart.
+fn gate_dots(at: u32, stride: u32, x: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(dot(w_hh_at(at), x), dot(w_hh_at(at + stride), x),
+                     dot(w_hh_at(at + 2u * stride), x), dot(w_hh_at(at + 3u * stride), x));
+}
+
 const UNITS: u32 = 8u;
 const LANES: u32 = 16u;
 

@@ -294,7 +294,7 @@ fn lstm_recurrence(gpu: &Gpu, runs: usize) -> Result<KernelBench> {
 /// The `[L, E]` shape of tensor `name`, the attention layer's input, in network `N`'s
 /// graph at 512x1024.
 fn attention_input<N: Network>(name: &str) -> Result<[usize; 2]> {
-    let (graph, _) = random_network::<N>([512, 1024])?;
+    let (graph, _) = random_network::<N>([512, 1024], RandomWeights::Floats)?;
     let id = graph
         .tensor(name)
         .ok_or_else(|| crate::error::Error::shape(name, "no such tensor in the network"))?;
@@ -365,9 +365,14 @@ fn time_graph(
 /// the values).
 fn random_network<N: Network>(
     size: [usize; 2],
+    weights: RandomWeights,
 ) -> Result<(Graph, Vec<(&'static str, HostTensor)>)> {
     let config = N::published(size)?;
-    let graph = models::graph::<N>(&WeightSource::random(7), &config, Tilt::default())?;
+    let source = match weights {
+        RandomWeights::Floats => WeightSource::random(7),
+        RandomWeights::Halves => WeightSource::random_halves(7),
+    };
+    let graph = models::graph::<N>(&source, &config, Tilt::default())?;
     let inputs = N::inputs(&config)
         .into_iter()
         .enumerate()
@@ -441,32 +446,45 @@ impl ModelBench {
     }
 }
 
-/// `model` at `size` with seeded random weights: `runs` timed runs after a warm-up,
+/// The values of a benchmark's seeded random weights.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RandomWeights {
+    /// Floats, as the authors' checkpoints hold them.
+    Floats,
+    /// Rounded to halves, as the shipped files and `convert --half` hold them.
+    Halves,
+}
+
+/// `model` at `size` with seeded random `weights`: `runs` timed runs after a warm-up,
 /// split into the model's parts by the nodes' labels. A size the model cannot take is
 /// an error naming the reason. `progress` hears of each stage.
 pub fn model(
     gpu: &Gpu,
     model: Model,
-    size: [usize; 2],
+    (size, weights): ([usize; 2], RandomWeights),
     runs: usize,
     progress: impl FnMut(&str),
 ) -> Result<ModelBench> {
+    let setup = (size, weights);
     match model {
-        Model::SliceNet => network::<SliceNet>(gpu, size, runs, progress),
-        Model::Dpc => network::<Dpc>(gpu, size, runs, progress),
-        Model::Layout => network::<Deep3DLayout>(gpu, size, runs, progress),
+        Model::SliceNet => network::<SliceNet>(gpu, setup, runs, progress),
+        Model::Dpc => network::<Dpc>(gpu, setup, runs, progress),
+        Model::Layout => network::<Deep3DLayout>(gpu, setup, runs, progress),
     }
 }
 
 fn network<N: Network>(
     gpu: &Gpu,
-    size: [usize; 2],
+    (size, weights): ([usize; 2], RandomWeights),
     runs: usize,
     mut progress: impl FnMut(&str),
 ) -> Result<ModelBench> {
     let start = Instant::now();
-    progress("building with random weights");
-    let (graph, inputs) = random_network::<N>(size)?;
+    progress(match weights {
+        RandomWeights::Floats => "building with random weights",
+        RandomWeights::Halves => "building with random weights rounded to halves",
+    });
+    let (graph, inputs) = random_network::<N>(size, weights)?;
     let exe = Executable::new(gpu, graph)?;
     let build_seconds = start.elapsed().as_secs_f64();
     let inputs: Vec<(&str, &HostTensor)> = inputs.iter().map(|(n, t)| (*n, t)).collect();

@@ -327,8 +327,9 @@ impl Gpu {
         };
         let limits = adapter.limits();
         check_limits(&limits)?;
-        let features =
-            adapter.features() & (wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP);
+        let wanted =
+            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::SUBGROUP | wgpu::Features::SHADER_F16;
+        let features = adapter.features() & wanted;
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("pano-gpu"),
@@ -477,6 +478,13 @@ impl Gpu {
             && self.info.subgroup_min_size >= 8
     }
 
+    /// Whether kernels may unpack halves held two a float (`unpack2x16float`): wgpu
+    /// allows it wherever the device has f16 support (llvmpipe needs that), which a
+    /// headless device enables where the adapter has it.
+    pub fn halves(&self) -> bool {
+        self.device.features().contains(wgpu::Features::SHADER_F16)
+    }
+
     /// Largest byte range one storage binding may cover on this device.
     pub(crate) fn max_binding(&self) -> u64 {
         self.max_binding
@@ -505,7 +513,8 @@ impl Gpu {
              min_storage_buffer_offset_alignment: {} B\nmax_storage_buffers_per_shader_stage: {}\n\
              max_compute_workgroups_per_dimension: {}\nmax_compute_invocations_per_workgroup: {}\n\
              max_compute_workgroup_storage_size: {} KiB\ntimestamp queries: {}\n\
-             subgroups: {} (sizes {}-{})",
+             subgroups: {} (sizes {}-{})
+halves two a float (f16 support): {}",
             i.name,
             i.backend,
             i.device_type,
@@ -523,6 +532,7 @@ impl Gpu {
             if self.subgroups() { "used" } else { "not used" },
             i.subgroup_min_size,
             i.subgroup_max_size,
+            if self.halves() { "used" } else { "not used" },
         )
     }
 }

@@ -85,7 +85,8 @@ impl Buffers {
             .map(|(i, &size)| storage(&format!("activations {i}"), size, copies))
             .collect();
         // How the passes read each constant: as texels, as a buffer (bindings, copies,
-        // constant tensors). One read as both is uploaded both ways.
+        // constant tensors). One read as both is uploaded both ways, one read by no
+        // pass on this device (another tier's form of the same weights) not at all.
         let (mut read_as_texels, mut read_as_buffer) = (HashSet::new(), HashSet::new());
         let mut scratch_texel_bytes = [0; TexelScratch::ALL.len()];
         let mut note = |buf: Buf| match buf {
@@ -120,7 +121,7 @@ impl Buffers {
             .iter()
             .enumerate()
             .map(|(c, values)| {
-                (read_as_buffer.contains(&c) || !read_as_texels.contains(&c)).then(|| {
+                read_as_buffer.contains(&c).then(|| {
                     let mut bytes = bytemuck::cast_slice::<f32, u8>(values).to_vec();
                     bytes.resize(bytes.len().max(1).next_multiple_of(16), 0);
                     // COPY_SRC: constant tensors can be tapped.

@@ -130,6 +130,7 @@ impl Executable {
             alignment: gpu.binding_alignment().max(16),
             max_texture_rows: gpu.limits().max_texture_dimension_2d.into(),
             tier: gpu.tier(),
+            halves: gpu.halves(),
         };
         // Planned first: how the passes bind each constant decides how it is uploaded.
         let planned = plan_passes(&limits, &graph, &plan)?;

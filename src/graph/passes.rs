@@ -88,6 +88,8 @@ pub(crate) struct Limits {
     pub max_texture_rows: u64,
     /// Which kernels plan the heavy ops.
     pub tier: Tier,
+    /// Whether kernels may unpack halves held two a float ([`crate::Gpu::halves`]).
+    pub halves: bool,
 }
 
 impl Limits {

@@ -420,6 +420,7 @@ mod tests {
             alignment: 256,
             max_texture_rows: 1,
             tier: Tier::Cpu,
+            halves: false,
         };
         let role = TexelScratch::Weights;
         let (passes, texels) = to_texels(&limits, "t", Buf::Tensor(0), (1000, 2600), role)

@@ -14,28 +14,43 @@ use crate::graph::{Graph, NodeIo, Op, TensorId};
 
 const PARAMS: &str = include_str!("../../shaders/lstm_params.wgsl");
 
-/// The cpu tier's step.
+/// The cpu tier's step, W_hh as float texels.
 pub(crate) static LSTM_STEP: Shader = Shader {
     name: "lstm_step",
     tiers: &[Tier::Cpu],
     source: |subgroups| {
-        let variant: &[&str] = if subgroups {
-            &[
-                PARAMS,
-                TEXELS,
-                BROADCAST8,
-                include_str!("../../shaders/lstm_step_subgroup.wgsl"),
-            ]
-        } else {
-            &[
-                PARAMS,
-                TEXELS,
-                include_str!("../../shaders/lstm_step_without_subgroups.wgsl"),
-            ]
-        };
-        wgsl(variant, include_str!("../../shaders/lstm_step.wgsl"))
+        cpu_step(
+            subgroups,
+            include_str!("../../shaders/lstm_weights_texels.wgsl"),
+        )
     },
 };
+
+/// The cpu tier's step, W_hh packed as halves ([`recurrent_halves`]).
+pub(crate) static LSTM_STEP_HALVES: Shader = Shader {
+    name: "lstm_step_halves",
+    tiers: &[Tier::Cpu],
+    source: |subgroups| {
+        cpu_step(
+            subgroups,
+            include_str!("../../shaders/lstm_weights_halves.wgsl"),
+        )
+    },
+};
+
+/// `lstm_step.wgsl` with the subgroup variant and the weights prelude `weights`.
+fn cpu_step(subgroups: bool, weights: &str) -> String {
+    let variant = if subgroups {
+        include_str!("../../shaders/lstm_step_subgroup.wgsl")
+    } else {
+        include_str!("../../shaders/lstm_step_without_subgroups.wgsl")
+    };
+    let broadcast = if subgroups { BROADCAST8 } else { "" };
+    wgsl(
+        &[PARAMS, TEXELS, broadcast, weights, variant],
+        include_str!("../../shaders/lstm_step.wgsl"),
+    )
+}
 
 /// The gpu tier's step.
 pub(crate) static LSTM_STEP_TILED: Shader = Shader {
@@ -84,6 +99,21 @@ pub(crate) fn recurrent_weights(w_hh: [&[f32]; 2], hidden: usize) -> Vec<f32> {
         }
     }
     out
+}
+
+/// `weights` ([`recurrent_weights`]) with each pair of floats packed as two halves
+/// into one float's bits (the first in the low 16 bits, as `unpack2x16float` reads
+/// them), where every weight is a half exactly (the shipped files, `convert --half`):
+/// half the bytes and half the texel fetches, the same values. `None` otherwise.
+pub(crate) fn recurrent_halves(weights: &[f32]) -> Option<Vec<f32>> {
+    let half = |v: f32| {
+        let h = half::f16::from_f32(v);
+        (h.to_f32() == v && v.is_finite()).then(|| u32::from(h.to_bits()))
+    };
+    weights
+        .chunks_exact(2)
+        .map(|p| Some(f32::from_bits(half(p[0])? | half(p[1])? << 16)))
+        .collect()
 }
 
 /// Floats of a layer's cell state (two parities x two directions x H).
@@ -168,11 +198,13 @@ impl Graph {
             Some(&bias),
             Activation::Identity,
         )?;
-        let w_hh = self.add_const(recurrent_weights(layer.weight_hh, h));
+        let weights = recurrent_weights(layer.weight_hh, h);
+        let w_hh_halves = recurrent_halves(&weights).map(|w| self.add_const(w));
         let op = Recurrence {
             steps,
             hidden: h,
-            w_hh,
+            w_hh: self.add_const(weights),
+            w_hh_halves,
         };
         let flops = 2 * 2 * (steps * 4 * h * h) as u64;
         self.add_node(label, op, vec![gates], vec![steps, 2 * h], flops)
@@ -186,6 +218,9 @@ pub(crate) struct Recurrence {
     hidden: usize,
     /// Both directions' `W_hh` as [`recurrent_weights`] lays them out.
     w_hh: Buf,
+    /// The same as halves ([`recurrent_halves`]), which the cpu tier reads where
+    /// they are exact. Only the constant a tier binds is uploaded.
+    w_hh_halves: Option<Buf>,
 }
 
 /// The main input: `gates_x` `[T, 2, 4H]` (input projections with both biases); the
@@ -196,6 +231,7 @@ impl Op for Recurrence {
             steps,
             hidden,
             w_hh,
+            w_hh_halves,
         } = *self;
         let (gates_x, cell, seq) = (io.input, io.scratch, io.output);
         let (t, h) = (steps as u64, hidden as u64);
@@ -206,16 +242,19 @@ impl Op for Recurrence {
             node,
             "the LSTM's input projections must fit one binding",
         )?;
-        let weights = match limits.tier {
-            Tier::Cpu => texels(limits, w_hh, w_len, node)?,
-            Tier::Gpu => {
+        let (weights, shader) = match (limits.tier, w_hh_halves) {
+            (Tier::Cpu, Some(halves)) if limits.halves => {
+                (texels(limits, halves, w_len / 2, node)?, &LSTM_STEP_HALVES)
+            }
+            (Tier::Cpu, _) => (texels(limits, w_hh, w_len, node)?, &LSTM_STEP),
+            (Tier::Gpu, _) => {
                 items_per_window(
                     limits,
                     w_len,
                     node,
                     "the LSTM's recurrent weights must fit one binding",
                 )?;
-                limits.window(w_hh, 0, w_len).0
+                (limits.window(w_hh, 0, w_len).0, &LSTM_STEP_TILED)
             }
         };
         let bindings = vec![
@@ -225,10 +264,6 @@ impl Op for Recurrence {
             limits.window(seq, 0, t * 2 * h).0,
         ];
         let groups = h.div_ceil(units_per_workgroup(limits.tier)) as u32;
-        let shader = match limits.tier {
-            Tier::Cpu => &LSTM_STEP,
-            Tier::Gpu => &LSTM_STEP_TILED,
-        };
         Ok((0..steps as u32)
             .map(|step| {
                 let params = LstmStepParams {
@@ -244,5 +279,21 @@ impl Op for Recurrence {
 
     fn scratch(&self, _limits: &Limits) -> usize {
         cell_elems(self.hidden)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::recurrent_halves;
+
+    #[test]
+    fn halves_pack_two_a_float_where_exact() {
+        let weights = [1.5f32, -0.25, 0.0, 65504.0];
+        let packed = recurrent_halves(&weights).expect("every weight is a half");
+        let bits: Vec<u32> = packed.iter().map(|v| v.to_bits()).collect();
+        // 1.5 = 0x3e00, -0.25 = 0xb400, 0 = 0, 65504 = 0x7bff; the first in the low bits.
+        assert_eq!(bits, [0xb400_3e00, 0x7bff_0000]);
+        assert_eq!(recurrent_halves(&[1.5, 0.1]), None, "0.1 is not a half");
+        assert_eq!(recurrent_halves(&[1.5, f32::INFINITY]), None);
     }
 }

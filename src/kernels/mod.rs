@@ -29,7 +29,7 @@ pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl"
 pub(crate) const TEXELS: &str = include_str!("../../shaders/texels.wgsl");
 
 /// Every shader the kernels dispatch: the one table of them.
-pub const SHADERS: [&Shader; 26] = [
+pub const SHADERS: [&Shader; 27] = [
     &conv2d::CONV2D,
     &conv2d::CONV2D_TEXELS,
     &conv2d::CONV2D_X2,
@@ -51,6 +51,7 @@ pub const SHADERS: [&Shader; 26] = [
     &copy::COPY,
     &copy::TO_TEXELS,
     &lstm::LSTM_STEP,
+    &lstm::LSTM_STEP_HALVES,
     &lstm::LSTM_STEP_TILED,
     &mesh::GRID_SAMPLE,
     &mesh::GATHER_ROWS,
@@ -257,10 +258,12 @@ mod tests {
                 let source = (shader.source)(subgroups);
                 let module = naga::front::wgsl::parse_str(&source)
                     .unwrap_or_else(|e| panic!("{}: {}", shader.name, e.emit_to_string(&source)));
+                // unpack2x16float: what the devices that run the halves variants grant.
+                let halves = naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32;
                 let capabilities = if subgroups {
-                    naga::valid::Capabilities::SUBGROUP
+                    naga::valid::Capabilities::SUBGROUP | halves
                 } else {
-                    naga::valid::Capabilities::empty()
+                    halves
                 };
                 naga::valid::Validator::new(naga::valid::ValidationFlags::all(), capabilities)
                     .subgroup_stages(naga::valid::ShaderStages::COMPUTE)

@@ -23,7 +23,11 @@ pub enum Init {
 
 enum Backend<'w> {
     File(&'w Weights),
-    Random(u64),
+    /// The seed; each value rounded to the nearest half where `halves`.
+    Random {
+        seed: u64,
+        halves: bool,
+    },
 }
 
 /// The weights of one graph build: a file's, or seeded random ones.
@@ -46,7 +50,20 @@ impl<'w> WeightSource<'w> {
     /// only on the seed and the key.
     pub fn random(seed: u64) -> Self {
         Self {
-            backend: Backend::Random(seed),
+            backend: Backend::Random {
+                seed,
+                halves: false,
+            },
+            drawn: Mutex::default(),
+        }
+    }
+
+    /// [`WeightSource::random`] with every value rounded to the nearest half (f16), as
+    /// the shipped files and `convert --half` hold weights: kernels that read halves
+    /// where every weight is one (the LSTM's recurrence) take that path.
+    pub fn random_halves(seed: u64) -> Self {
+        Self {
+            backend: Backend::Random { seed, halves: true },
             drawn: Mutex::default(),
         }
     }
@@ -63,7 +80,7 @@ impl<'w> WeightSource<'w> {
     pub fn weights(&self) -> Option<&'w Weights> {
         match self.backend {
             Backend::File(w) => Some(w),
-            Backend::Random(_) => None,
+            Backend::Random { .. } => None,
         }
     }
 
@@ -96,7 +113,14 @@ impl<'w> WeightSource<'w> {
     fn get(&self, key: String, shape: &[usize], init: Init) -> Result<Cow<'w, HostTensor>> {
         let tensor = match self.backend {
             Backend::File(w) => Cow::Borrowed(w.get_shaped(&key, shape)?),
-            Backend::Random(seed) => Cow::Owned(draw(seed, &key, shape, init)),
+            Backend::Random { seed, halves } => {
+                let mut t = draw(seed, &key, shape, init);
+                if halves {
+                    let round = |v: &mut f32| *v = half::f16::from_f32(*v).to_f32();
+                    t.data.iter_mut().for_each(round);
+                }
+                Cow::Owned(t)
+            }
         };
         let mut drawn = self.drawn.lock().expect("no panics while holding the lock");
         if !drawn.iter().any(|(k, _)| *k == key) {

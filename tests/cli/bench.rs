@@ -44,6 +44,40 @@ fn bench_json_reports_a_size_a_model_cannot_take() {
     assert!(error.contains("power of two from 32"), "{json}");
 }
 
+/// `bench --half-weights` draws the weights as halves, says so, and the cpu tier's LSTM
+/// then holds its recurrent weights two halves a float: fewer weight bytes than floats.
+#[test]
+fn bench_half_weights_pack_the_lstm() {
+    let weight_bytes = |extra: &[&str]| {
+        let mut args = vec![
+            "bench", "--model", "slicenet", "--res", "64x128", "--runs", "1", "--json",
+        ];
+        args.extend(extra);
+        let out = pano_gpu(&args);
+        succeeded(&out);
+        let json = String::from_utf8(out.stdout).unwrap();
+        let report: serde_json::Value =
+            serde_json::from_str(&json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
+        let bytes = report["models"][0]["weight_bytes"].as_u64();
+        (
+            report["weights"].clone(),
+            bytes.unwrap_or_else(|| panic!("{json}")),
+        )
+    };
+    let (floats, float_bytes) = weight_bytes(&[]);
+    let (halves, half_bytes) = weight_bytes(&["--half-weights"]);
+    assert_eq!(
+        (floats.as_str(), halves.as_str()),
+        (Some("floats"), Some("halves"))
+    );
+    // SliceNet-ResNet50's two LSTM layers, H = 512: 8 MiB of W_hh each as floats.
+    assert_eq!(
+        float_bytes - half_bytes,
+        2 * (4 << 20),
+        "{float_bytes} {half_bytes}"
+    );
+}
+
 /// `info` names the kernel tier, which `PANO_GPU_TIER` overrides; a value that is no
 /// tier is refused, named. `shaders` writes each tier's modules, and keeps files.
 #[test]

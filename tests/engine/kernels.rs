@@ -345,16 +345,33 @@ fn lstm_direction_cpu(
 /// lanes per unit mostly idle) and units past H in both tiers' last workgroup.
 #[test]
 fn lstm_bidirectional_on_both_tiers() {
+    // Weights that are all halves (as the shipped files hold them) take the cpu tier's
+    // packed path, the others its float texels.
+    for halves in [false, true] {
+        lstm_bidirectional_case(halves);
+    }
+}
+
+fn lstm_bidirectional_case(halves: bool) {
     let (steps, input, hidden) = (7, 6, 20);
+    let round = |v: Vec<f32>| -> Vec<f32> {
+        if halves {
+            v.into_iter()
+                .map(|x| half::f16::from_f32(x).to_f32())
+                .collect()
+        } else {
+            v
+        }
+    };
     let x = HostTensor::new(&[steps, input], random(81, steps * input));
     let params: Vec<[Vec<f32>; 4]> = (0..2)
         .map(|d| {
             let seed = 82 + 4 * d;
             [
-                random(seed, 4 * hidden * input),
-                random(seed + 1, 4 * hidden * hidden),
-                random(seed + 2, 4 * hidden),
-                random(seed + 3, 4 * hidden),
+                round(random(seed, 4 * hidden * input)),
+                round(random(seed + 1, 4 * hidden * hidden)),
+                round(random(seed + 2, 4 * hidden)),
+                round(random(seed + 3, 4 * hidden)),
             ]
         })
         .collect();
@@ -382,7 +399,7 @@ fn lstm_bidirectional_on_both_tiers() {
             g.lstm_bidirectional("y", ids[0], &layer).unwrap()
         });
         assert_eq!(got.shape, vec![steps, 2 * hidden]);
-        let name = format!("lstm ({} tier)", device.tier().name());
+        let name = format!("lstm, halves {halves} ({} tier)", device.tier().name());
         assert_close(&name, &got.data, &want, CONV_ATOL, CONV_RTOL);
     }
 }

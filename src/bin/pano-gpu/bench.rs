@@ -4,6 +4,7 @@ use anyhow::{Context, Result};
 use serde_json::{Value, json};
 
 use pano_gpu::Gpu;
+use pano_gpu::bench::RandomWeights;
 
 use crate::args::{parse_size, print_json};
 
@@ -28,6 +29,11 @@ pub struct Args {
     /// always run), e.g. "depthwise".
     #[arg(long)]
     only: Option<String>,
+    /// With --model: draw the random weights as halves, as the shipped files and
+    /// `convert --half` hold them (the LSTM then reads its recurrent weights packed,
+    /// two halves a float), instead of floats as the authors' checkpoints hold them.
+    #[arg(long)]
+    half_weights: bool,
     /// Timed runs per benchmark (the median is reported).
     #[arg(long, default_value_t = 5)]
     runs: usize,
@@ -43,6 +49,7 @@ pub fn run(args: Args) -> Result<()> {
         res,
         nodes,
         only,
+        half_weights,
         runs,
         json,
     } = args;
@@ -55,7 +62,12 @@ pub fn run(args: Args) -> Result<()> {
             })?],
         };
         let size = parse_size(&res)?;
-        bench_models(&gpu, &models, size, runs, nodes, json);
+        let weights = if half_weights {
+            RandomWeights::Halves
+        } else {
+            RandomWeights::Floats
+        };
+        bench_models(&gpu, &models, (size, weights), runs, nodes, json);
         if !kernels {
             return Ok(());
         }
@@ -138,19 +150,26 @@ pub fn run(args: Args) -> Result<()> {
 pub fn bench_models(
     gpu: &Gpu,
     models: &[pano_gpu::models::Model],
-    size: [usize; 2],
+    (size, weights): ([usize; 2], RandomWeights),
     runs: usize,
     nodes: usize,
     json: bool,
 ) {
     let adapter = adapter_name(gpu);
+    let values = match weights {
+        RandomWeights::Floats => "floats",
+        RandomWeights::Halves => "halves",
+    };
     let mut rows = Vec::new();
     if !json {
-        println!("adapter: {adapter}, {} tier", gpu.tier().name());
+        println!(
+            "adapter: {adapter}, {} tier, random weights as {values}",
+            gpu.tier().name()
+        );
     }
     for &m in models {
         let [h, w] = size;
-        let result = pano_gpu::bench::model(gpu, m, size, runs, |stage| {
+        let result = pano_gpu::bench::model(gpu, m, (size, weights), runs, |stage| {
             eprintln!("{} {h}x{w}: {stage} ...", m.name())
         });
         match result {
@@ -165,7 +184,12 @@ pub fn bench_models(
         }
     }
     if json {
-        let report = json!({"adapter": adapter, "tier": gpu.tier().name(), "models": rows});
+        let report = json!({
+            "adapter": adapter,
+            "tier": gpu.tier().name(),
+            "weights": values,
+            "models": rows,
+        });
         print_json(&report);
     }
 }

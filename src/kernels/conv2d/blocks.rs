@@ -180,6 +180,7 @@ mod tests {
             alignment: 256,
             max_texture_rows: 2048,
             tier: crate::gpu::Tier::Cpu,
+            halves: false,
         };
         let (b, base) = l.window(Buf::Dummy, 1000, 77);
         assert_eq!(b.offset % 256, 0);

@@ -420,6 +420,7 @@ mod tests {
             alignment: 256,
             max_texture_rows: 2048,
             tier,
+            halves: false,
         };
         let act = Activation::Identity;
         let window = |k: usize| Window2d {
