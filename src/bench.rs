@@ -18,7 +18,7 @@ use crate::models::deep3dlayout::Deep3DLayout;
 use crate::models::dpc::Dpc;
 use crate::models::slicenet::SliceNet;
 use crate::models::{self, Model, Network};
-use crate::tensor::{HostTensor, seeded_values};
+use crate::tensor::{HostTensor, round_to_halves, seeded_values};
 use crate::weights::WeightSource;
 
 /// One measured kernel.
@@ -232,8 +232,13 @@ pub fn kernels(
         g.output(y);
         results.push(time_graph(gpu, g, name, &square, runs, None)?);
     }
-    if wanted(LSTM_ROW) {
-        results.push(lstm_recurrence(gpu, runs)?);
+    for (name, weights) in [
+        (LSTM_ROW, RandomWeights::Floats),
+        (LSTM_HALVES_ROW, RandomWeights::Halves),
+    ] {
+        if wanted(name) {
+            results.push(lstm_recurrence(gpu, name, weights, runs)?);
+        }
     }
     for (model, tokens) in [
         ("DPC", attention_input::<Dpc>("attention:encoded")?),
@@ -263,13 +268,22 @@ pub fn kernels(
 }
 
 const LSTM_ROW: &str = "LSTM recurrence H=512, 512 steps (SliceNet at 256x512)";
+const LSTM_HALVES_ROW: &str = "LSTM recurrence H=512, 512 steps, weights halves";
 
 /// SliceNet's first LSTM layer at 256x512 (512 steps, H = 512, 1024 features in):
-/// the recurrence alone.
-fn lstm_recurrence(gpu: &Gpu, runs: usize) -> Result<KernelBench> {
+/// the recurrence alone, its recurrent weights `weights`.
+fn lstm_recurrence(
+    gpu: &Gpu,
+    name: &str,
+    weights: RandomWeights,
+    runs: usize,
+) -> Result<KernelBench> {
     let (steps, input, h) = (512, 1024, 512);
     let w_ih = seeded_values(20, 4 * h * input);
-    let w_hh = seeded_values(21, 4 * h * h);
+    let mut w_hh = seeded_values(21, 4 * h * h);
+    if weights == RandomWeights::Halves {
+        round_to_halves(&mut w_hh);
+    }
     let bias = seeded_values(22, 4 * h);
     let layer = LstmLayer {
         hidden: h,
@@ -283,11 +297,15 @@ fn lstm_recurrence(gpu: &Gpu, runs: usize) -> Result<KernelBench> {
     let y = g.lstm_bidirectional("lstm", x, &layer)?;
     g.output(y);
     let input = HostTensor::new(&[steps, input], seeded_values(23, steps * input));
-    let mut bench = time_graph(gpu, g, LSTM_ROW, &input, runs, Some("lstm"))?;
-    // Both directions' W_hh once (8 MiB: it stays in the CPU's caches across steps,
-    // as measured: counting it at every step put the row at 7x the copy ceiling), and
-    // per step the input projections read and the outputs written.
-    bench.bytes = ((2 * 4 * h * h + steps * (8 * h + 2 * h)) * 4) as u64;
+    let mut bench = time_graph(gpu, g, name, &input, runs, Some("lstm"))?;
+    // Both directions' W_hh once (8 MiB as floats: it stays in the CPU's caches across
+    // steps, as measured: counting it at every step put the row at 7x the copy
+    // ceiling), and per step the input projections read and the outputs written.
+    let w_hh_bytes = match weights {
+        RandomWeights::Floats => 2 * 4 * h * h * 4,
+        RandomWeights::Halves => 2 * 4 * h * h * 2,
+    };
+    bench.bytes = (w_hh_bytes + steps * (8 * h + 2 * h) * 4) as u64;
     Ok(bench)
 }
 

@@ -56,6 +56,13 @@ impl HostTensor {
     }
 }
 
+/// Each value rounded to the nearest half (f16), as files stored in f16 hold weights.
+pub(crate) fn round_to_halves(values: &mut [f32]) {
+    for v in values {
+        *v = half::f16::from_f32(*v).to_f32();
+    }
+}
+
 /// Deterministic pseudo-random values in [-1, 1) (no RNG dependency needed here): seeded
 /// weights and inputs for benchmarks and tests.
 pub fn seeded_values(seed: u64, n: usize) -> Vec<f32> {

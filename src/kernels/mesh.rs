@@ -20,8 +20,17 @@ pub(crate) static GRID_SAMPLE: Shader = Shader {
 pub(crate) static GATHER_ROWS: Shader = Shader {
     name: "gather_rows",
     tiers: &Tier::ALL,
-    source: |_| wgsl(&[], include_str!("../../shaders/gather_rows.wgsl")),
+    source: |_| wgsl(&["alias Row = f32;"], GATHER_ROWS_BODY),
 };
+
+/// [`GATHER_ROWS`] for rows of whole vec4s: a lane per four columns.
+pub(crate) static GATHER_ROWS_VEC4: Shader = Shader {
+    name: "gather_rows_vec4",
+    tiers: &Tier::ALL,
+    source: |_| wgsl(&["alias Row = vec4<f32>;"], GATHER_ROWS_BODY),
+};
+
+const GATHER_ROWS_BODY: &str = include_str!("../../shaders/gather_rows.wgsl");
 
 impl Graph {
     /// `F.grid_sample` (bilinear, zeros padding, align_corners=True) of `map`
@@ -242,13 +251,19 @@ fn plan_gather_rows(
         node,
         "gathered rows must fit one binding",
     )?;
+    // Rows of whole vec4s start on one (every tensor's binding does).
+    let (shader, width) = if g.cols % 4 == 0 {
+        (&GATHER_ROWS_VEC4, 4)
+    } else {
+        (&GATHER_ROWS, 1)
+    };
     let params = GatherRowsParams {
         rows: g.rows as u32,
-        cols: g.cols as u32,
+        cols: (g.cols / width) as u32,
         has_base: u32::from(base.is_some()),
         _pad: 0,
     };
-    let [wx, wy] = spread(out_len.div_ceil(64), node)?;
+    let [wx, wy] = spread((out_len / width as u64).div_ceil(64), node)?;
     let bindings = vec![
         limits.window(src, 0, src_len).0,
         base.map_or(DUMMY, |b| limits.window(b, 0, out_len).0),
@@ -256,5 +271,5 @@ fn plan_gather_rows(
         whole(weights, g.entries),
         limits.window(out, 0, out_len).0,
     ];
-    Ok(vec![dispatch(&GATHER_ROWS, &params, bindings, [wx, wy, 1])])
+    Ok(vec![dispatch(shader, &params, bindings, [wx, wy, 1])])
 }

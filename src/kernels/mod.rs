@@ -29,7 +29,7 @@ pub(crate) const BROADCAST8: &str = include_str!("../../shaders/broadcast8.wgsl"
 pub(crate) const TEXELS: &str = include_str!("../../shaders/texels.wgsl");
 
 /// Every shader the kernels dispatch: the one table of them.
-pub const SHADERS: [&Shader; 27] = [
+pub const SHADERS: [&Shader; 28] = [
     &conv2d::CONV2D,
     &conv2d::CONV2D_TEXELS,
     &conv2d::CONV2D_X2,
@@ -55,6 +55,7 @@ pub const SHADERS: [&Shader; 27] = [
     &lstm::LSTM_STEP_TILED,
     &mesh::GRID_SAMPLE,
     &mesh::GATHER_ROWS,
+    &mesh::GATHER_ROWS_VEC4,
     &rotate::ROTATE_EQUIRECT,
     &ceiling::CEILING,
 ];

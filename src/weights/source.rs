@@ -7,7 +7,7 @@ use std::borrow::Cow;
 use std::sync::Mutex;
 
 use crate::error::Result;
-use crate::tensor::{HostTensor, seeded_values};
+use crate::tensor::{HostTensor, round_to_halves, seeded_values};
 use crate::weights::Weights;
 
 /// How a random source fills a tensor.
@@ -116,8 +116,7 @@ impl<'w> WeightSource<'w> {
             Backend::Random { seed, halves } => {
                 let mut t = draw(seed, &key, shape, init);
                 if halves {
-                    let round = |v: &mut f32| *v = half::f16::from_f32(*v).to_f32();
-                    t.data.iter_mut().for_each(round);
+                    round_to_halves(&mut t.data);
                 }
                 Cow::Owned(t)
             }
