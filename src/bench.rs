@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use crate::error::Result;
 use crate::geometry::gravity::Tilt;
-use crate::gpu::Gpu;
+use crate::gpu::{Gpu, Tier};
 use crate::graph::{Executable, Graph, RunOptions};
 use crate::kernels::ceiling::Ceiling;
 use crate::kernels::conv2d::Conv2d;
@@ -301,10 +301,8 @@ fn lstm_recurrence(
     // Both directions' W_hh once (8 MiB as floats: it stays in the CPU's caches across
     // steps, as measured: counting it at every step put the row at 7x the copy
     // ceiling), and per step the input projections read and the outputs written.
-    let w_hh_bytes = match weights {
-        RandomWeights::Floats => 2 * 4 * h * h * 4,
-        RandomWeights::Halves => 2 * 4 * h * h * 2,
-    };
+    let packed = weights == RandomWeights::Halves && gpu.tier() == Tier::Cpu && gpu.halves();
+    let w_hh_bytes = 2 * 4 * h * h * if packed { 2 } else { 4 };
     bench.bytes = (w_hh_bytes + steps * (8 * h + 2 * h) * 4) as u64;
     Ok(bench)
 }
@@ -479,7 +477,8 @@ pub enum RandomWeights {
 pub fn model(
     gpu: &Gpu,
     model: Model,
-    (size, weights): ([usize; 2], RandomWeights),
+    size: [usize; 2],
+    weights: RandomWeights,
     runs: usize,
     progress: impl FnMut(&str),
 ) -> Result<ModelBench> {

@@ -478,9 +478,11 @@ impl Gpu {
             && self.info.subgroup_min_size >= 8
     }
 
-    /// Whether kernels may unpack halves held two a float (`unpack2x16float`): wgpu
-    /// allows it wherever the device has f16 support (llvmpipe needs that), which a
-    /// headless device enables where the adapter has it.
+    /// Whether kernels may unpack halves held two a float (`unpack2x16float`; the cpu
+    /// tier's LSTM, where its weights are halves): taken as the device having
+    /// `SHADER_F16` enabled, which a headless device does where the adapter has it
+    /// (wgpu allows the unpacking on llvmpipe only then; a host's own device needs it
+    /// enabled for this path).
     pub fn halves(&self) -> bool {
         self.device.features().contains(wgpu::Features::SHADER_F16)
     }
@@ -513,8 +515,7 @@ impl Gpu {
              min_storage_buffer_offset_alignment: {} B\nmax_storage_buffers_per_shader_stage: {}\n\
              max_compute_workgroups_per_dimension: {}\nmax_compute_invocations_per_workgroup: {}\n\
              max_compute_workgroup_storage_size: {} KiB\ntimestamp queries: {}\n\
-             subgroups: {} (sizes {}-{})
-halves two a float (f16 support): {}",
+             subgroups: {} (sizes {}-{})\nhalves unpacked (f16): {}",
             i.name,
             i.backend,
             i.device_type,
@@ -532,7 +533,7 @@ halves two a float (f16 support): {}",
             if self.subgroups() { "used" } else { "not used" },
             i.subgroup_min_size,
             i.subgroup_max_size,
-            if self.halves() { "used" } else { "not used" },
+            if self.halves() { "yes" } else { "no" },
         )
     }
 }

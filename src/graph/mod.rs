@@ -113,7 +113,8 @@ impl Graph {
     }
 
     /// Bytes one run moves at the least: each node reads its inputs and writes its
-    /// output once, and the constants are read once.
+    /// output once, and the constants are read once (all of them: a node that holds a
+    /// constant in two forms, one per tier, counts both).
     pub(crate) fn least_traffic_bytes(&self) -> u64 {
         let len = |t: &TensorId| self.tensors[t.0].len() as u64;
         let nodes: u64 = self

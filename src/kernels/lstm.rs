@@ -288,11 +288,13 @@ mod tests {
 
     #[test]
     fn halves_pack_two_a_float_where_exact() {
-        let weights = [1.5f32, -0.25, 0.0, 65504.0];
+        let weights = [1.5f32, -0.25, 0.0, 65504.0, 1.5, 0.0];
         let packed = recurrent_halves(&weights).expect("every weight is a half");
         let bits: Vec<u32> = packed.iter().map(|v| v.to_bits()).collect();
-        // 1.5 = 0x3e00, -0.25 = 0xb400, 0 = 0, 65504 = 0x7bff; the first in the low bits.
-        assert_eq!(bits, [0xb400_3e00, 0x7bff_0000]);
+        // 1.5 = 0x3e00, -0.25 = 0xb400, 0 = 0, 65504 = 0x7bff; the first in the low bits
+        // (a zero second makes the float's bits a denormal's, which the engine's LSTM
+        // test reads back through texels).
+        assert_eq!(bits, [0xb400_3e00, 0x7bff_0000, 0x0000_3e00]);
         assert_eq!(recurrent_halves(&[1.5, 0.1]), None, "0.1 is not a half");
         assert_eq!(recurrent_halves(&[1.5, f32::INFINITY]), None);
     }

@@ -164,7 +164,7 @@ impl Graph {
         output: Major,
     ) -> Result<TensorId> {
         let Some(a_shape) = as_batch(self.shape(a_t)) else {
-            return Err(Error::shape(label, "matmul takes 2-D or 3-D operands"));
+            return Err(Error::shape(label, "a product takes 2-D or 3-D operands"));
         };
         let [ba, k, m] = a_shape;
         let n = self.product_columns(label, a_shape, b, transpose_b)?;
@@ -205,14 +205,14 @@ impl Graph {
         transpose_b: bool,
     ) -> Result<usize> {
         let Some([bb, r, c]) = as_batch(self.shape(b)) else {
-            return Err(Error::shape(label, "matmul takes 2-D or 3-D operands"));
+            return Err(Error::shape(label, "a product takes 2-D or 3-D operands"));
         };
         let (kb, n) = if transpose_b { (c, r) } else { (r, c) };
         if ba != bb || k != kb {
             return Err(Error::shape(
                 label,
                 format!(
-                    "cannot multiply [{ba}, {m}, {k}] by {:?}{}",
+                    "cannot multiply A [{ba}, {m}, {k}] by B {:?}{}",
                     self.shape(b),
                     if transpose_b { "^T" } else { "" }
                 ),

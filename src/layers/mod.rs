@@ -43,10 +43,15 @@ pub fn linear_major(
     out: usize,
     activation: Activation,
 ) -> Result<TensorId> {
-    let shape = g.shape(x);
-    let input = match majors[0] {
-        Major::Rows => *shape.last().expect("shapes are non-empty"),
-        Major::Features => shape[0],
+    let input = match (majors[0], g.shape(x)) {
+        (Major::Rows, shape) => *shape.last().expect("shapes are non-empty"),
+        (Major::Features, &[input, _]) => input,
+        (Major::Features, shape) => {
+            return Err(Error::shape(
+                label,
+                format!("a features-major input is [in, rows], got {shape:?}"),
+            ));
+        }
     };
     let weight = vs.get("weight", &[out, input])?;
     let bias = vs.get_with("bias", &[out], Init::FanIn(input))?;

@@ -45,17 +45,26 @@ fn bench_json_reports_a_size_a_model_cannot_take() {
 }
 
 /// `bench --half-weights` draws the weights as halves, says so, and the cpu tier's LSTM
-/// then holds its recurrent weights two halves a float: fewer weight bytes than floats.
+/// then holds its recurrent weights two halves a float where the device unpacks
+/// halves (`info` says): fewer weight bytes than floats.
 #[test]
 fn bench_half_weights_pack_the_lstm() {
+    let cpu_tier = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_pano-gpu"))
+            .args(args)
+            .env("PANO_GPU_TIER", "cpu")
+            .output()
+            .expect("the binary runs");
+        succeeded(&out);
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let unpacks = cpu_tier(&["info"]).contains("halves unpacked (f16): yes");
     let weight_bytes = |extra: &[&str]| {
         let mut args = vec![
             "bench", "--model", "slicenet", "--res", "64x128", "--runs", "1", "--json",
         ];
         args.extend(extra);
-        let out = pano_gpu(&args);
-        succeeded(&out);
-        let json = String::from_utf8(out.stdout).unwrap();
+        let json = cpu_tier(&args);
         let report: serde_json::Value =
             serde_json::from_str(&json).unwrap_or_else(|e| panic!("not JSON ({e}): {json}"));
         let bytes = report["models"][0]["weight_bytes"].as_u64();
@@ -71,9 +80,10 @@ fn bench_half_weights_pack_the_lstm() {
         (Some("floats"), Some("halves"))
     );
     // SliceNet-ResNet50's two LSTM layers, H = 512: 8 MiB of W_hh each as floats.
+    let saved = if unpacks { 2 * (4 << 20) } else { 0 };
     assert_eq!(
         float_bytes - half_bytes,
-        2 * (4 << 20),
+        saved,
         "{float_bytes} {half_bytes}"
     );
 }

@@ -2,7 +2,8 @@
 //! inputs, and host-owned devices.
 
 use pano_gpu::{
-    Activation, Conv2d, Error, Executable, Gpu, GpuOptions, Graph, HostTensor, PadMode, RunOptions,
+    Activation, Conv2d, Error, Executable, Gpu, GpuOptions, Graph, HostTensor, Major, PadMode,
+    RunOptions,
 };
 
 use crate::common::{gpu, random};
@@ -163,6 +164,25 @@ fn sizes_a_graph_cannot_take_fail_when_it_is_built() {
     assert!(g.concat("cat", &[x, y], 3).is_err());
     assert!(g.add("sum", x, y).is_err());
     assert!(g.matmul("mm", x, y, false, 1.0).is_err());
+    // Features-major products and softmax: shapes that do not fit are named.
+    let a_t = g.input("a_t", &[2, 5, 3]).unwrap();
+    let b = g.input("b", &[2, 4, 6]).unwrap();
+    let err = g
+        .product("p", a_t, b, false, Major::Rows)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("cannot multiply A [2, 3, 5]"), "{err}");
+    let flat = g.input("flat", &[12]).unwrap();
+    assert!(g.scaled_softmax_transposed("s", flat, 1.0).is_err());
+    let majors = [Major::Features, Major::Rows];
+    let err = g
+        .linear_major("l", a_t, majors, &[0.0; 10], None, Activation::Identity)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("a features-major input is [in, rows]"),
+        "{err}"
+    );
     assert!(g.reshape("view", x, &[7]).is_err());
     assert!(g.input("x", &[1]).is_err(), "duplicate names are refused");
 }

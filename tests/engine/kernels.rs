@@ -3,6 +3,7 @@
 //! elementwise ops, copies. Exact ops (pooling, copies, nearest) are compared exactly; sums to the
 //! convolutions' tolerance (`conv.rs`).
 
+use pano_gpu::geometry::mesh::SparseRows;
 use pano_gpu::{Activation, HostTensor, LstmLayer, Major, PadMode, ResizeMode};
 
 use crate::common::{
@@ -354,11 +355,18 @@ fn lstm_bidirectional_on_both_tiers() {
 
 fn lstm_bidirectional_case(halves: bool) {
     let (steps, input, hidden) = (7, 6, 20);
+    // Halves, every third weight zero: pairs whose second is zero pack to the bits of
+    // a denormal float, which must survive the texel fetch.
     let round = |v: Vec<f32>| -> Vec<f32> {
         if halves {
-            v.into_iter()
-                .map(|x| half::f16::from_f32(x).to_f32())
-                .collect()
+            let half = |(i, x): (usize, f32)| {
+                if i % 3 == 1 {
+                    0.0
+                } else {
+                    half::f16::from_f32(x).to_f32()
+                }
+            };
+            v.into_iter().enumerate().map(half).collect()
         } else {
             v
         }
@@ -485,4 +493,42 @@ fn concat_permute_slice() {
     let got = run_one(&a, |g, x| g.slice("y", x, 3, 1, 2).unwrap());
     let want: Vec<f32> = a.data.chunks(4).flat_map(|r| r[1..3].to_vec()).collect();
     assert_eq!(got.data, want, "slice of the width");
+}
+
+/// Sparse row sums, a lane per float (3 columns) and per vec4 (8 columns, the graph
+/// convolutions' path), on both tiers: `base + sum of weight * src row`.
+#[test]
+fn gather_rows_by_floats_and_vec4s() {
+    let table = SparseRows {
+        offsets: vec![0, 2, 2, 5],
+        sources: vec![1, 3, 0, 0, 2],
+        weights: vec![0.5, -1.0, 2.0, 0.25, 1.5],
+    };
+    for cols in [3, 8] {
+        let src = HostTensor::new(&[4, cols], random(91, 4 * cols));
+        let base = HostTensor::new(&[3, cols], random(92, 3 * cols));
+        let want: Vec<f32> = (0..3 * cols)
+            .map(|e| {
+                let (i, c) = (e / cols, e % cols);
+                let k = table.offsets[i] as usize..table.offsets[i + 1] as usize;
+                let sum: f64 = k
+                    .map(|k| {
+                        let row = table.sources[k] as usize;
+                        f64::from(table.weights[k]) * f64::from(src.data[row * cols + c])
+                    })
+                    .sum();
+                (f64::from(base.data[e]) + sum) as f32
+            })
+            .collect();
+        for device in tiers() {
+            let got = run_graph_on(device, &[("src", &src), ("base", &base)], |g, ids| {
+                g.gather_rows("y", ids[0], Some(ids[1]), &table).unwrap()
+            });
+            let name = format!(
+                "gather_rows, {cols} columns ({} tier)",
+                device.tier().name()
+            );
+            assert_close(&name, &got.data, &want, 1e-6, 1e-6);
+        }
+    }
 }

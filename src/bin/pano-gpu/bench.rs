@@ -169,7 +169,7 @@ pub fn bench_models(
     }
     for &m in models {
         let [h, w] = size;
-        let result = pano_gpu::bench::model(gpu, m, (size, weights), runs, |stage| {
+        let result = pano_gpu::bench::model(gpu, m, size, weights, runs, |stage| {
             eprintln!("{} {h}x{w}: {stage} ...", m.name())
         });
         match result {
