@@ -74,24 +74,21 @@ fn hold_row(base_in: u32, lane: u32, runs: u32, scale: f32, outside: f32) {
     }
 }
 
-// Where element i of the window's row `row` goes, and how far apart its row's
-// elements lie there.
-fn out_index(row: u32, i: u32) -> u32 {
+// Where the window's row `row` goes: its element i at x + i * y (once per row, not
+// per store).
+fn row_out(row: u32) -> vec2<u32> {
     if (p.item_rows == 0u) {
-        return p.out_base + row * p.len + i;
+        return vec2<u32>(p.out_base + row * p.len, 1u);
     }
     let item = row / p.item_rows;
-    return p.out_base + (item * p.len + i) * p.item_rows + row % p.item_rows;
+    return vec2<u32>(p.out_base + item * p.len * p.item_rows + row % p.item_rows, p.item_rows);
 }
 
-fn out_stride() -> u32 {
-    return max(p.item_rows, 1u);
-}
-
-// Run `v` of row `row` from element i, but its elements past the row's end.
-fn store_run(row: u32, i: u32, v: vec4<f32>) {
-    let o = out_index(row, i);
-    let d = out_stride();
+// Run `v` of the row going to `out` (`row_out`) from element i, but its elements past
+// the row's end.
+fn store_run(out: vec2<u32>, i: u32, v: vec4<f32>) {
+    let d = out.y;
+    let o = out.x + i * d;
     if (i + 3u < p.len) {
         dst[o] = v.x;
         dst[o + d] = v.y;
@@ -107,7 +104,7 @@ fn store_run(row: u32, i: u32, v: vec4<f32>) {
 }
 
 // Two passes over the held row (mean, then the biased variance about it) for accuracy.
-fn layer_norm_held(base_in: u32, row: u32, lane: u32) {
+fn layer_norm_held(base_in: u32, out: vec2<u32>, lane: u32) {
     let runs = (p.len + 255u) / 256u;
     hold_row(base_in, lane, runs, 1.0, 0.0);
     var s = 0.0;
@@ -132,11 +129,11 @@ fn layer_norm_held(base_in: u32, row: u32, lane: u32) {
             let b = vec4<f32>(affine[j], affine[j + 1u], affine[j + 2u], affine[j + 3u]);
             v = fma(v, w, b);
         }
-        store_run(row, i, v);
+        store_run(out, i, v);
     }
 }
 
-fn softmax_held(base_in: u32, row: u32, lane: u32) {
+fn softmax_held(base_in: u32, out: vec2<u32>, lane: u32) {
     let runs = (p.len + 255u) / 256u;
     hold_row(base_in, lane, runs, p.scale, minus_infinity());
     var m = minus_infinity();
@@ -153,7 +150,7 @@ fn softmax_held(base_in: u32, row: u32, lane: u32) {
     }
     let inv_sum = 1.0 / workgroup_sum(s, lane);
     for (var k = 0u; k < runs; k++) {
-        store_run(row, run_start(k, lane), held[k] * inv_sum);
+        store_run(out, run_start(k, lane), held[k] * inv_sum);
     }
 }
 
@@ -165,11 +162,12 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         return;
     }
     let base_in = p.in_base + row * p.len;
+    let out = row_out(row);
     if (p.len <= 256u * HELD) {
         if (p.op == 0u) {
-            layer_norm_held(base_in, row, lane);
+            layer_norm_held(base_in, out, lane);
         } else {
-            softmax_held(base_in, row, lane);
+            softmax_held(base_in, out, lane);
         }
         return;
     }
@@ -191,7 +189,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
             if (p.has_affine != 0u) {
                 v = fma(v, affine[i], affine[p.len + i]);
             }
-            dst[out_index(row, i)] = v;
+            dst[out.x + i * out.y] = v;
         }
     } else {
         var m = minus_infinity();
@@ -205,7 +203,7 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3
         }
         let inv_sum = 1.0 / workgroup_sum(s, lane);
         for (var i = lane; i < p.len; i += 64u) {
-            dst[out_index(row, i)] = exp(load_one(base_in + i) * p.scale - row_max) * inv_sum;
+            dst[out.x + i * out.y] = exp(load_one(base_in + i) * p.scale - row_max) * inv_sum;
         }
     }
 }

@@ -471,6 +471,16 @@ pub enum RandomWeights {
     Halves,
 }
 
+impl RandomWeights {
+    /// What the values are, as reports name them: `floats` or `halves`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RandomWeights::Floats => "floats",
+            RandomWeights::Halves => "halves",
+        }
+    }
+}
+
 /// `model` at `size` with seeded random `weights`: `runs` timed runs after a warm-up,
 /// split into the model's parts by the nodes' labels. A size the model cannot take is
 /// an error naming the reason. `progress` hears of each stage.
@@ -482,25 +492,25 @@ pub fn model(
     runs: usize,
     progress: impl FnMut(&str),
 ) -> Result<ModelBench> {
-    let setup = (size, weights);
     match model {
-        Model::SliceNet => network::<SliceNet>(gpu, setup, runs, progress),
-        Model::Dpc => network::<Dpc>(gpu, setup, runs, progress),
-        Model::Layout => network::<Deep3DLayout>(gpu, setup, runs, progress),
+        Model::SliceNet => network::<SliceNet>(gpu, size, weights, runs, progress),
+        Model::Dpc => network::<Dpc>(gpu, size, weights, runs, progress),
+        Model::Layout => network::<Deep3DLayout>(gpu, size, weights, runs, progress),
     }
 }
 
 fn network<N: Network>(
     gpu: &Gpu,
-    (size, weights): ([usize; 2], RandomWeights),
+    size: [usize; 2],
+    weights: RandomWeights,
     runs: usize,
     mut progress: impl FnMut(&str),
 ) -> Result<ModelBench> {
     let start = Instant::now();
-    progress(match weights {
-        RandomWeights::Floats => "building with random weights",
-        RandomWeights::Halves => "building with random weights rounded to halves",
-    });
+    progress(&format!(
+        "building with random weights as {}",
+        weights.name()
+    ));
     let (graph, inputs) = random_network::<N>(size, weights)?;
     let exe = Executable::new(gpu, graph)?;
     let build_seconds = start.elapsed().as_secs_f64();

@@ -67,7 +67,7 @@ pub fn run(args: Args) -> Result<()> {
         } else {
             RandomWeights::Floats
         };
-        bench_models(&gpu, &models, (size, weights), runs, nodes, json);
+        bench_models(&gpu, &models, size, weights, runs, nodes, json);
         if !kernels {
             return Ok(());
         }
@@ -150,16 +150,14 @@ pub fn run(args: Args) -> Result<()> {
 pub fn bench_models(
     gpu: &Gpu,
     models: &[pano_gpu::models::Model],
-    (size, weights): ([usize; 2], RandomWeights),
+    size: [usize; 2],
+    weights: RandomWeights,
     runs: usize,
     nodes: usize,
     json: bool,
 ) {
     let adapter = adapter_name(gpu);
-    let values = match weights {
-        RandomWeights::Floats => "floats",
-        RandomWeights::Halves => "halves",
-    };
+    let values = weights.name();
     let mut rows = Vec::new();
     if !json {
         println!(
